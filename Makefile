@@ -1,0 +1,32 @@
+# refpose — entry points. Every target first runs the idempotent set-up (scripts/setup.sh).
+VENV   ?= .venv
+CORES  ?= 2
+BIN    := $(VENV)/bin
+export PYOPENGL_PLATFORM ?= egl
+export PATH := $(abspath $(BIN)):$(PATH)
+
+.PHONY: setup demo test test-fast dry-run bench clean help
+
+help:
+	@echo "make setup    install system libraries (root), the pinned .venv and refpose"
+	@echo "make demo     setup, then snakemake --cores $(CORES) on the default dataset (synthtown)"
+	@echo "make test     setup, then the test suite (pytest)"
+	@echo "make dry-run  setup, then snakemake -n (what would run, and why)"
+	@echo "make clean    remove results/, logs/, benchmarks/ and generated synthetic datasets"
+
+setup:
+	@VENV=$(VENV) bash scripts/setup.sh
+
+demo: setup
+	@echo "[demo] snakemake --cores $(CORES)"
+	@$(BIN)/snakemake --cores $(CORES) || { echo "[demo] FAILED: snakemake stopped; the failing rule's log is named above (logs/...)" >&2; exit 1; }
+
+test: setup
+	@echo "[test] pytest"
+	@$(BIN)/python -m pytest -q tests || { echo "[test] FAILED: see the failures above" >&2; exit 1; }
+
+dry-run: setup
+	@$(BIN)/snakemake -n --cores $(CORES)
+
+clean:
+	rm -rf results logs benchmarks data/synthtown data/synthtown_tiny .snakemake

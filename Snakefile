@@ -1,0 +1,21 @@
+# refpose: reference poses for long-term visual localization benchmarks.
+#   snakemake --cores 2                                   # the default dataset (config.yaml: dataset)
+#   snakemake --cores 2 --config dataset=synthtown_tiny   # another one
+#   snakemake -n --cores 2                                # what would run, and why
+from snakemake.utils import min_version
+
+min_version("9.0")
+
+
+configfile: "config.yaml"
+
+
+include: "rules/common.smk"
+include: "rules/synthetic.smk"
+include: "rules/dataset.smk"
+
+
+rule all:
+    input:
+        all_targets(DS),
+    default_target: True

@@ -1,0 +1,21 @@
+# refpose workflow configuration (validated against schemas/config.schema.yaml).
+#
+# `dataset` picks which entry of `datasets` a plain `snakemake --cores 2` builds; override it on the
+# command line:  snakemake --cores 2 --config dataset=synthtown_tiny
+dataset: synthtown
+
+datasets:
+  # The embedded default: a synthetic town rendered by day and by night, with ground truth.
+  synthtown:
+    synthetic:
+      preset: default     # refpose.synthetic.town.PRESETS
+      seed: 0
+      save_depth: false   # also write ground_truth/depth/<image>.npz (large)
+  # A dozen small database images and three night queries: runs end to end in CI.
+  synthtown_tiny:
+    synthetic:
+      preset: tiny
+      seed: 1
+      save_depth: true
+  # Your own dataset: a folder data/<name>/ in the input layout of DESIGN.md, e.g.
+  # aachen: {}

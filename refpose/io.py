@@ -1,0 +1,291 @@
+"""Reading and writing the dataset's text files, with errors naming file, line and problem.
+
+Formats (``#`` starts a comment, blank lines are ignored, fields are separated by whitespace):
+
+* pose files: ``name qw qx qy qz tx ty tz`` (COLMAP ``cam_from_world``);
+* queries with intrinsics / camera lists: ``name MODEL width height params…``;
+* pair lists: ``night_query day_image``;
+* image lists: ``name``;
+* scale references: ``name x y z`` (camera centres, metres).
+
+Every writer is atomic: it writes a temporary file beside the target and renames it into place.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from .cameras import camera_to_line, make_camera
+from .errors import InputError
+from .poses import Pose
+
+# --- atomic output -------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it to ``path``, on error delete it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + "".join(path.suffixes[-1:]), dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | Path, mode: str = "w", **kwargs):
+    with atomic_path(path) as tmp:
+        with open(tmp, mode, **kwargs) as f:
+            yield f
+
+
+def write_text(path: str | Path, text: str) -> None:
+    with atomic_open(path, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
+def write_bytes(path: str | Path, data: bytes) -> None:
+    with atomic_open(path, "wb") as f:
+        f.write(data)
+
+
+def write_json(path: str | Path, obj) -> None:
+    write_text(path, json.dumps(obj, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# --- generic record reader -----------------------------------------------------------------
+
+
+def records(path: str | Path) -> Iterator[tuple[int, list[str]]]:
+    """(line number, fields) of every non-empty, non-comment line."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("file not found" if not path.exists() else "not a regular file", path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", path) from None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        line = line.split("#", 1)[0].strip()
+        if line:
+            yield lineno, line.split()
+
+
+def _floats(fields: list[str], path, lineno, what: str) -> list[float]:
+    out = []
+    for f in fields:
+        try:
+            v = float(f)
+        except ValueError:
+            raise InputError(f"{what}: {f!r} is not a number", path, lineno) from None
+        if not np.isfinite(v):
+            raise InputError(f"{what}: {f!r} is not finite", path, lineno)
+        out.append(v)
+    return out
+
+
+def _check_name(name: str, path, lineno) -> None:
+    if name.startswith("/") or "\\" in name or ".." in Path(name).parts:
+        raise InputError(f"image name {name!r} must be a relative path inside images/ using '/'", path, lineno)
+
+
+class _Unique:
+    def __init__(self, path):
+        self.path, self.seen = path, {}
+
+    def add(self, name, lineno):
+        if name in self.seen:
+            raise InputError(f"duplicate image name {name!r} (first on line {self.seen[name]})", self.path, lineno)
+        self.seen[name] = lineno
+
+
+# --- pose files ----------------------------------------------------------------------------
+
+
+def read_poses(path: str | Path) -> dict[str, Pose]:
+    """``name qw qx qy qz tx ty tz`` lines -> {name: Pose}, in file order."""
+    poses, uniq = {}, _Unique(path)
+    for lineno, f in records(path):
+        if len(f) != 8:
+            raise InputError(f"expected 8 fields 'name qw qx qy qz tx ty tz', got {len(f)}", path, lineno)
+        _check_name(f[0], path, lineno)
+        uniq.add(f[0], lineno)
+        v = _floats(f[1:], path, lineno, "pose")
+        q = np.array(v[:4])
+        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+            raise InputError(f"quaternion ({', '.join(f[1:5])}) is not a unit quaternion (norm {np.linalg.norm(q):.6g})", path, lineno)
+        poses[f[0]] = Pose(q, np.array(v[4:]))
+    return poses
+
+
+def format_pose(name: str, pose: Pose) -> str:
+    vals = list(pose.q) + list(pose.t)
+    return name + " " + " ".join(repr(float(v)) for v in vals)
+
+
+def write_poses(path: str | Path, poses: dict[str, Pose], header: str | None = None) -> None:
+    lines = []
+    if header:
+        lines += ["# " + h for h in header.splitlines()]
+    lines += [format_pose(n, p) for n, p in poses.items()]
+    write_text(path, "\n".join(lines) + "\n")
+
+
+# --- cameras / queries with intrinsics -----------------------------------------------------
+
+
+def read_cameras(path: str | Path) -> dict:
+    """``name MODEL width height params…`` -> {name: pycolmap.Camera}, in file order."""
+    cams, uniq = {}, _Unique(path)
+    for lineno, f in records(path):
+        if len(f) < 5:
+            raise InputError(f"expected 'name MODEL width height params…', got {len(f)} fields", path, lineno)
+        name, model = f[0], f[1]
+        _check_name(name, path, lineno)
+        uniq.add(name, lineno)
+        try:
+            w, h = int(f[2]), int(f[3])
+        except ValueError:
+            raise InputError(f"image size {f[2]!r} x {f[3]!r} is not two integers", path, lineno) from None
+        params = _floats(f[4:], path, lineno, "camera parameters")
+        try:
+            cams[name] = make_camera(model, w, h, params)
+        except ValueError as e:
+            raise InputError(f"image {name!r}: {e}", path, lineno) from None
+    return cams
+
+
+read_queries_with_intrinsics = read_cameras
+
+
+def write_cameras(path: str | Path, cams: dict, header: str | None = None) -> None:
+    lines = ["# " + h for h in header.splitlines()] if header else []
+    lines += [f"{n} {camera_to_line(c)}" for n, c in cams.items()]
+    write_text(path, "\n".join(lines) + "\n")
+
+
+write_queries_with_intrinsics = write_cameras
+
+
+# --- pairs, image lists, scale references --------------------------------------------------
+
+
+def read_pairs(path: str | Path) -> list[tuple[str, str]]:
+    """``night_query day_image`` lines -> list of pairs (a query may appear once)."""
+    pairs, uniq = [], _Unique(path)
+    for lineno, f in records(path):
+        if len(f) != 2:
+            raise InputError(f"expected 2 fields 'night_query day_image', got {len(f)}", path, lineno)
+        for n in f:
+            _check_name(n, path, lineno)
+        uniq.add(f[0], lineno)
+        pairs.append((f[0], f[1]))
+    return pairs
+
+
+def write_pairs(path: str | Path, pairs, header: str | None = None) -> None:
+    lines = ["# " + h for h in header.splitlines()] if header else []
+    lines += [f"{a} {b}" for a, b in pairs]
+    write_text(path, "\n".join(lines) + "\n")
+
+
+def read_image_list(path: str | Path) -> list[str]:
+    names, uniq = [], _Unique(path)
+    for lineno, f in records(path):
+        if len(f) != 1:
+            raise InputError(f"expected one image name per line, got {len(f)} fields (names may not contain spaces)", path, lineno)
+        _check_name(f[0], path, lineno)
+        uniq.add(f[0], lineno)
+        names.append(f[0])
+    return names
+
+
+def write_image_list(path: str | Path, names, header: str | None = None) -> None:
+    lines = ["# " + h for h in header.splitlines()] if header else []
+    write_text(path, "\n".join(lines + list(names)) + "\n")
+
+
+def read_scale_reference(path: str | Path) -> dict[str, np.ndarray]:
+    out, uniq = {}, _Unique(path)
+    for lineno, f in records(path):
+        if len(f) != 4:
+            raise InputError(f"expected 4 fields 'image_name x y z', got {len(f)}", path, lineno)
+        _check_name(f[0], path, lineno)
+        uniq.add(f[0], lineno)
+        out[f[0]] = np.array(_floats(f[1:], path, lineno, "camera centre"))
+    return out
+
+
+def write_scale_reference(path: str | Path, centers: dict, header: str | None = None) -> None:
+    lines = ["# " + h for h in header.splitlines()] if header else []
+    lines += [f"{n} " + " ".join(repr(float(v)) for v in np.asarray(c)) for n, c in centers.items()]
+    write_text(path, "\n".join(lines) + "\n")
+
+
+# --- images --------------------------------------------------------------------------------
+
+
+def check_images_exist(images_dir: str | Path, list_path: str | Path, column: int = 0) -> list[str]:
+    """Check that every name in column ``column`` of ``list_path`` is a readable file under
+    ``images_dir``; return the names. Raises InputError naming the list's line and the image."""
+    images_dir = Path(images_dir)
+    names = []
+    for lineno, f in records(list_path):
+        if column >= len(f):
+            raise InputError(f"expected at least {column + 1} fields", list_path, lineno)
+        name = f[column]
+        p = images_dir / name
+        if not p.is_file():
+            raise InputError(f"image {name!r} not found at {p}", list_path, lineno)
+        names.append(name)
+    return names
+
+
+def read_image(path: str | Path, grayscale: bool = False) -> np.ndarray:
+    """Read an image as RGB uint8 (or grayscale); InputError when missing or unreadable."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("image not found", path)
+    data = np.fromfile(str(path), dtype=np.uint8)
+    img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError("image could not be decoded (corrupt or not an image)", path)
+    return img if grayscale else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def write_image(path: str | Path, rgb: np.ndarray, quality: int = 95) -> None:
+    """Write an RGB (or grayscale) uint8 image atomically; format from the suffix."""
+    import cv2
+
+    path = Path(path)
+    img = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    params = [cv2.IMWRITE_JPEG_QUALITY, quality] if path.suffix.lower() in (".jpg", ".jpeg") else []
+    ok, buf = cv2.imencode(path.suffix, img, params)
+    if not ok:
+        raise RuntimeError(f"could not encode image {path}")
+    write_bytes(path, buf.tobytes())

@@ -1,0 +1,204 @@
+"""Pose algebra in COLMAP's convention: ``cam_from_world``, x_cam = R @ x_world + t.
+
+Quaternions are ``(qw, qx, qy, qz)`` as in COLMAP's text files and visuallocalization.net
+submissions; pycolmap stores them as ``(x, y, z, w)`` and the conversions below take care of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def quat_to_rotmat(q) -> np.ndarray:
+    """(qw, qx, qy, qz) -> 3x3 rotation matrix. The quaternion need not be normalised."""
+    q = np.asarray(q, dtype=np.float64)
+    n = np.linalg.norm(q)
+    if not np.isfinite(n) or n < 1e-12:
+        raise ValueError(f"quaternion {q.tolist()} has zero or non-finite norm")
+    w, x, y, z = q / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rotmat_to_quat(R) -> np.ndarray:
+    """3x3 rotation matrix -> unit (qw, qx, qy, qz) with qw >= 0 (Shepperd's method)."""
+    R = np.asarray(R, dtype=np.float64)
+    tr = np.trace(R)
+    if tr > 0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
+
+
+def axis_angle_to_rotmat(axis, angle_rad: float) -> np.ndarray:
+    """Rodrigues' formula."""
+    a = np.asarray(axis, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle_rad) * K + (1 - np.cos(angle_rad)) * K @ K
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A ``cam_from_world`` rigid transform: unit quaternion ``q`` (w, x, y, z) and translation ``t``."""
+
+    q: np.ndarray
+    t: np.ndarray
+
+    def __post_init__(self):
+        q = np.asarray(self.q, dtype=np.float64).reshape(4)
+        t = np.asarray(self.t, dtype=np.float64).reshape(3)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(t))):
+            raise ValueError("pose has non-finite values")
+        n = np.linalg.norm(q)
+        if n < 1e-12:
+            raise ValueError("pose quaternion has zero norm")
+        object.__setattr__(self, "q", q / n)
+        object.__setattr__(self, "t", t)
+
+    # construction -------------------------------------------------------------------------
+    @classmethod
+    def identity(cls) -> "Pose":
+        return cls(np.array([1.0, 0, 0, 0]), np.zeros(3))
+
+    @classmethod
+    def from_Rt(cls, R, t) -> "Pose":
+        return cls(rotmat_to_quat(R), t)
+
+    @classmethod
+    def from_matrix(cls, T) -> "Pose":
+        T = np.asarray(T, dtype=np.float64)
+        return cls.from_Rt(T[:3, :3], T[:3, 3])
+
+    @classmethod
+    def from_center(cls, R, center) -> "Pose":
+        """Pose of a camera with rotation ``R`` (cam_from_world) whose centre is ``center``."""
+        R = np.asarray(R, dtype=np.float64)
+        return cls.from_Rt(R, -R @ np.asarray(center, dtype=np.float64))
+
+    @classmethod
+    def look_at(cls, center, target, up=(0.0, 0.0, 1.0)) -> "Pose":
+        """Camera at ``center`` looking at ``target``; image 'up' (−y) towards world ``up``."""
+        c = np.asarray(center, dtype=np.float64)
+        z = np.asarray(target, dtype=np.float64) - c
+        z /= np.linalg.norm(z)
+        x = np.cross(z, np.asarray(up, dtype=np.float64))
+        if np.linalg.norm(x) < 1e-9:
+            raise ValueError("look_at: viewing direction parallel to up")
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.stack([x, y, z])  # rows: camera axes in world coordinates
+        return cls.from_center(R, c)
+
+    # views --------------------------------------------------------------------------------
+    @property
+    def R(self) -> np.ndarray:
+        return quat_to_rotmat(self.q)
+
+    @property
+    def center(self) -> np.ndarray:
+        """Camera centre in world coordinates: c = −Rᵀt."""
+        return -self.R.T @ self.t
+
+    @property
+    def matrix(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R
+        T[:3, 3] = self.t
+        return T
+
+    def inverse(self) -> "Pose":
+        R = self.R
+        return Pose.from_Rt(R.T, -R.T @ self.t)
+
+    def __matmul__(self, other: "Pose") -> "Pose":
+        """Composition: (a @ b) maps x by b first, then a."""
+        return Pose.from_matrix(self.matrix @ other.matrix)
+
+    def transform(self, X) -> np.ndarray:
+        """Apply to world points (N, 3) -> camera points."""
+        X = np.asarray(X, dtype=np.float64)
+        return X @ self.R.T + self.t
+
+    # pycolmap -----------------------------------------------------------------------------
+    def to_rigid3d(self):
+        import pycolmap
+
+        w, x, y, z = self.q
+        return pycolmap.Rigid3d(pycolmap.Rotation3d(np.array([x, y, z, w])), self.t.copy())
+
+    @classmethod
+    def from_rigid3d(cls, rigid) -> "Pose":
+        x, y, z, w = np.asarray(rigid.rotation.quat, dtype=np.float64)
+        return cls(np.array([w, x, y, z]), np.asarray(rigid.translation, dtype=np.float64))
+
+    def __repr__(self) -> str:
+        q = ", ".join(f"{v:.6g}" for v in self.q)
+        t = ", ".join(f"{v:.6g}" for v in self.t)
+        return f"Pose(q=[{q}], t=[{t}])"
+
+
+def pose_difference(a: Pose, b: Pose) -> tuple[float, float]:
+    """(position error in model units, rotation error in degrees) as in DESIGN.md:
+    ‖c_a − c_b‖ and arccos((trace(R_aᵀ R_b) − 1) / 2)."""
+    dpos = float(np.linalg.norm(a.center - b.center))
+    cos = (np.trace(a.R.T @ b.R) - 1.0) / 2.0
+    drot = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return dpos, drot
+
+
+def perturb(pose: Pose, position: float, rotation_deg: float, rng: np.random.Generator) -> Pose:
+    """Move the camera centre by exactly ``position`` in a uniformly random direction and rotate
+    the camera by exactly ``rotation_deg`` about a uniformly random axis."""
+    u = rng.normal(size=3)
+    u /= np.linalg.norm(u)
+    axis = rng.normal(size=3)
+    dR = axis_angle_to_rotmat(axis, np.radians(rotation_deg))
+    R = dR @ pose.R
+    return Pose.from_center(R, pose.center + position * u)
+
+
+# --- pycolmap reconstructions ---------------------------------------------------------------
+
+def image_pose(image) -> Pose:
+    """Pose of a registered ``pycolmap.Image``."""
+    cfw = image.cam_from_world
+    if callable(cfw):  # pycolmap >= 3.12: derived from the image's frame
+        cfw = cfw()
+    return Pose.from_rigid3d(cfw)
+
+
+def set_image_pose(reconstruction, image_id: int, pose: Pose) -> None:
+    """Set the pose of an image of a single-camera-rig reconstruction (pycolmap >= 3.12 stores it
+    on the image's frame as ``rig_from_world``)."""
+    image = reconstruction.images[image_id]
+    if image.has_frame_id():
+        frame = reconstruction.frames[image.frame_id]
+        frame.rig_from_world = pose.to_rigid3d()
+    else:  # pragma: no cover - older pycolmap
+        image.cam_from_world = pose.to_rigid3d()
+
+
+def reconstruction_poses(reconstruction) -> dict[str, Pose]:
+    """name -> pose of every registered image."""
+    out = {}
+    for image in reconstruction.images.values():
+        if image.has_pose:
+            out[image.name] = image_pose(image)
+    return out

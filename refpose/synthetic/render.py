@@ -1,0 +1,238 @@
+"""Truth renderer of the synthetic town.
+
+Rasterization with pyrender (headless EGL) gives each pixel's albedo, night emission and z-depth;
+Open3D ray casting on the same triangles gives exact surface normals and the sun's shadows; lighting
+is then computed per pixel (deferred shading), so that any number of street lamps can light the night.
+Images are rendered as pinhole views with a margin and remapped through the camera's distortion
+(pycolmap's camera model), so every pixel shows exactly the ray that COLMAP's model assigns to it.
+
+One :class:`TruthRenderer` is created per job and reused for every image.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..cameras import undistortion_map  # noqa: E402
+from ..poses import Pose  # noqa: E402
+
+# OpenGL camera (x right, y up, looking along -z) from COLMAP camera (x right, y down, +z)
+GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+ZNEAR, ZFAR = 0.2, 400.0
+
+
+def check_egl() -> None:
+    """Render one triangle off screen; raises with a hint when headless OpenGL is unavailable."""
+    try:
+        import pyrender
+        import trimesh
+
+        r = pyrender.OffscreenRenderer(16, 16)
+        s = pyrender.Scene()
+        s.add(pyrender.Mesh.from_trimesh(trimesh.creation.box()))
+        s.add(pyrender.IntrinsicsCamera(8, 8, 8, 8), pose=np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 3], [0, 0, 0, 1.0]]))
+        _, d = r.render(s)
+        r.delete()
+        if d.max() <= 0:
+            raise RuntimeError("EGL rendering returned an empty depth map")
+    except Exception as e:  # pragma: no cover - depends on the machine
+        raise RuntimeError(
+            f"headless OpenGL rendering failed ({type(e).__name__}: {e}). Install Mesa's EGL "
+            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) and set PYOPENGL_PLATFORM=egl."
+        ) from e
+
+
+def srgb_to_linear(x):
+    return np.power(np.clip(x, 0, 1), 2.2, dtype=np.float32)
+
+
+def linear_to_srgb(x):
+    return np.power(np.clip(x, 0, 1), 1 / 2.2, dtype=np.float32)
+
+
+def pinhole_for(camera):
+    """A pinhole camera with the same focal lengths whose image covers every ray of ``camera``
+    (with distortion) plus a 2-pixel margin: (K, width, height, map_x, map_y)."""
+    f = np.asarray(camera.calibration_matrix(), dtype=np.float64)
+    fx, fy = f[0, 0], f[1, 1]
+    K0 = np.array([[fx, 0, 0], [0, fy, 0], [0, 0, 1.0]])
+    mx, my = undistortion_map(camera, K0)  # positions relative to principal point (0, 0), minus 0.5
+    x0, x1 = np.floor(mx.min()) - 2, np.ceil(mx.max()) + 3
+    y0, y1 = np.floor(my.min()) - 2, np.ceil(my.max()) + 3
+    K = K0.copy()
+    K[0, 2], K[1, 2] = -x0, -y0
+    w, h = int(x1 - x0), int(y1 - y0)
+    return K, w, h, (mx - x0).astype(np.float32), (my - y0).astype(np.float32)
+
+
+class TruthRenderer:
+    """Renders the town by day or by night at any camera (pycolmap) and pose."""
+
+    def __init__(self, town, sun_elevation_deg=42.0, sun_azimuth_deg=35.0):
+        import open3d as o3d
+        import pyrender
+
+        self.town = town
+        V, F, _ = town.mesh_arrays()
+        self.V, self.F = V, F
+        self.ray_scene = o3d.t.geometry.RaycastingScene()
+        self.ray_scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+        el, az = np.radians(sun_elevation_deg), np.radians(sun_azimuth_deg)
+        self.sun = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        self.lamps = np.asarray(town.lamps, np.float64).reshape(-1, 3)
+        self.scene_albedo = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
+        self.scene_glow = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
+        for part in town.parts:
+            mat = town.materials[part.material]
+            self.scene_albedo.add(self._mesh(part, mat.albedo, mat.color, mat.repeat))
+            if mat.glow is not None or mat.glow_color is not None:
+                self.scene_glow.add(self._mesh(part, mat.glow, mat.glow_color or (0, 0, 0), mat.repeat))
+            else:
+                self.scene_glow.add(self._mesh(part, None, (0, 0, 0), False))
+        self.cam_nodes = {}
+        self.renderer = pyrender.OffscreenRenderer(64, 64)
+        self._flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
+
+    _tex_cache: dict = {}
+
+    def _mesh(self, part, image, color, repeat):
+        import pyrender
+
+        if image is not None:
+            key = id(image)
+            tex = self._tex_cache.get(key)
+            if tex is None:
+                sampler = pyrender.Sampler(wrapS=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE,
+                                           wrapT=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE)
+                tex = pyrender.Texture(source=np.ascontiguousarray(image, dtype=np.uint8), source_channels="RGB", sampler=sampler)
+                self._tex_cache[key] = tex
+            mat = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False)
+            prim = pyrender.Primitive(positions=part.V.astype(np.float32), indices=part.F.astype(np.uint32),
+                                      texcoord_0=part.UV.astype(np.float32), material=mat)
+        else:
+            c = [v / 255.0 for v in color] + [1.0]
+            mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=c, doubleSided=False)
+            prim = pyrender.Primitive(positions=part.V.astype(np.float32), indices=part.F.astype(np.uint32), material=mat)
+        return pyrender.Mesh([prim])
+
+    # --- passes ---------------------------------------------------------------------------
+
+    def _raster(self, scene, K, w, h, pose: Pose):
+        import pyrender
+
+        cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
+        world_from_cam = np.linalg.inv(pose.matrix) @ GL_FROM_CV
+        node = scene.add(cam, pose=world_from_cam)
+        try:
+            self.renderer.viewport_width, self.renderer.viewport_height = w, h
+            rgba, depth = self.renderer.render(scene, flags=self._flags)
+        finally:
+            scene.remove_node(node)
+        return rgba, depth
+
+    def _rays(self, K, w, h, pose: Pose):
+        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1).reshape(-1, 3)
+        R = pose.R
+        d_world = d_cam @ R  # R^T d for each row
+        o = np.broadcast_to(pose.center, d_world.shape)
+        return np.concatenate([o, d_world], 1).astype(np.float32), d_world
+
+    def geometry(self, K, w, h, pose: Pose):
+        """Ray-cast z-depth (t along rays with unit z), world points and normals (facing the camera)."""
+        import open3d as o3d
+
+        rays, d_world = self._rays(K, w, h, pose)
+        ans = self.ray_scene.cast_rays(o3d.core.Tensor(rays))
+        t = ans["t_hit"].numpy().astype(np.float64)
+        hit = np.isfinite(t)
+        n = ans["primitive_normals"].numpy().astype(np.float64)
+        flip = np.sum(n * d_world, 1) > 0
+        n[flip] *= -1
+        t[~hit] = 0
+        P = pose.center + d_world * t[:, None]
+        return t.reshape(h, w), P.reshape(h, w, 3), n.reshape(h, w, 3), hit.reshape(h, w)
+
+    def cast_depth(self, center, d_world):
+        """z-depth along rays ``d_world`` (N, 3) whose camera-frame z component is 1; 0 where nothing is hit."""
+        import open3d as o3d
+
+        rays = np.concatenate([np.broadcast_to(center, d_world.shape), d_world], 1).astype(np.float32)
+        t = self.ray_scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        return np.where(np.isfinite(t), t, 0).astype(np.float32)
+
+    def shadow(self, P, n, hit, direction):
+        import open3d as o3d
+
+        idx = np.flatnonzero(hit.ravel())
+        o = P.reshape(-1, 3)[idx] + n.reshape(-1, 3)[idx] * 0.02
+        facing = n.reshape(-1, 3)[idx] @ direction > 0
+        rays = np.concatenate([o, np.broadcast_to(direction, o.shape)], 1).astype(np.float32)
+        occ = self.ray_scene.test_occlusions(o3d.core.Tensor(rays)).numpy()
+        lit = np.zeros(hit.size, bool)
+        lit[idx] = facing & ~occ
+        return lit.reshape(hit.shape)
+
+    # --- images ---------------------------------------------------------------------------
+
+    def render(self, camera, pose: Pose, mode: str, rng: np.random.Generator, exposure_seed: float = 0.0):
+        """Linear RGB radiance (H, W, 3 float32, before the sensor) and z-depth (H, W float32, 0 for
+        sky) at the pixels of ``camera`` (pycolmap, distortion included), and the sky mask."""
+        K, w, h, mx, my = pinhole_for(camera)
+        rgba, depth_gl = self._raster(self.scene_albedo, K, w, h, pose)
+        albedo = srgb_to_linear(rgba[..., :3].astype(np.float32) / 255.0)
+        alpha = rgba[..., 3].astype(np.float32) / 255.0
+        _, P, n, hit = self.geometry(K, w, h, pose)
+        if mode == "day":
+            lit = self.shadow(P, n, hit, self.sun)
+            cos_s = np.clip(n @ self.sun, 0, 1)
+            sun = 1.7 * cos_s * lit
+            amb = 0.36 * (0.6 + 0.4 * np.clip(n[..., 2], 0, 1))
+            irr = (sun + amb)[..., None] * np.array([1.0, 0.97, 0.92], np.float32) + amb[..., None] * np.array([-0.03, 0.0, 0.06], np.float32)
+            radiance = albedo * irr
+        elif mode == "night":
+            glow_rgba, _ = self._raster(self.scene_glow, K, w, h, pose)
+            glow = srgb_to_linear(glow_rgba[..., :3].astype(np.float32) / 255.0)
+            irr = np.zeros_like(albedo) + np.float32(0.002)
+            cam_c = pose.center
+            near = self.lamps[np.linalg.norm(self.lamps[:, :2] - cam_c[:2], axis=1) < 45.0]
+            warm = np.array([1.0, 0.72, 0.42], np.float32)
+            for lamp in near:
+                L = lamp - P
+                d2 = np.sum(L * L, -1)
+                Lh = L / np.sqrt(d2)[..., None]
+                cos = np.clip(np.sum(n * Lh, -1), 0, 1)
+                cone = 0.25 + 0.75 * np.clip(-Lh[..., 2], 0, 1)  # lamps shine downwards
+                irr += (2.2 * cos * cone / (d2 + 0.5))[..., None].astype(np.float32) * warm
+            radiance = albedo * irr + 0.45 * glow
+        else:
+            raise ValueError(f"mode must be 'day' or 'night', got {mode!r}")
+        radiance = (radiance * alpha[..., None]).astype(np.float32)
+        # distorted image: remap the pinhole view through the camera model
+        out = cv2.remap(radiance, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        cov = cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        # z-depth exactly at the distorted pixel centres, by ray casting the same triangles
+        # (pyrender's depth comes from one MSAA sample, off the pixel centre; its colour is centred)
+        rays = np.asarray(camera.cam_from_img(_pix(camera)), dtype=np.float64)
+        d = np.concatenate([rays, np.ones((len(rays), 1))], 1) @ pose.R
+        depth = self.cast_depth(pose.center, d).reshape(camera.height, camera.width)
+        # sky behind everything
+        elev = (d[:, 2] / np.linalg.norm(d, axis=1)).reshape(camera.height, camera.width)
+        from .textures import sky
+
+        s = sky(camera.height, camera.width, elev, rng, night=(mode == "night"))
+        out = out + (1 - cov)[..., None] * s
+        return out.astype(np.float32), depth, cov
+
+    def close(self):
+        self.renderer.delete()
+
+
+def _pix(camera):
+    u, v = np.meshgrid(np.arange(camera.width) + 0.5, np.arange(camera.height) + 0.5)
+    return np.stack([u.ravel(), v.ravel()], 1)

@@ -1,0 +1,202 @@
+"""Write a synthetic day/night dataset in the input layout of DESIGN.md.
+
+    python -m refpose.synthetic.scene --preset tiny --seed 7 --out data/synthtown_tiny
+
+Everything is deterministic from ``seed``: the same seed gives byte-identical files. The dataset is
+assembled in a temporary folder beside ``out`` and moved into place only when complete.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .. import io
+from ..cameras import camera_to_line
+from . import sensor
+from .render import TruthRenderer
+from .shots import plan_shots
+from .town import PRESETS, build_town
+
+GENERATOR_VERSION = "1"
+
+
+def _rng(seed: int, *keys) -> np.random.Generator:
+    return np.random.default_rng([int(seed)] + [zlib.crc32(str(k).encode()) for k in keys])
+
+
+def log(msg: str) -> None:
+    print(f"[synthesize] {msg}", flush=True)
+
+
+def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_depth: bool = False,
+               overrides: dict | None = None) -> dict:
+    """Generate the dataset into ``out``; returns the summary written to ``out/scene.json``."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown synthetic preset {preset!r}; known: {', '.join(PRESETS)}")
+    t_start = time.perf_counter()
+    out = Path(out)
+    town_spec, shot_spec = PRESETS[preset]
+    if overrides:
+        import dataclasses
+
+        shot_keys = {f.name for f in dataclasses.fields(shot_spec)}
+        shot_spec = dataclasses.replace(shot_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k in shot_keys})
+        town_spec = dataclasses.replace(town_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k not in shot_keys})
+    tmp = out.parent / f".{out.name}.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "images").mkdir(parents=True)
+    (tmp / "ground_truth").mkdir()
+
+    t0 = time.perf_counter()
+    town = build_town(town_spec, _rng(seed, "town"))
+    log(f"town: {len(town.buildings)} buildings, {len(town.parts)} parts, {len(town.lamps)} lamps, "
+        f"{len(town.materials)} materials ({time.perf_counter() - t0:.1f} s)")
+    renderer = TruthRenderer(town, sun_elevation_deg=_rng(seed, "sun").uniform(35, 50),
+                             sun_azimuth_deg=_rng(seed, "sun-az").uniform(0, 360))
+    shots = plan_shots(town, shot_spec, _rng(seed, "shots"), renderer.ray_scene)
+    log(f"planned {len(shots)} images: " + ", ".join(f"{k} {sum(s.kind == k for s in shots)}" for k in ("db", "sequence", "extra", "night")))
+
+    timings = {"day": [], "night": []}
+    for i, s in enumerate(shots, start=1):
+        t1 = time.perf_counter()
+        rng = _rng(seed, "image", s.name)
+        mode = "night" if s.kind == "night" else "day"
+        radiance, depth, _ = renderer.render(s.camera, s.pose, mode, rng)
+        img = sensor.night_image(radiance, rng) if mode == "night" else sensor.day_image(radiance, rng)
+        io.write_image(tmp / "images" / s.name, img, quality=93)
+        if save_depth:
+            p = tmp / "ground_truth" / "depth" / (s.name.rsplit(".", 1)[0] + ".npz")
+            p.parent.mkdir(parents=True, exist_ok=True)
+            np.savez_compressed(p, depth=depth.astype(np.float32))
+        dt = time.perf_counter() - t1
+        timings[mode].append(dt)
+        if i == 1 or i % 10 == 0 or i == len(shots):
+            log(f"{i}/{len(shots)} {s.name} ({mode}, {s.camera.width}x{s.camera.height}, {dt:.2f} s)")
+    renderer.close()
+
+    by = lambda k: [s for s in shots if s.kind == k]  # noqa: E731
+    db, seq, extra, night = by("db"), by("sequence"), by("extra"), by("night")
+    hdr = f"synthtown preset={preset} seed={seed} (refpose synthetic generator v{GENERATOR_VERSION})"
+    io.write_image_list(tmp / "db_images.txt", [s.name for s in db], header=hdr + "\ndatabase images")
+    io.write_cameras(tmp / "db_intrinsics.txt", {s.name: s.camera for s in db + seq + extra},
+                     header=hdr + "\nname MODEL width height params... (database, sequence and extra day images)")
+    io.write_image_list(tmp / "extra_day_images.txt", [s.name for s in extra], header=hdr + "\nday photos taken beside night queries")
+    io.write_image_list(tmp / "sequences.txt", [s.name for s in seq], header=hdr + "\nsequence frames, in capture order")
+    io.write_cameras(tmp / "queries_with_intrinsics.txt", {s.name: s.camera for s in night}, header=hdr + "\nnight queries: name MODEL width height params...")
+    io.write_pairs(tmp / "day_night_pairs.txt", [(s.name, s.pair) for s in night if s.pair], header=hdr + "\nnight_query day_image")
+    io.write_poses(tmp / "initial_poses.txt", {s.name: s.initial for s in night if s.initial is not None},
+                   header=hdr + "\ninitial poses (as from a human annotator: 0.3-3 m, 1-5 deg off)\nname qw qx qy qz tx ty tz")
+    io.write_scale_reference(tmp / "scale_reference.txt", {s.name: s.pose.center for s in db},
+                             header=hdr + "\nknown camera centres of database images (metres): name x y z")
+    io.write_poses(tmp / "ground_truth" / "poses.txt", {s.name: s.pose for s in shots},
+                   header=hdr + "\ntrue cam_from_world of every image: name qw qx qy qz tx ty tz")
+    _write_mesh(town, tmp / "ground_truth" / "mesh.ply")
+    meta = {s.name: {"kind": s.kind, "region": s.region, "pair": s.pair} for s in shots}
+    io.write_json(tmp / "ground_truth" / "images.json", meta)
+    _preview(tmp, shots)
+    summary = {
+        "generator": f"refpose.synthetic v{GENERATOR_VERSION}",
+        "preset": preset,
+        "seed": int(seed),
+        "counts": {k: len(v) for k, v in (("db", db), ("sequence", seq), ("extra", extra), ("night", night))},
+        "night_paired": sum(1 for s in night if s.pair),
+        "night_with_initial_pose": sum(1 for s in night if s.initial is not None),
+        "sparse_street": town_spec.sparse_street,
+        "n_buildings": len(town.buildings),
+        "n_lamps": len(town.lamps),
+        "n_faces": int(sum(len(p.F) for p in town.parts)),
+        "weak_walls": sum(1 for w in town.walls if w[1] == "weak"),
+        "seconds_per_image": {k: round(float(np.mean(v)), 3) for k, v in timings.items() if v},
+    }
+    io.write_json(tmp / "scene.json", summary)
+    _move_into_place(tmp, out)
+    log(f"wrote {out} in {time.perf_counter() - t_start:.1f} s")
+    return summary
+
+
+def _write_mesh(town, path: Path) -> None:
+    """The true surface (metres) as a binary PLY with a flat colour per part."""
+    import open3d as o3d
+
+    V, F, part = town.mesh_arrays()
+    colors = []
+    for p in town.parts:
+        m = town.materials[p.material]
+        c = np.asarray(m.albedo.reshape(-1, 3).mean(0) if m.albedo is not None else m.color, np.float64) / 255
+        colors.append(np.repeat(c[None], len(p.V), 0))
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32)))
+    mesh.vertex_colors = o3d.utility.Vector3dVector(np.concatenate(colors))
+    with io.atomic_path(path) as tmp:
+        if not o3d.io.write_triangle_mesh(str(tmp), mesh, write_ascii=False, compressed=False):
+            raise RuntimeError(f"could not write {path}")
+
+
+def _preview(root: Path, shots) -> None:
+    """A contact sheet: extra day photos beside their night queries, and a few database images."""
+    pairs = [(s.pair, s.name) for s in shots if s.kind == "night" and s.pair][:4]
+    db = [s.name for s in shots if s.kind == "db"]
+    db = db[:: max(1, len(db) // 4)][:4]
+    tw = 360
+
+    def thumb(name, label):
+        img = io.read_image(root / "images" / name)
+        th = int(round(img.shape[0] * tw / img.shape[1]))
+        t = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
+        cv2.putText(t, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(t, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        return cv2.resize(t, (tw, int(tw * 0.75)))
+
+    rows = []
+    for d, n in pairs:
+        rows.append(np.concatenate([thumb(d, f"day {d}"), thumb(n, f"night {n}")], 1))
+    if db:
+        r = [thumb(n, n) for n in db] + [np.zeros((int(tw * 0.75), tw, 3), np.uint8)] * (4 - len(db))
+        rows.append(np.concatenate(r[:2], 1))
+        rows.append(np.concatenate(r[2:4], 1))
+    io.write_image(root / "preview.jpg", np.concatenate(rows, 0), quality=90)
+
+
+def _move_into_place(tmp: Path, out: Path) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for item in sorted(tmp.iterdir()):
+        dst = out / item.name
+        if dst.is_dir() and not dst.is_symlink():
+            shutil.rmtree(dst)
+        elif dst.exists():
+            dst.unlink()
+        item.replace(dst)
+    tmp.rmdir()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", required=True, help="dataset folder to write (data/<ds>)")
+    ap.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--save-depth", action="store_true", help="also write ground_truth/depth/<image>.npz")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON", help="override a preset field, e.g. n_db=40")
+    a = ap.parse_args(argv)
+    overrides = {}
+    for kv in a.set:
+        k, _, v = kv.partition("=")
+        overrides[k] = json.loads(v)
+    try:
+        synthesize(a.out, a.preset, a.seed, a.save_depth, overrides)
+    except (ValueError, RuntimeError) as e:
+        print(f"[synthesize] error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

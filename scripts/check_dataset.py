@@ -1,0 +1,16 @@
+"""Snakemake entry point of rule check_dataset: parse and cross-check every input file."""
+from pathlib import Path
+
+from refpose import io
+from refpose.dataset import load_dataset
+from refpose.smk import rule_log
+
+with rule_log(snakemake):  # noqa: F821
+    root = Path(snakemake.input.queries).parent  # noqa: F821
+    ds = load_dataset(root)
+    s = ds.summary()
+    for k, v in s.items():
+        print(f"{k}: {v if not isinstance(v, list) else len(v)}")
+    if s["queries_without_initialisation"]:
+        print(f"WARNING: {len(s['queries_without_initialisation'])} queries have neither an initial pose nor a day photo; they will be skipped")
+    io.write_json(snakemake.output[0], s)  # noqa: F821

@@ -1,0 +1,11 @@
+"""Snakemake entry point of rule synthesize_scene (see refpose.synthetic.scene)."""
+from pathlib import Path
+
+from refpose.smk import rule_log
+from refpose.synthetic.scene import synthesize
+
+with rule_log(snakemake):  # noqa: F821
+    p = snakemake.params.synthetic  # noqa: F821
+    out = Path(snakemake.output.gt_poses).parents[1]  # noqa: F821
+    synthesize(out, preset=p.get("preset", "default"), seed=p.get("seed", 0),
+               save_depth=p.get("save_depth", False), overrides=p.get("overrides") or None)

@@ -18,7 +18,6 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ..cameras import undistortion_map  # noqa: E402
 from ..poses import Pose  # noqa: E402
 
 # OpenGL camera (x right, y up, looking along -z) from COLMAP camera (x right, y down, +z)
@@ -57,17 +56,29 @@ def linear_to_srgb(x):
 
 def pinhole_for(camera):
     """A pinhole camera with the same focal lengths whose image covers every ray of ``camera``
-    (with distortion) plus a 2-pixel margin: (K, width, height, map_x, map_y)."""
+    (with distortion) plus a 2-pixel margin: (K, width, height, map_x, map_y, rays), where the maps
+    give each distorted pixel's position in the pinhole image (for ``cv2.remap``) and ``rays`` the
+    normalised coordinates (x/z, y/z) of every distorted pixel centre. Cached per camera."""
+    key = (camera.model.name, camera.width, camera.height, tuple(np.asarray(camera.params).tolist()))
+    hit = _PINHOLE_CACHE.get(key)
+    if hit is not None:
+        return hit
     f = np.asarray(camera.calibration_matrix(), dtype=np.float64)
     fx, fy = f[0, 0], f[1, 1]
-    K0 = np.array([[fx, 0, 0], [0, fy, 0], [0, 0, 1.0]])
-    mx, my = undistortion_map(camera, K0)  # positions relative to principal point (0, 0), minus 0.5
+    rays = np.asarray(camera.cam_from_img(_pix(camera)), dtype=np.float64)
+    mx = (fx * rays[:, 0] - 0.5).reshape(camera.height, camera.width)
+    my = (fy * rays[:, 1] - 0.5).reshape(camera.height, camera.width)
     x0, x1 = np.floor(mx.min()) - 2, np.ceil(mx.max()) + 3
     y0, y1 = np.floor(my.min()) - 2, np.ceil(my.max()) + 3
-    K = K0.copy()
-    K[0, 2], K[1, 2] = -x0, -y0
-    w, h = int(x1 - x0), int(y1 - y0)
-    return K, w, h, (mx - x0).astype(np.float32), (my - y0).astype(np.float32)
+    K = np.array([[fx, 0, -x0], [0, fy, -y0], [0, 0, 1.0]])
+    out = (K, int(x1 - x0), int(y1 - y0), (mx - x0).astype(np.float32), (my - y0).astype(np.float32), rays)
+    if len(_PINHOLE_CACHE) > 8:
+        _PINHOLE_CACHE.clear()
+    _PINHOLE_CACHE[key] = out
+    return out
+
+
+_PINHOLE_CACHE: dict = {}
 
 
 class TruthRenderer:
@@ -85,15 +96,22 @@ class TruthRenderer:
         el, az = np.radians(sun_elevation_deg), np.radians(sun_azimuth_deg)
         self.sun = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         self.lamps = np.asarray(town.lamps, np.float64).reshape(-1, 3)
-        self.scene_albedo = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
-        self.scene_glow = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
+        # one scene holds both layers (albedo by day and night, emission at night); a pass shows one
+        # layer, so switching passes never re-uploads textures
+        self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
+        self.layers = {"albedo": [], "glow": []}
         for part in town.parts:
             mat = town.materials[part.material]
-            self.scene_albedo.add(self._mesh(part, mat.albedo, mat.color, mat.repeat))
+            m = self._mesh(part, mat.albedo, mat.color, mat.repeat)
+            self.scene.add(m)
+            self.layers["albedo"].append(m)
             if mat.glow is not None or mat.glow_color is not None:
-                self.scene_glow.add(self._mesh(part, mat.glow, mat.glow_color or (0, 0, 0), mat.repeat))
+                g = self._mesh(part, mat.glow, mat.glow_color or (0, 0, 0), mat.repeat)
             else:
-                self.scene_glow.add(self._mesh(part, None, (0, 0, 0), False))
+                g = self._mesh(part, None, (0, 0, 0), False)
+            g.is_visible = False
+            self.scene.add(g)
+            self.layers["glow"].append(g)
         self.cam_nodes = {}
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         self._flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
@@ -122,8 +140,13 @@ class TruthRenderer:
 
     # --- passes ---------------------------------------------------------------------------
 
-    def _raster(self, scene, K, w, h, pose: Pose):
+    def _raster(self, layer, K, w, h, pose: Pose):
         import pyrender
+
+        scene = self.scene
+        for name, meshes in self.layers.items():
+            for m in meshes:
+                m.is_visible = name == layer
 
         cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
         world_from_cam = np.linalg.inv(pose.matrix) @ GL_FROM_CV
@@ -183,8 +206,8 @@ class TruthRenderer:
     def render(self, camera, pose: Pose, mode: str, rng: np.random.Generator, exposure_seed: float = 0.0):
         """Linear RGB radiance (H, W, 3 float32, before the sensor) and z-depth (H, W float32, 0 for
         sky) at the pixels of ``camera`` (pycolmap, distortion included), and the sky mask."""
-        K, w, h, mx, my = pinhole_for(camera)
-        rgba, depth_gl = self._raster(self.scene_albedo, K, w, h, pose)
+        K, w, h, mx, my, rays = pinhole_for(camera)
+        rgba, _ = self._raster("albedo", K, w, h, pose)
         albedo = srgb_to_linear(rgba[..., :3].astype(np.float32) / 255.0)
         alpha = rgba[..., 3].astype(np.float32) / 255.0
         _, P, n, hit = self.geometry(K, w, h, pose)
@@ -196,19 +219,22 @@ class TruthRenderer:
             irr = (sun + amb)[..., None] * np.array([1.0, 0.97, 0.92], np.float32) + amb[..., None] * np.array([-0.03, 0.0, 0.06], np.float32)
             radiance = albedo * irr
         elif mode == "night":
-            glow_rgba, _ = self._raster(self.scene_glow, K, w, h, pose)
+            glow_rgba, _ = self._raster("glow", K, w, h, pose)
             glow = srgb_to_linear(glow_rgba[..., :3].astype(np.float32) / 255.0)
             irr = np.zeros_like(albedo) + np.float32(0.002)
             cam_c = pose.center
             near = self.lamps[np.linalg.norm(self.lamps[:, :2] - cam_c[:2], axis=1) < 45.0]
             warm = np.array([1.0, 0.72, 0.42], np.float32)
-            for lamp in near:
-                L = lamp - P
-                d2 = np.sum(L * L, -1)
-                Lh = L / np.sqrt(d2)[..., None]
-                cos = np.clip(np.sum(n * Lh, -1), 0, 1)
-                cone = 0.25 + 0.75 * np.clip(-Lh[..., 2], 0, 1)  # lamps shine downwards
-                irr += (2.2 * cos * cone / (d2 + 0.5))[..., None].astype(np.float32) * warm
+            P32, n32 = P.astype(np.float32), n.astype(np.float32)
+            lamp_irr = np.zeros(P.shape[:2], np.float32)
+            for lamp in near.astype(np.float32):
+                L = lamp - P32
+                d2 = np.einsum("ijk,ijk->ij", L, L)
+                inv_d = 1.0 / np.sqrt(d2)
+                cos = np.clip(np.einsum("ijk,ijk->ij", n32, L) * inv_d, 0, 1)
+                cone = 0.25 + 0.75 * np.clip(-L[..., 2] * inv_d, 0, 1)  # lamps shine downwards
+                lamp_irr += 4.0 * cos * cone / (d2 + 0.5)
+            irr = irr + lamp_irr[..., None] * warm
             radiance = albedo * irr + 0.45 * glow
         else:
             raise ValueError(f"mode must be 'day' or 'night', got {mode!r}")
@@ -218,7 +244,6 @@ class TruthRenderer:
         cov = cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         # z-depth exactly at the distorted pixel centres, by ray casting the same triangles
         # (pyrender's depth comes from one MSAA sample, off the pixel centre; its colour is centred)
-        rays = np.asarray(camera.cam_from_img(_pix(camera)), dtype=np.float64)
         d = np.concatenate([rays, np.ones((len(rays), 1))], 1) @ pose.R
         depth = self.cast_depth(pose.center, d).reshape(camera.height, camera.width)
         # sky behind everything

@@ -152,9 +152,11 @@ def _preview(root: Path, shots) -> None:
         img = io.read_image(root / "images" / name)
         th = int(round(img.shape[0] * tw / img.shape[1]))
         t = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
-        cv2.putText(t, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(t, label, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-        return cv2.resize(t, (tw, int(tw * 0.75)))
+        t = cv2.resize(t, (tw, int(tw * 0.75)))
+        (lw, lh), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+        cv2.rectangle(t, (0, 0), (lw + 10, lh + 10), (0, 0, 0), -1)
+        cv2.putText(t, label, (5, lh + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        return t
 
     rows = []
     for d, n in pairs:

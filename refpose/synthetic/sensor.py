@@ -21,7 +21,8 @@ class DaySensor:
 
 @dataclass(frozen=True)
 class NightSensor:
-    gain: float = 6.0              # auto-exposure gain on linear light
+    target_mean: float = 0.06     # auto exposure: mean linear value after gain ...
+    gain_range: tuple = (3.0, 14.0)  # ... with the gain on linear light limited to this range
     shot: float = 0.010            # shot-noise variance per unit of (gained) signal
     read: float = 0.03             # read noise sigma after gain
     cast: tuple = (1.06, 0.95, 0.78)
@@ -38,7 +39,7 @@ def day_image(radiance: np.ndarray, rng: np.random.Generator, s: DaySensor = Day
 
 
 def night_image(radiance: np.ndarray, rng: np.random.Generator, s: NightSensor = NightSensor()) -> np.ndarray:
-    gain = s.gain * rng.uniform(0.8, 1.25)
+    gain = np.clip(s.target_mean / max(float(radiance.mean()), 1e-6), *s.gain_range) * rng.uniform(0.85, 1.15)
     x = radiance * gain
     x = x + rng.normal(0, 1, x.shape).astype(np.float32) * np.sqrt(np.clip(x, 0, None) * s.shot)
     read = rng.normal(0, s.read, x.shape).astype(np.float32)

@@ -172,14 +172,15 @@ class Planner:
         walls = [w for w in town.walls if want_region is None or w[0] == want_region]
 
         def make():
+            # stand in the open space in front of a wall, a few metres out and along it, and look back
+            # at it obliquely (streets are too narrow for frontal views from afar)
             region, kind, centre, normal = walls[int(r.integers(len(walls)))]
-            dist = r.uniform(5, 16)
-            side = np.array([-normal[1], normal[0], 0])
-            c = centre + normal * dist + side * r.uniform(-4, 4)
+            along = np.array([-normal[1], normal[0], 0]) * (1 if r.random() < 0.5 else -1)
+            c = centre + normal * r.uniform(2.5, 7.0) + along * r.uniform(3.0, 14.0)
             c[2] = self.eye()
-            look = centre - c
-            yaw = np.degrees(np.arctan2(look[1], look[0])) + r.uniform(-20, 20)
-            return view_pose(c, yaw, r.uniform(2, 14), r.uniform(-3, 3))
+            look = centre + along * r.uniform(-2, 2) - c
+            yaw = np.degrees(np.arctan2(look[1], look[0])) + r.uniform(-15, 15)
+            return view_pose(c, yaw, r.uniform(2, 12), r.uniform(-3, 3))
         return self.try_view(make, tries=200, what="a night query")
 
     def near_pose(self, pose: Pose):

@@ -10,8 +10,8 @@ import numpy as np
 
 # Photographs bundled inside scikit-image (no download): used as wall, ground and poster textures.
 PHOTO_NAMES = ("brick", "gravel", "grass", "coffee", "astronaut", "chelsea", "rocket", "horse",
-               "camera", "text", "moon", "coins", "page", "hubble_deep_field", "retina", "color")
-POSTERS = ("coffee", "astronaut", "chelsea", "rocket", "hubble_deep_field", "color", "camera", "coins")
+               "camera", "text", "moon", "coins", "page", "hubble_deep_field", "retina", "logo")
+POSTERS = ("coffee", "astronaut", "chelsea", "rocket", "hubble_deep_field", "retina", "camera", "coins")
 WORDS = ("CAFE", "BAR", "HOTEL", "PHARMACIE", "BOULANGERIE", "TABAC", "BANK", "KIOSK", "PIZZA", "BOOKS",
          "OPTIC", "FLORIST", "MARKET", "POST", "CINEMA", "SALON", "DELI", "TAILOR", "GALLERY", "HOSTEL")
 
@@ -21,7 +21,9 @@ def photo(name: str) -> np.ndarray:
     """A scikit-image photograph as RGB uint8 (grey ones are replicated to 3 channels)."""
     import skimage.data
 
-    img = getattr(skimage.data, name)()
+    img = np.asarray(getattr(skimage.data, name)())
+    if img.dtype == bool:
+        img = img.astype(np.uint8) * 255
     if img.ndim == 2:
         if img.dtype != np.uint8:
             img = (255 * (img - img.min()) / max(1e-9, np.ptp(img))).astype(np.uint8)

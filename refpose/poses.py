@@ -156,10 +156,17 @@ class Pose:
 
 def pose_difference(a: Pose, b: Pose) -> tuple[float, float]:
     """(position error in model units, rotation error in degrees) as in DESIGN.md:
-    ‖c_a − c_b‖ and arccos((trace(R_aᵀ R_b) − 1) / 2)."""
+    ‖c_a − c_b‖ and arccos((trace(R_aᵀ R_b) − 1) / 2).
+
+    The angle is computed in the equivalent, numerically stable form 2·atan2(‖v‖, |w|) of the
+    relative quaternion (arccos loses precision below ~1e-3 degrees)."""
     dpos = float(np.linalg.norm(a.center - b.center))
-    cos = (np.trace(a.R.T @ b.R) - 1.0) / 2.0
-    drot = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    w1, v1 = a.q[0], a.q[1:]
+    w2, v2 = b.q[0], b.q[1:]
+    # relative rotation q_a^-1 * q_b
+    w = w1 * w2 + v1 @ v2
+    v = w1 * v2 - w2 * v1 - np.cross(v1, v2)
+    drot = float(np.degrees(2.0 * np.arctan2(np.linalg.norm(v), abs(w))))
     return dpos, drot
 
 

@@ -96,6 +96,7 @@ class TruthRenderer:
         el, az = np.radians(sun_elevation_deg), np.radians(sun_azimuth_deg)
         self.sun = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
         self.lamps = np.asarray(town.lamps, np.float64).reshape(-1, 3)
+        self._tex_cache = {}  # id(texture array) -> pyrender.Texture, shared by parts of one material
         # one scene holds both layers (albedo by day and night, emission at night); a pass shows one
         # layer, so switching passes never re-uploads textures
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
@@ -116,8 +117,6 @@ class TruthRenderer:
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         self._flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
 
-    _tex_cache: dict = {}
-
     def _mesh(self, part, image, color, repeat):
         import pyrender
 
@@ -127,7 +126,11 @@ class TruthRenderer:
             if tex is None:
                 sampler = pyrender.Sampler(wrapS=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE,
                                            wrapT=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE)
-                tex = pyrender.Texture(source=np.ascontiguousarray(image, dtype=np.uint8), source_channels="RGB", sampler=sampler)
+                # RGBA: 4-byte texels keep every row aligned (pyrender leaves GL_UNPACK_ALIGNMENT at 4,
+                # which shears RGB textures whose rows are not a multiple of 4 bytes and reads past
+                # their end)
+                rgba = np.concatenate([image[..., :3], np.full(image.shape[:2] + (1,), 255, np.uint8)], axis=2)
+                tex = pyrender.Texture(source=np.ascontiguousarray(rgba, dtype=np.uint8), source_channels="RGBA", sampler=sampler)
                 self._tex_cache[key] = tex
             mat = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False)
             prim = pyrender.Primitive(positions=part.V.astype(np.float32), indices=part.F.astype(np.uint32),

@@ -116,8 +116,8 @@ def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_dep
         "n_lamps": len(town.lamps),
         "n_faces": int(sum(len(p.F) for p in town.parts)),
         "weak_walls": sum(1 for w in town.walls if w[1] == "weak"),
-        "seconds_per_image": {k: round(float(np.mean(v)), 3) for k, v in timings.items() if v},
     }
+    log("seconds per image: " + ", ".join(f"{k} {np.mean(v):.2f}" for k, v in timings.items() if v))
     io.write_json(tmp / "scene.json", summary)
     _move_into_place(tmp, out)
     log(f"wrote {out} in {time.perf_counter() - t_start:.1f} s")

@@ -69,7 +69,7 @@ def plaster(h, w, rng, color, strength=1.0) -> np.ndarray:
     n = value_noise(h, w, rng, scales=(3, 12, 48, 160), weights=(0.35, 0.3, 0.2, 0.15))
     grain = rng.normal(0, 1, (h, w)).astype(np.float32)
     base = np.asarray(color, np.float32).reshape(1, 1, 3)
-    v = 1.0 + strength * (0.25 * (n[..., None] - 0.5) + 0.05 * grain[..., None])
+    v = 1.0 + strength * (0.45 * (n[..., None] - 0.5) + 0.06 * grain[..., None])
     return np.clip(base * v, 0, 255).astype(np.uint8)
 
 

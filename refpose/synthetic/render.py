@@ -91,7 +91,7 @@ class TruthRenderer:
         self.town = town
         V, F, _ = town.mesh_arrays()
         self.V, self.F = V, F
-        self.ray_scene = o3d.t.geometry.RaycastingScene()
+        self.ray_scene = o3d.t.geometry.RaycastingScene(nthreads=1)  # a deterministic BVH: ties at shared edges resolve alike in every run
         self.ray_scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
         el, az = np.radians(sun_elevation_deg), np.radians(sun_azimuth_deg)
         self.sun = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
@@ -101,20 +101,24 @@ class TruthRenderer:
         # layer, so switching passes never re-uploads textures
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
         self.layers = {"albedo": [], "glow": []}
+        self._nodes = []  # insertion order: pyrender draws from a set, whose order varies between runs
         for part in town.parts:
             mat = town.materials[part.material]
             m = self._mesh(part, mat.albedo, mat.color, mat.repeat)
-            self.scene.add(m)
+            self._nodes.append(self.scene.add(m))
             self.layers["albedo"].append(m)
             if mat.glow is not None or mat.glow_color is not None:
                 g = self._mesh(part, mat.glow, mat.glow_color or (0, 0, 0), mat.repeat)
             else:
                 g = self._mesh(part, None, (0, 0, 0), False)
             g.is_visible = False
-            self.scene.add(g)
+            self._nodes.append(self.scene.add(g))
             self.layers["glow"].append(g)
         self.cam_nodes = {}
         self.renderer = pyrender.OffscreenRenderer(64, 64)
+        # Draw in a fixed order, so that depth ties (edges where walls meet the ground) resolve
+        # alike in every run: byte-identical images for a seed.
+        self.renderer._renderer._sorted_mesh_nodes = lambda scene: list(self._nodes)
         self._flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
 
     def _mesh(self, part, image, color, repeat):

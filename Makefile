@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 export PYOPENGL_PLATFORM ?= egl
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup demo test test-fast dry-run bench clean help
+.PHONY: setup demo test dry-run clean help
 
 help:
 	@echo "make setup    install system libraries (root), the pinned .venv and refpose"

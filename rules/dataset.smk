@@ -9,6 +9,8 @@ rule check_dataset:
     log:
         "logs/{ds}/check_dataset.log",
     threads: 1
+    conda:
+        "../envs/refpose.yaml"
     script:
         "../scripts/check_dataset.py"
 
@@ -29,5 +31,7 @@ rule scene_difficulty:
     benchmark:
         "benchmarks/{ds}/scene_difficulty.tsv"
     threads: 2
+    conda:
+        "../envs/refpose.yaml"
     script:
         "../scripts/scene_difficulty.py"

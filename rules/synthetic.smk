@@ -33,5 +33,7 @@ rule synthesize_scene:
     threads: 2
     wildcard_constraints:
         ds="|".join(SYNTHETIC) if SYNTHETIC else "^$",
+    conda:
+        "../envs/refpose.yaml"
     script:
         "../scripts/synthesize_scene.py"

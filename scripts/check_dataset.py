@@ -1,4 +1,8 @@
 """Snakemake entry point of rule check_dataset: parse and cross-check every input file."""
+import sys
+
+sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+
 from pathlib import Path
 
 from refpose import io

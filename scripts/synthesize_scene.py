@@ -1,4 +1,8 @@
 """Snakemake entry point of rule synthesize_scene (see refpose.synthetic.scene)."""
+import sys
+
+sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+
 from pathlib import Path
 
 from refpose.smk import rule_log

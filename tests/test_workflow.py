@@ -1,0 +1,91 @@
+"""The Snakemake workflow as a user runs it, in a copy of the repository's tracked files."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def tracked_files():
+    try:
+        out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=REPO,
+                             capture_output=True, text=True, check=True).stdout.split()
+        return [f for f in out if (REPO / f).is_file()]
+    except (subprocess.CalledProcessError, FileNotFoundError):
+        skip = {".venv", "data", "results", "logs", "benchmarks", ".snakemake", ".git"}
+        return [str(p.relative_to(REPO)) for p in REPO.rglob("*") if p.is_file() and not (set(p.relative_to(REPO).parts) & skip)]
+
+
+@pytest.fixture(scope="module")
+def checkout(tmp_path_factory):
+    """A fresh checkout: the repository's files, nothing generated."""
+    dst = tmp_path_factory.mktemp("checkout") / "refpose"
+    for f in tracked_files():
+        (dst / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(REPO / f, dst / f)
+    return dst
+
+
+def snakemake(cwd, *args, timeout=900):
+    env = dict(os.environ, PYOPENGL_PLATFORM="egl")
+    return subprocess.run([sys.executable, "-m", "snakemake", "--cores", "2", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_dry_run_lists_jobs(checkout):
+    r = snakemake(checkout, "-n")
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = r.stdout + r.stderr
+    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "all"):
+        assert rule in out
+    assert "data/synthtown/queries_with_intrinsics.txt" in out
+
+
+def test_misspelled_config_key_is_named(checkout):
+    r = snakemake(checkout, "-n", "--config", "datset=synthtown_tiny")
+    assert r.returncode != 0
+    assert "unknown key 'datset' in (top level) (did you mean 'dataset'?)" in r.stdout + r.stderr
+
+
+def test_missing_dataset_folder_is_named(checkout, tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("dataset: mine\ndatasets:\n  mine: {}\n")
+    r = snakemake(checkout, "-n", "--configfile", str(cfg))
+    assert r.returncode != 0
+    assert "dataset 'mine': folder data/mine/ not found" in r.stdout + r.stderr
+
+
+def test_tiny_preset_end_to_end(checkout):
+    r = snakemake(checkout, "--config", "dataset=synthtown_tiny")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    res = checkout / "results" / "synthtown_tiny"
+    check = json.loads((res / "dataset_check.json").read_text())
+    assert check["queries"] == 3 and check["db_images"] == 12
+    diff = json.loads((res / "scene" / "difficulty.json").read_text())
+    assert diff["n_pairs"] == 2 and all(p["keypoints_a"] > 0 for p in diff["pairs"])
+    assert (checkout / "data" / "synthtown_tiny" / "preview.jpg").stat().st_size > 10_000
+    assert (checkout / "logs" / "synthtown_tiny" / "synthesize_scene.log").read_text().count("[synthesize]") > 3
+    assert (checkout / "benchmarks" / "synthtown_tiny" / "synthesize_scene.tsv").exists()
+    # a second run has nothing to do
+    r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
+    assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
+
+
+def test_bad_real_dataset_fails_with_its_reason(checkout, tmp_path):
+    """A user's own dataset with a broken list: the job fails and the error names file and line."""
+    root = checkout / "data" / "broken"
+    (root / "images" / "query").mkdir(parents=True)
+    (root / "db_images.txt").write_text("db/missing.jpg\n")
+    (root / "queries_with_intrinsics.txt").write_text("query/q.jpg SIMPLE_RADIAL 640 480 500 320 240\n")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("dataset: broken\ndatasets:\n  broken: {}\n")
+    r = snakemake(checkout, "results/broken/dataset_check.json", "--configfile", str(cfg))
+    assert r.returncode != 0
+    log = (checkout / "logs" / "broken" / "check_dataset.log").read_text()
+    assert "queries_with_intrinsics.txt:1: image 'query/q.jpg': camera model SIMPLE_RADIAL takes 4 parameters" in log
+    assert not (checkout / "results" / "broken" / "dataset_check.json").exists()

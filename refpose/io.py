@@ -112,14 +112,18 @@ def _check_name(name: str, path, lineno) -> None:
         raise InputError(f"image name {name!r} must be a relative path inside images/ using '/'", path, lineno)
 
 
-class _Unique:
-    def __init__(self, path):
-        self.path, self.seen = path, {}
-
-    def add(self, name, lineno):
-        if name in self.seen:
-            raise InputError(f"duplicate image name {name!r} (first on line {self.seen[name]})", self.path, lineno)
-        self.seen[name] = lineno
+def named_records(path, n_fields: int, layout: str, at_least: bool = False):
+    """(line number, name, other fields) of a file whose lines start with a unique image name;
+    checks the field count against ``layout`` (e.g. ``'name qw qx qy qz tx ty tz'``)."""
+    seen = {}
+    for lineno, f in records(path):
+        if len(f) < n_fields if at_least else len(f) != n_fields:
+            raise InputError(f"expected {'at least ' if at_least else ''}{n_fields} fields '{layout}', got {len(f)}", path, lineno)
+        _check_name(f[0], path, lineno)
+        if f[0] in seen:
+            raise InputError(f"duplicate image name {f[0]!r} (first on line {seen[f[0]]})", path, lineno)
+        seen[f[0]] = lineno
+        yield lineno, f[0], f[1:]
 
 
 # --- pose files ----------------------------------------------------------------------------
@@ -127,17 +131,13 @@ class _Unique:
 
 def read_poses(path: str | Path) -> dict[str, Pose]:
     """``name qw qx qy qz tx ty tz`` lines -> {name: Pose}, in file order."""
-    poses, uniq = {}, _Unique(path)
-    for lineno, f in records(path):
-        if len(f) != 8:
-            raise InputError(f"expected 8 fields 'name qw qx qy qz tx ty tz', got {len(f)}", path, lineno)
-        _check_name(f[0], path, lineno)
-        uniq.add(f[0], lineno)
-        v = _floats(f[1:], path, lineno, "pose")
+    poses = {}
+    for lineno, name, f in named_records(path, 8, "name qw qx qy qz tx ty tz"):
+        v = _floats(f, path, lineno, "pose")
         q = np.array(v[:4])
         if abs(np.linalg.norm(q) - 1.0) > 1e-3:
-            raise InputError(f"quaternion ({', '.join(f[1:5])}) is not a unit quaternion (norm {np.linalg.norm(q):.6g})", path, lineno)
-        poses[f[0]] = Pose(q, np.array(v[4:]))
+            raise InputError(f"quaternion ({', '.join(f[:4])}) is not a unit quaternion (norm {np.linalg.norm(q):.6g})", path, lineno)
+        poses[name] = Pose(q, np.array(v[4:]))
     return poses
 
 
@@ -159,18 +159,14 @@ def write_poses(path: str | Path, poses: dict[str, Pose], header: str | None = N
 
 def read_cameras(path: str | Path) -> dict:
     """``name MODEL width height params…`` -> {name: pycolmap.Camera}, in file order."""
-    cams, uniq = {}, _Unique(path)
-    for lineno, f in records(path):
-        if len(f) < 5:
-            raise InputError(f"expected 'name MODEL width height params…', got {len(f)} fields", path, lineno)
-        name, model = f[0], f[1]
-        _check_name(name, path, lineno)
-        uniq.add(name, lineno)
+    cams = {}
+    for lineno, name, f in named_records(path, 5, "name MODEL width height params…", at_least=True):
+        model = f[0]
         try:
-            w, h = int(f[2]), int(f[3])
+            w, h = int(f[1]), int(f[2])
         except ValueError:
-            raise InputError(f"image size {f[2]!r} x {f[3]!r} is not two integers", path, lineno) from None
-        params = _floats(f[4:], path, lineno, "camera parameters")
+            raise InputError(f"image size {f[1]!r} x {f[2]!r} is not two integers", path, lineno) from None
+        params = _floats(f[3:], path, lineno, "camera parameters")
         try:
             cams[name] = make_camera(model, w, h, params)
         except ValueError as e:
@@ -195,14 +191,10 @@ write_queries_with_intrinsics = write_cameras
 
 def read_pairs(path: str | Path) -> list[tuple[str, str]]:
     """``night_query day_image`` lines -> list of pairs (a query may appear once)."""
-    pairs, uniq = [], _Unique(path)
-    for lineno, f in records(path):
-        if len(f) != 2:
-            raise InputError(f"expected 2 fields 'night_query day_image', got {len(f)}", path, lineno)
-        for n in f:
-            _check_name(n, path, lineno)
-        uniq.add(f[0], lineno)
-        pairs.append((f[0], f[1]))
+    pairs = []
+    for lineno, name, f in named_records(path, 2, "night_query day_image"):
+        _check_name(f[0], path, lineno)
+        pairs.append((name, f[0]))
     return pairs
 
 
@@ -213,14 +205,7 @@ def write_pairs(path: str | Path, pairs, header: str | None = None) -> None:
 
 
 def read_image_list(path: str | Path) -> list[str]:
-    names, uniq = [], _Unique(path)
-    for lineno, f in records(path):
-        if len(f) != 1:
-            raise InputError(f"expected one image name per line, got {len(f)} fields (names may not contain spaces)", path, lineno)
-        _check_name(f[0], path, lineno)
-        uniq.add(f[0], lineno)
-        names.append(f[0])
-    return names
+    return [name for _, name, _ in named_records(path, 1, "name (no spaces)")]
 
 
 def write_image_list(path: str | Path, names, header: str | None = None) -> None:
@@ -229,14 +214,8 @@ def write_image_list(path: str | Path, names, header: str | None = None) -> None
 
 
 def read_scale_reference(path: str | Path) -> dict[str, np.ndarray]:
-    out, uniq = {}, _Unique(path)
-    for lineno, f in records(path):
-        if len(f) != 4:
-            raise InputError(f"expected 4 fields 'image_name x y z', got {len(f)}", path, lineno)
-        _check_name(f[0], path, lineno)
-        uniq.add(f[0], lineno)
-        out[f[0]] = np.array(_floats(f[1:], path, lineno, "camera centre"))
-    return out
+    return {name: np.array(_floats(f, path, lineno, "camera centre"))
+            for lineno, name, f in named_records(path, 4, "image_name x y z")}
 
 
 def write_scale_reference(path: str | Path, centers: dict, header: str | None = None) -> None:

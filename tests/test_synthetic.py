@@ -127,7 +127,7 @@ def test_images_are_day_and_night(tiny_dataset):
     ds = load_dataset(tiny_dataset)
     day = [io.read_image(ds.images / n).mean() for n in ds.db]
     night = [io.read_image(ds.images / n).mean() for n in ds.queries]
-    assert min(day) > 70 and max(night) < 60
+    assert max(night) < min(day) and np.median(night) < 0.55 * np.median(day)
     # night images are noisy: high-frequency energy relative to their brightness
     import cv2
 

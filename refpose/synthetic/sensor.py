@@ -23,8 +23,8 @@ class DaySensor:
 class NightSensor:
     target_mean: float = 0.06     # auto exposure: mean linear value after gain ...
     gain_range: tuple = (3.0, 14.0)  # ... with the gain on linear light limited to this range
-    shot: float = 0.010            # shot-noise variance per unit of (gained) signal
-    read: float = 0.03             # read noise sigma after gain
+    shot: float = 0.006            # shot-noise variance per unit of (gained) signal
+    read: float = 0.015            # read noise sigma after gain (linear light)
     cast: tuple = (1.06, 0.95, 0.78)
     blur_p: float = 0.35           # fraction of images with blur
     blur_sigma: tuple = (0.8, 1.8)

@@ -73,20 +73,46 @@ def plaster(h, w, rng, color, strength=1.0) -> np.ndarray:
     return np.clip(base * v, 0, 255).astype(np.uint8)
 
 
+def weathering(tex: np.ndarray, px_per_m: float, rng: np.random.Generator, density: float = 12.0,
+               strength: float = 1.0) -> np.ndarray:
+    """Unique marks on a surface (stains, chips, dirt, patches, a few scribbles), ``density`` per m²:
+    they make repeated photo tiles distinguishable, as real walls are, so SIFT matches are unambiguous."""
+    h, w = tex.shape[:2]
+    out = tex.astype(np.float32)
+    area = (h / px_per_m) * (w / px_per_m)
+    n = int(rng.poisson(density * area))
+    layer = np.zeros((h, w), np.float32)
+    if n:
+        xs, ys = rng.integers(0, w, n), rng.integers(0, h, n)
+        sizes = np.exp(rng.uniform(np.log(0.02), np.log(0.22), n)) * px_per_m
+        tones = rng.choice([-1.0, 1.0], n, p=[0.7, 0.3]) * rng.uniform(0.15, 0.45, n)
+        angles = rng.uniform(0, 180, n)
+        ecc = rng.uniform(0.3, 1.0, n)
+        for x, y, sz, tone, ang, e in zip(xs, ys, sizes, tones, angles, ecc):
+            ax = (max(1, int(sz)), max(1, int(sz * e)))
+            cv2.ellipse(layer, (int(x), int(y)), ax, float(ang), 0, 360, float(tone), -1, cv2.LINE_AA)
+    for _ in range(int(rng.poisson(0.3 * area))):  # scribbles and cracks
+        pts = np.cumsum(rng.normal(0, 0.12 * px_per_m, (int(rng.integers(3, 9)), 2)), 0) + rng.uniform([0, 0], [w, h])
+        cv2.polylines(layer, [pts.astype(np.int32)], False, float(-rng.uniform(0.2, 0.5)), max(1, int(0.015 * px_per_m)), cv2.LINE_AA)
+    layer = cv2.GaussianBlur(layer, (0, 0), max(0.6, 0.01 * px_per_m))
+    out *= np.clip(1.0 + strength * layer, 0.2, 2.0)[..., None]
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 def wall_material(kind: str, h: int, w: int, px_per_m: float, rng: np.random.Generator) -> np.ndarray:
     """Base wall texture of a facade."""
     color = rng.choice([(200, 180, 150), (225, 215, 190), (180, 120, 90), (150, 160, 170), (235, 230, 220),
                         (190, 170, 200), (170, 190, 160), (210, 170, 120)])
     if kind == "brick":
         # skimage's brick is ~ 512 px for ~ 1.6 m of wall
-        t = tile_to(photo("brick"), h, w, scale=px_per_m * 1.6 / 512)
-        return tint(t, color, 0.6)
+        t = tint(tile_to(photo("brick"), h, w, scale=px_per_m * 1.6 / 512), color, 0.6)
+        return weathering(t, px_per_m, rng, density=6.0)
     if kind == "stone":
-        t = tile_to(photo("gravel"), h, w, scale=px_per_m * 2.0 / 512)
-        return tint(t, color, 0.5)
+        t = tint(tile_to(photo("gravel"), h, w, scale=px_per_m * 2.0 / 512), color, 0.5)
+        return weathering(t, px_per_m, rng, density=6.0)
     if kind == "weak":
-        return plaster(h, w, rng, color, strength=0.12)
-    return plaster(h, w, rng, color, strength=1.0)
+        return weathering(plaster(h, w, rng, color, strength=0.12), px_per_m, rng, density=0.3, strength=0.3)
+    return weathering(plaster(h, w, rng, color, strength=1.0), px_per_m, rng, density=14.0)
 
 
 def _window(tex, glow, x0, y0, x1, y1, rng, lit_p, px_per_m):
@@ -214,8 +240,9 @@ def facade(width_m: float, height_m: float, px_per_m: float, rng: np.random.Gene
     return tex, glow
 
 
-def ground(kind: str, size_px: int, px_per_m: float, rng: np.random.Generator) -> np.ndarray:
-    """A tileable ground texture (``size_px`` square)."""
+def ground(kind: str, size_px: int, px_per_m: float, rng: np.random.Generator, weather: bool = True) -> np.ndarray:
+    """A ground texture (``size_px`` square) covering ``size_px / px_per_m`` metres: large enough to
+    span a whole plaza or street without repeating, weathered so no two places look alike."""
     if kind == "cobble":
         t = tile_to(photo("brick"), size_px, size_px, scale=px_per_m * 1.2 / 512)
         t = tint(cv2.rotate(t, cv2.ROTATE_90_CLOCKWISE), (150, 140, 130), 0.7)
@@ -225,8 +252,9 @@ def ground(kind: str, size_px: int, px_per_m: float, rng: np.random.Generator) -
         t = (t.astype(np.float32) * 0.7).astype(np.uint8)
     else:  # grass
         t = tile_to(photo("grass"), size_px, size_px, scale=px_per_m * 2.0 / 512)
-    n = value_noise(size_px, size_px, rng, scales=(8, 32), weights=(0.5, 0.5))
-    return np.clip(t.astype(np.float32) * (0.85 + 0.3 * n[..., None]), 0, 255).astype(np.uint8)
+    n = value_noise(size_px, size_px, rng, scales=(8, 32, 256), weights=(0.3, 0.3, 0.4))
+    t = np.clip(t.astype(np.float32) * (0.8 + 0.4 * n[..., None]), 0, 255).astype(np.uint8)
+    return weathering(t, px_per_m, rng, density=8.0) if weather else t
 
 
 def sky(h: int, w: int, up_y: np.ndarray, rng: np.random.Generator, night: bool) -> np.ndarray:

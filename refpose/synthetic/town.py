@@ -32,6 +32,7 @@ class TownSpec:
     width_range: tuple = (6.0, 11.0)
     depth_range: tuple = (7.0, 11.0)
     px_per_m: float = 64.0            # texture resolution of facades seen from open space
+    ground_px_per_m: float = 48.0     # texture resolution of the ground
     back_px_per_m: float = 16.0       # and of walls that face into blocks
     weak_wall_p: float = 0.18         # fraction of blank, weakly textured walls
     balcony_p: float = 0.35
@@ -56,7 +57,8 @@ PRESETS: dict[str, tuple[TownSpec, ShotSpec]] = {
     "default": (TownSpec(), ShotSpec()),
     "tiny": (
         TownSpec(plaza_half=8.0, plaza_depth=8.0, streets=(), sparse_street=None, height_range=(6.0, 10.0),
-                 width_range=(5.0, 8.0), px_per_m=40.0, back_px_per_m=8.0, lamp_spacing=8.0),
+                 width_range=(5.0, 8.0), px_per_m=40.0, back_px_per_m=8.0, lamp_spacing=8.0,
+                 ground_px_per_m=32.0),
         ShotSpec(n_db=12, n_sequence=4, n_paired=2, n_original=1, db_size=(320, 240), night_size=(400, 300),
                  sparse_db=0),
     ),
@@ -183,8 +185,7 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
     # shared materials
     m["back"] = Material(tx.plaster(64, 64, rng, (190, 185, 175), 0.6), repeat=True)
     m["roof"] = Material(None, color=(90, 70, 60))
-    m["cobble"] = Material(tx.ground("cobble", 512, 128, rng), repeat=True)
-    m["asphalt"] = Material(tx.ground("asphalt", 512, 128, rng), repeat=True)
+    gpx = spec.ground_px_per_m
     m["metal"] = Material(None, color=(60, 62, 66))
     m["stone"] = Material(tx.wall_material("stone", 256, 256, 64, rng), repeat=True)
     m["bench"] = Material(tx.tint(tx.tile_to(tx.photo("page"), 128, 128), (140, 90, 50), 0.8), repeat=True)
@@ -192,9 +193,11 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
 
     # ground: the plaza with the blocks around it, and each street with its blocks
     ext = P + D
+    # each ground area has its own texture spanning it once (no repetition)
+    m["ground/plaza"] = Material(tx.ground("cobble", int(2 * ext * gpx), gpx, rng))
     V, F, UV = quad((-ext, -ext, 0), (ext, -ext, 0), (ext, ext, 0), (-ext, ext, 0),
-                    uv=((-ext / 4, -ext / 4), (ext / 4, -ext / 4), (ext / 4, ext / 4), (-ext / 4, ext / 4)))
-    town.add("ground/plaza", "cobble", V, F, UV)
+                    uv=((0, 0), (1, 0), (1, 1), (0, 1)))
+    town.add("ground/plaza", "ground/plaza", V, F, UV)
     town.regions["plaza"] = (-P, -P, P, P)
 
     rows = []  # (region, origin, along, normal, length): facades face `normal`
@@ -220,7 +223,11 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
         cs = [(c[0], c[1], 0.0) for c in corners]
         if np.cross(np.r_[corners[1] - corners[0], 0], np.r_[corners[3] - corners[0], 0])[2] < 0:
             cs = cs[::-1]
-        town.add(f"ground/{st}", "asphalt", *quad(*cs, uv=tuple((c[0] / 4, c[1] / 4) for c in cs)))
+        lo, hi = np.min(corners, 0), np.max(corners, 0)
+        size_m = float(np.max(hi - lo))
+        m[f"ground/{st}"] = Material(tx.ground("asphalt", int(size_m * gpx), gpx, rng))
+        uv = tuple(((c[0] - lo[0]) / size_m, (c[1] - lo[1]) / size_m) for c in cs)
+        town.add(f"ground/{st}", f"ground/{st}", *quad(*cs, uv=uv))
         r0 = d * P - lat * W / 2
         r1 = d * (end + 3) + lat * W / 2
         town.regions[st] = (min(r0[0], r1[0]), min(r0[1], r1[1]), max(r0[0], r1[0]), max(r0[1], r1[1]))

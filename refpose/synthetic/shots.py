@@ -137,7 +137,7 @@ class Planner:
                 if n_pos <= 3 or (i % 6 == 5):
                     yaw = yaw_d + (0 if r.random() < 0.5 else 180) + r.uniform(-12, 12)
                 else:
-                    yaw = yaw_d + (55 if i % 2 == 0 else -55) + r.uniform(-12, 12)
+                    yaw = yaw_d + (40 if i % 2 == 0 else -40) + r.uniform(-10, 10)
                 return view_pose(c, yaw, r.uniform(3, 12), r.uniform(-2, 2))
             out.append(self.try_view(make, what=f"{st} street database image {i + 1}"))
         return out

@@ -56,6 +56,41 @@ def value_noise(h: int, w: int, rng: np.random.Generator, scales=(4, 16, 64), we
     return out / max(1e-6, out.max())
 
 
+def quilt(h: int, w: int, sources, px_per_m: float, rng: np.random.Generator, src_m: float = 1.6,
+          patch_m: float = 0.7) -> np.ndarray:
+    """A texture unique to one surface, quilted from randomly chosen, rotated and flipped patches of
+    real photographs (``sources``: names; each photo spans ``src_m`` metres). Every wall gets its own
+    arrangement, so two walls made of the same photo never match each other consistently (a shared
+    tile would give SfM false, geometrically consistent matches)."""
+    p = max(8, int(round(patch_m * px_per_m)))
+    step = max(4, int(p * 0.75))
+    acc = np.zeros((h + 2 * p, w + 2 * p, 3), np.float32)
+    wsum = np.zeros((h + 2 * p, w + 2 * p, 1), np.float32)
+    ramp = np.minimum(np.arange(p) + 1, p - np.arange(p)).astype(np.float32)
+    win = np.minimum(ramp[:, None], ramp[None, :])
+    win = (np.minimum(win, p - step + 1) / (p - step + 1))[..., None]
+    srcs = []
+    for name in sources:
+        img = photo(name)
+        s = px_per_m * src_m / img.shape[1]
+        srcs.append(cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR).astype(np.float32))
+    for y in range(-(step // 2), h, step):
+        for x in range(-(step // 2), w, step):
+            src = srcs[int(rng.integers(len(srcs)))]
+            if src.shape[0] <= p or src.shape[1] <= p:
+                src = cv2.resize(src, (p + 2, p + 2))
+            sy, sx = int(rng.integers(0, src.shape[0] - p)), int(rng.integers(0, src.shape[1] - p))
+            patch = np.rot90(src[sy:sy + p, sx:sx + p], int(rng.integers(4)))
+            if rng.random() < 0.5:
+                patch = patch[:, ::-1]
+            patch = patch * rng.uniform(0.85, 1.15)
+            y0, x0 = y + step // 2, x + step // 2
+            acc[y0:y0 + p, x0:x0 + p] += patch * win
+            wsum[y0:y0 + p, x0:x0 + p] += win
+    out = acc[step // 2:step // 2 + h, step // 2:step // 2 + w] / np.maximum(wsum[step // 2:step // 2 + h, step // 2:step // 2 + w], 1e-6)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 def tint(img: np.ndarray, color, amount: float) -> np.ndarray:
     """Blend an RGB uint8 image towards ``color`` multiplicatively."""
     c = np.asarray(color, np.float32).reshape(1, 1, 3)
@@ -104,11 +139,11 @@ def wall_material(kind: str, h: int, w: int, px_per_m: float, rng: np.random.Gen
     color = rng.choice([(200, 180, 150), (225, 215, 190), (180, 120, 90), (150, 160, 170), (235, 230, 220),
                         (190, 170, 200), (170, 190, 160), (210, 170, 120)])
     if kind == "brick":
-        # skimage's brick is ~ 512 px for ~ 1.6 m of wall
-        t = tint(tile_to(photo("brick"), h, w, scale=px_per_m * 1.6 / 512), color, 0.6)
+        # skimage's brick photo shows ~ 1.6 m of wall
+        t = tint(quilt(h, w, ["brick"], px_per_m, rng, src_m=1.6, patch_m=0.8), color, 0.6)
         return weathering(t, px_per_m, rng, density=6.0)
     if kind == "stone":
-        t = tint(tile_to(photo("gravel"), h, w, scale=px_per_m * 2.0 / 512), color, 0.5)
+        t = tint(quilt(h, w, ["gravel", "moon"], px_per_m, rng, src_m=2.0, patch_m=0.6), color, 0.5)
         return weathering(t, px_per_m, rng, density=6.0)
     if kind == "weak":
         return weathering(plaster(h, w, rng, color, strength=0.12), px_per_m, rng, density=0.3, strength=0.3)
@@ -155,7 +190,7 @@ def _sign(tex, glow, x0, y0, x1, y1, rng, lit):
     bg = tuple(int(c) for c in rng.integers(0, 255, 3))
     fg = tuple(255 - c for c in bg) if sum(bg) < 380 else (20, 20, 20)
     cv2.rectangle(tex, (x0, y0), (x1, y1), bg, -1)
-    word = str(rng.choice(WORDS))
+    word = f"{rng.choice(WORDS)} {int(rng.integers(1, 100))}" if rng.random() < 0.7 else str(rng.choice(WORDS))
     h, w = y1 - y0, x1 - x0
     scale = 1.0
     (tw, th), _ = cv2.getTextSize(word, cv2.FONT_HERSHEY_DUPLEX, scale, 2)
@@ -173,7 +208,13 @@ def _sign(tex, glow, x0, y0, x1, y1, rng, lit):
 
 
 def _poster(tex, x0, y0, x1, y1, rng):
-    p = photo(str(rng.choice(POSTERS)))
+    """A poster: a random window of a random photograph (no two posters show the same picture area
+    in practice, which would be a repeated planar pattern)."""
+    full = photo(str(rng.choice(POSTERS)))
+    fh, fw = full.shape[:2]
+    ch, cw = int(fh * rng.uniform(0.25, 0.45)), int(fw * rng.uniform(0.25, 0.45))
+    cy, cx = int(rng.integers(0, fh - ch)), int(rng.integers(0, fw - cw))
+    p = full[cy:cy + ch, cx:cx + cw]
     h, w = y1 - y0, x1 - x0
     ph, pw = p.shape[:2]
     s = max(h / ph, w / pw)
@@ -244,14 +285,12 @@ def ground(kind: str, size_px: int, px_per_m: float, rng: np.random.Generator, w
     """A ground texture (``size_px`` square) covering ``size_px / px_per_m`` metres: large enough to
     span a whole plaza or street without repeating, weathered so no two places look alike."""
     if kind == "cobble":
-        t = tile_to(photo("brick"), size_px, size_px, scale=px_per_m * 1.2 / 512)
-        t = tint(cv2.rotate(t, cv2.ROTATE_90_CLOCKWISE), (150, 140, 130), 0.7)
+        t = tint(quilt(size_px, size_px, ["brick", "gravel"], px_per_m, rng, src_m=1.2, patch_m=0.9), (150, 140, 130), 0.7)
     elif kind == "asphalt":
-        t = tile_to(photo("gravel"), size_px, size_px, scale=px_per_m * 1.5 / 512)
-        t = tint(t, (90, 90, 95), 0.9)
+        t = tint(quilt(size_px, size_px, ["gravel", "grass"], px_per_m, rng, src_m=1.5, patch_m=0.8), (90, 90, 95), 0.9)
         t = (t.astype(np.float32) * 0.7).astype(np.uint8)
     else:  # grass
-        t = tile_to(photo("grass"), size_px, size_px, scale=px_per_m * 2.0 / 512)
+        t = quilt(size_px, size_px, ["grass"], px_per_m, rng, src_m=2.0)
     n = value_noise(size_px, size_px, rng, scales=(8, 32, 256), weights=(0.3, 0.3, 0.4))
     t = np.clip(t.astype(np.float32) * (0.8 + 0.4 * n[..., None]), 0, 255).astype(np.uint8)
     return weathering(t, px_per_m, rng, density=8.0) if weather else t

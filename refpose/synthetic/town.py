@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from . import textures as tx
@@ -24,9 +25,9 @@ from . import textures as tx
 class TownSpec:
     plaza_half: float = 12.0          # plaza is [-P, P]^2
     plaza_depth: float = 10.0         # depth of the buildings around the plaza
-    streets: tuple = ("east", "north", "west", "south")
+    streets: tuple = ("east", "north", "west")
     sparse_street: str | None = "east"
-    street_len: float = 28.0
+    street_len: float = 20.0
     street_w: float = 8.0
     height_range: tuple = (6.0, 16.0)
     width_range: tuple = (6.0, 11.0)
@@ -187,8 +188,6 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
     m["roof"] = Material(None, color=(90, 70, 60))
     gpx = spec.ground_px_per_m
     m["metal"] = Material(None, color=(60, 62, 66))
-    m["stone"] = Material(tx.wall_material("stone", 256, 256, 64, rng), repeat=True)
-    m["bench"] = Material(tx.tint(tx.tile_to(tx.photo("page"), 128, 128), (140, 90, 50), 0.8), repeat=True)
     m["lamp_head"] = Material(None, color=(235, 230, 200), glow_color=(255, 210, 140))
 
     # ground: the plaza with the blocks around it, and each street with its blocks
@@ -351,29 +350,52 @@ def _facade_details(town, b, side, c, w, h, nrm, rng):
         add_box(town, key, bx, {"*": key, "top": "metal"})
 
 
+def _unique_faces(town, name, b: Box, make, top=None):
+    """Materials of a box whose every side has a texture of its own (``make(width_m, height_m)``):
+    identical sides would make the object look the same from every direction, and SfM confuse them."""
+    mats = {}
+    for side, _, w, h in box_faces(b):
+        if side == "top" and top is not None:
+            mats[side] = top
+            continue
+        key = f"{name}/{side}"
+        albedo, glow = make(w, h)
+        town.materials[key] = Material(albedo, glow if glow is not None and glow.any() else None)
+        mats[side] = key
+    add_box(town, name, b, mats)
+
+
 def _plaza_furniture(town: Town, rng):
     P = town.spec.plaza_half
+    px = town.spec.px_per_m
+
+    def stone(w, h):
+        t = tx.wall_material("stone", max(8, int(h * px)), max(8, int(w * px)), px, rng)
+        return t, None
+
     # monument: pedestal, column, capital
     s = 0.18 * P
     for i, (hw, z0, z1) in enumerate([(s, 0, 1.2), (0.35 * s, 1.2, 1.2 + 0.45 * P), (0.55 * s, 1.2 + 0.45 * P, 1.6 + 0.45 * P)]):
         bx = Box(-hw, -hw, hw, hw, z0, z1)
-        add_box(town, f"monument/{i}", bx, "stone", uv_scale=2.0)
+        _unique_faces(town, f"monument/{i}", bx, stone)
         if i == 0:
             town.obstacles.append(bx)
-    # a kiosk with a sign, off-centre
+    # a kiosk with shop fronts and signs, off-centre
     kx, ky = 0.55 * P, -0.5 * P
     kb = Box(kx - 1.4, ky - 1.4, kx + 1.4, ky + 1.4, 0, 2.8)
-    key = "kiosk"
-    alb, glow = tx.facade(2.8, 2.8, 64, rng, wall="plaster", shop=True, lit_p=0.9)
-    town.materials[key] = Material(alb, glow if glow.any() else None)
-    add_box(town, "kiosk", kb, {"*": key, "top": "roof"})
+    _unique_faces(town, "kiosk", kb, lambda w, h: tx.facade(w, h, px, rng, wall="plaster", shop=True, lit_p=0.9), top="roof")
     town.obstacles.append(kb)
     # benches
+    wood = tx.tint(tx.photo("page"), (140, 90, 50), 0.8)
     for k in range(4 if P > 10 else 2):
         a = k * np.pi / 2 + np.pi / 4
         cx, cy = 0.45 * P * np.cos(a), 0.45 * P * np.sin(a)
         bb = Box(cx - 1.0, cy - 0.25, cx + 1.0, cy + 0.25, 0, 0.45)
-        add_box(town, f"bench/{k}", bb, "bench", uv_scale=1.0)
+
+        def plank(w, h):
+            t = tx.weathering(cv2.resize(wood, (max(8, int(w * px)), max(8, int(h * px)))), px, rng, density=20)
+            return t, None
+        _unique_faces(town, f"bench/{k}", bb, plank)
         town.obstacles.append(bb)
 
 

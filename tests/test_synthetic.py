@@ -25,7 +25,7 @@ def sample_surface(mesh_path, n, seed=0):
 def test_layout_is_complete_and_consistent(tiny_dataset):
     ds = load_dataset(tiny_dataset)
     s = ds.summary()
-    assert s["db_images"] == 12 and s["queries"] == 3 and s["day_night_pairs"] == 2 and s["initial_poses"] == 1
+    assert s["db_images"] == 16 and s["queries"] == 3 and s["day_night_pairs"] == 2 and s["initial_poses"] == 1
     assert s["sequence_frames"] == 4 and s["extra_day_images"] == 2
     assert s["queries_without_initialisation"] == []
     gt = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")

@@ -65,7 +65,7 @@ def test_tiny_preset_end_to_end(checkout):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = checkout / "results" / "synthtown_tiny"
     check = json.loads((res / "dataset_check.json").read_text())
-    assert check["queries"] == 3 and check["db_images"] == 12
+    assert check["queries"] == 3 and check["db_images"] == 16
     diff = json.loads((res / "scene" / "difficulty.json").read_text())
     assert diff["n_pairs"] == 2 and all(p["keypoints_a"] > 0 for p in diff["pairs"])
     assert (checkout / "data" / "synthtown_tiny" / "preview.jpg").stat().st_size > 10_000

@@ -97,21 +97,29 @@ class Planner:
         poses = []
         # plaza: outward oblique views from an inner ring, inward views across from an outer ring
         for i in range(n_plaza):
-            th0 = 2 * np.pi * i / n_plaza
-            inward = i % 3 == 2
-
-            def make(th0=th0, inward=inward):
-                th = th0 + r.uniform(-0.5, 0.5) * 2 * np.pi / n_plaza
-                rad = (r.uniform(0.72, 0.85) if inward else r.uniform(0.25, 0.55)) * P
-                c = np.array([rad * np.cos(th), rad * np.sin(th), self.eye()])
-                yaw = np.degrees(th) + (180 + r.uniform(-35, 35) if inward else r.uniform(-40, 40))
-                return view_pose(c, yaw, r.uniform(2, 12), r.uniform(-2, 2))
-            poses.append(("plaza", self.try_view(make, what=f"plaza database image {i + 1}")))
+            poses.append(("plaza", self.try_view(self.plaza_view(i, n_plaza), tries=300, what=f"plaza database image {i + 1}")))
         for st, n in zip(dense_streets, per_street):
             poses += [(st, p) for p in self.street_views(st, n)]
         if sparse:
             poses += [(sparse, p) for p in self.street_views(sparse, n_sparse)]
         return poses
+
+    def plaza_view(self, i, n):
+        """A maker of the i-th of n plaza views (on the arc ``spec.plaza_arc``)."""
+        r, spec = self.rng, self.spec
+        P = self.town.spec.plaza_half
+        a0, a1 = np.radians(spec.plaza_arc)
+        span = a1 - a0
+        th0 = a0 + span * (i + 0.5) / n
+        inward = spec.plaza_inward_every == 1 or i % spec.plaza_inward_every == spec.plaza_inward_every - 1
+
+        def make():
+            th = th0 + r.uniform(-1.0, 1.0) * span / n
+            rad = (r.uniform(0.6, 0.85) if inward else r.uniform(0.25, 0.55)) * P
+            c = np.array([rad * np.cos(th), rad * np.sin(th), self.eye()])
+            yaw = np.degrees(th) + (180 + r.uniform(-35, 35) if inward else r.uniform(-40, 40))
+            return view_pose(c, yaw, r.uniform(2, 12), r.uniform(-2, 2))
+        return make
 
     def street_axis(self, st):
         tsp = self.town.spec
@@ -151,11 +159,13 @@ class Planner:
             yaw_d = np.degrees(np.arctan2(d[1], d[0]))
             path = [(d * (s0 - 3 + (s1 - s0 + 1) * i / max(1, n - 1)), yaw_d) for i in range(n)]
         else:
+            # along the arc the database views cover, looking across the plaza
             P = self.town.spec.plaza_half
+            a0, a1 = np.radians(self.spec.plaza_arc)
             path = []
             for i in range(n):
-                th = np.pi * (0.2 + 0.6 * i / max(1, n - 1))
-                path.append((0.62 * P * np.array([np.cos(th), np.sin(th)]), np.degrees(th) + 90))
+                th = a0 + (a1 - a0) * (0.15 + 0.7 * i / max(1, n - 1))
+                path.append((0.62 * P * np.array([np.cos(th), np.sin(th)]), np.degrees(th) + 180))
         out = []
         for i, (c2, yaw0) in enumerate(path):
             pan = 38 * np.sin(2 * np.pi * i / 9.0)
@@ -169,6 +179,8 @@ class Planner:
     # -- night queries and their day photos ----------------------------------------------------
     def night_pose(self, want_region=None):
         r, town = self.rng, self.town
+        if self.spec.night_like_db:
+            return self.try_view(self.plaza_view(int(r.integers(8)), 8), tries=300, what="a night query")
         walls = [w for w in town.walls if want_region is None or w[0] == want_region]
 
         def make():

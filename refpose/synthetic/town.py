@@ -52,6 +52,9 @@ class ShotSpec:
     night_size: tuple = (1600, 1200)
     sparse_db: int = 3                # database images in the sparse street
     eye_height: tuple = (1.45, 1.85)
+    plaza_arc: tuple = (0.0, 360.0)   # where plaza database cameras stand (degrees around the centre)
+    plaza_inward_every: int = 3       # every n-th plaza view looks inward across the plaza (1: all)
+    night_like_db: bool = False       # night queries stand where plaza database views do
 
 
 PRESETS: dict[str, tuple[TownSpec, ShotSpec]] = {
@@ -60,8 +63,10 @@ PRESETS: dict[str, tuple[TownSpec, ShotSpec]] = {
         TownSpec(plaza_half=8.0, plaza_depth=8.0, streets=(), sparse_street=None, height_range=(6.0, 10.0),
                  width_range=(5.0, 8.0), px_per_m=40.0, back_px_per_m=8.0, lamp_spacing=8.0,
                  ground_px_per_m=32.0),
-        ShotSpec(n_db=12, n_sequence=4, n_paired=2, n_original=1, db_size=(320, 240), night_size=(400, 300),
-                 sparse_db=0),
+        # a small, densely covered corner: every view looks across the plaza from its southern half,
+        # so a dozen small images overlap enough for SfM
+        ShotSpec(n_db=16, n_sequence=4, n_paired=2, n_original=1, db_size=(640, 480), night_size=(800, 600),
+                 sparse_db=0, plaza_arc=(160.0, 290.0), plaza_inward_every=1, night_like_db=True),
     ),
 }
 

@@ -1,0 +1,52 @@
+"""SIFT features in a COLMAP database, with the dataset's cameras."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import pycolmap
+
+from ..errors import InputError
+
+
+@dataclass(frozen=True)
+class SiftConf:
+    max_num_features: int = 4096
+    max_image_size: int = 1600
+    num_threads: int = 2
+
+
+def extract(database: Path, images: Path, names: list[str], cameras: dict | None = None, conf: SiftConf = SiftConf()) -> None:
+    """Extract SIFT (CPU) for ``names`` into ``database``. With ``cameras`` ({name: pycolmap.Camera},
+    e.g. from db_intrinsics.txt) every image gets its known camera (prior focal length); otherwise
+    one camera per image is guessed from EXIF by COLMAP."""
+    for n in names:
+        if not (images / n).is_file():
+            raise InputError(f"image {n!r} not found", images / n)
+    opts = pycolmap.FeatureExtractionOptions()
+    opts.num_threads = conf.num_threads
+    opts.max_image_size = conf.max_image_size
+    opts.sift.max_num_features = conf.max_num_features
+    pycolmap.extract_features(database, images, image_names=list(names), camera_mode=pycolmap.CameraMode.PER_IMAGE,
+                              extraction_options=opts, device=pycolmap.Device.cpu)
+    db = pycolmap.Database.open(str(database))
+    try:
+        found = {im.name: im for im in db.read_all_images()}
+        unreadable = [n for n in names if n not in found]
+        if unreadable:
+            raise InputError(f"COLMAP could not read {len(unreadable)} image(s), e.g. {unreadable[0]!r} (corrupt or not an image)", images / unreadable[0])
+        for n in names:
+            if db.num_keypoints_for_image(found[n].image_id) == 0:
+                print(f"[sfm] warning: no SIFT features in {n}", flush=True)
+        if cameras:
+            for n in names:
+                if n not in cameras:
+                    continue
+                cam = db.read_camera(found[n].camera_id)
+                k = cameras[n]
+                cam.model, cam.width, cam.height, cam.params = k.model, k.width, k.height, k.params
+                cam.has_prior_focal_length = True
+                db.update_camera(cam)
+    finally:
+        db.close()

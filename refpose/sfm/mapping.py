@@ -1,0 +1,45 @@
+"""Incremental mapping with pycolmap; the largest model is kept and the rest is reported."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pycolmap
+
+from ..errors import RefposeError
+
+
+class NothingRegistered(RefposeError):
+    pass
+
+
+def incremental(database: Path, images: Path, workdir: Path, refine_intrinsics: bool = False, num_threads: int = 2,
+                seed: int = 0):
+    """Run COLMAP's incremental mapper; return (largest reconstruction, {model index: size})."""
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = num_threads
+    opts.random_seed = seed
+    opts.ba_refine_focal_length = refine_intrinsics
+    opts.ba_refine_extra_params = refine_intrinsics
+    opts.ba_refine_principal_point = False
+    workdir.mkdir(parents=True, exist_ok=True)
+    recs = pycolmap.incremental_mapping(database, images, workdir, options=opts)
+    sizes = {int(k): r.num_reg_images() for k, r in recs.items()}
+    if not recs:
+        raise NothingRegistered(f"COLMAP's mapper registered no images (database {database}); too few matches between the images?")
+    best = max(recs.values(), key=lambda r: r.num_reg_images())
+    return best, sizes
+
+
+def registered_names(rec) -> set[str]:
+    return {im.name for im in rec.images.values() if im.has_pose}
+
+
+def model_stats(rec) -> dict:
+    return {
+        "images": int(rec.num_reg_images()),
+        "points": int(rec.num_points3D()),
+        "observations": int(rec.compute_num_observations()),
+        "mean_track_length": float(rec.compute_mean_track_length()) if rec.num_points3D() else 0.0,
+        "mean_reprojection_error_px": float(rec.compute_mean_reprojection_error()) if rec.num_points3D() else 0.0,
+    }

@@ -1,0 +1,52 @@
+"""Base SfM with pycolmap on the tiny synthetic preset and on real photos."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from refpose import io
+from refpose.poses import Pose, pose_difference
+from refpose.sfm import align, features, mapping, matching
+
+SACRE_COEUR = Path(__file__).resolve().parents[2] / "shared" / "data" / "sacre_coeur" / "images"
+
+
+def build(images, names, cameras, tmp):
+    features.extract(tmp / "db.db", images, names, cameras)
+    matching.match_exhaustive(tmp / "db.db")
+    return mapping.incremental(tmp / "db.db", images, tmp / "sparse")
+
+
+def test_tiny_base_model_is_metric_after_alignment(tiny_dataset, tmp_path):
+    names = io.read_image_list(tiny_dataset / "db_images.txt")
+    cams = io.read_cameras(tiny_dataset / "db_intrinsics.txt")
+    rec, sizes = build(tiny_dataset / "images", names, cams, tmp_path)
+    assert len(mapping.registered_names(rec)) >= 0.9 * len(names)
+    report = align.align_to_centres(rec, io.read_scale_reference(tiny_dataset / "scale_reference.txt"), max_error=0.1)
+    assert report["residual_median_m"] < 0.02
+    # independent check: aligned poses against the truth (the pipeline itself never reads it)
+    gt = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")
+    errs = [pose_difference(Pose.from_rigid3d(im.cam_from_world()), gt[im.name]) for im in rec.images.values() if im.has_pose]
+    assert np.median([e[0] for e in errs]) < 0.02 and np.median([e[1] for e in errs]) < 0.2
+    stats = mapping.model_stats(rec)
+    assert stats["points"] > 500 and 0 < stats["mean_reprojection_error_px"] < 2
+
+
+def test_alignment_needs_three_registered_images(tiny_dataset, tmp_path):
+    import pycolmap
+
+    with pytest.raises(Exception, match="at least 3 are needed"):
+        align.align_to_centres(pycolmap.Reconstruction(), {"db/0001.jpg": [0, 0, 0]})
+
+
+def test_missing_image_is_named(tiny_dataset, tmp_path):
+    with pytest.raises(Exception, match="image 'db/9999.jpg' not found"):
+        features.extract(tmp_path / "db.db", tiny_dataset / "images", ["db/0001.jpg", "db/9999.jpg"])
+
+
+@pytest.mark.skipif(not SACRE_COEUR.is_dir(), reason="shared/data/sacre_coeur not present")
+def test_sacre_coeur_real_photos_register(tmp_path):
+    names = sorted(p.name for p in SACRE_COEUR.glob("*.jpg"))
+    rec, sizes = build(SACRE_COEUR, names, None, tmp_path)
+    assert len(mapping.registered_names(rec)) >= 8
+    assert mapping.model_stats(rec)["mean_reprojection_error_px"] < 2

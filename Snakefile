@@ -13,6 +13,7 @@ configfile: "config.yaml"
 include: "rules/common.smk"
 include: "rules/synthetic.smk"
 include: "rules/dataset.smk"
+include: "rules/sfm.smk"
 
 
 rule all:

@@ -19,3 +19,11 @@ datasets:
       save_depth: true
   # Your own dataset: a folder data/<name>/ in the input layout of DESIGN.md, e.g.
   # aachen: {}
+
+# Structure from motion (pycolmap, CPU SIFT). Database images with db_intrinsics.txt keep those cameras.
+sfm:
+  max_num_features: 4096
+  exhaustive_max_images: 150
+  refine_intrinsics: false
+  align_max_error_m: 0.5
+  num_threads: 2

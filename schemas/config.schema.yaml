@@ -8,6 +8,17 @@ properties:
     type: string
     description: name of the dataset to build (a key of `datasets`; its files live in data/<name>/)
     pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+  sfm:
+    type: object
+    description: structure from motion (pycolmap)
+    additionalProperties: false
+    default: {}
+    properties:
+      max_num_features: {type: integer, minimum: 256, default: 4096, description: SIFT features per image}
+      exhaustive_max_images: {type: integer, minimum: 2, default: 150, description: match all pairs up to this many database images}
+      refine_intrinsics: {type: boolean, default: false, description: refine focal length and distortion of known cameras in bundle adjustment}
+      align_max_error_m: {type: number, exclusiveMinimum: 0, default: 0.5, description: RANSAC threshold of the Sim3 onto scale_reference.txt}
+      num_threads: {type: integer, minimum: 1, default: 2}
   datasets:
     type: object
     description: the datasets this workflow knows, by name

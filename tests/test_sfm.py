@@ -50,3 +50,22 @@ def test_sacre_coeur_real_photos_register(tmp_path):
     rec, sizes = build(SACRE_COEUR, names, None, tmp_path)
     assert len(mapping.registered_names(rec)) >= 8
     assert mapping.model_stats(rec)["mean_reprojection_error_px"] < 2
+
+
+def test_given_base_model_must_match_images(tiny_dataset, tmp_path):
+    import pycolmap
+
+    from refpose.sfm.base import load_model
+
+    rec = pycolmap.Reconstruction()
+    cam = pycolmap.Camera(model="SIMPLE_PINHOLE", width=640, height=480, params=[500, 320, 240], camera_id=1)
+    rec.add_camera_with_trivial_rig(cam)
+    img = pycolmap.Image(name="db/not_there.jpg", camera_id=1, image_id=1)
+    rec.add_image_with_trivial_frame(img, Pose.identity().to_rigid3d())
+    (tmp_path / "model").mkdir()
+    rec.write_text(str(tmp_path / "model"))
+    with pytest.raises(Exception, match=r"1 image\(s\) of the model are not in images/, e.g. 'db/not_there.jpg'"):
+        load_model(tmp_path / "model", tiny_dataset / "images")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(Exception, match="not a readable COLMAP model"):
+        load_model(tmp_path / "empty", tiny_dataset / "images")

@@ -41,7 +41,7 @@ def test_dry_run_lists_jobs(checkout):
     r = snakemake(checkout, "-n")
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
-    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "all"):
+    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "all"):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
 
@@ -71,6 +71,10 @@ def test_tiny_preset_end_to_end(checkout):
     assert (checkout / "data" / "synthtown_tiny" / "preview.jpg").stat().st_size > 10_000
     assert (checkout / "logs" / "synthtown_tiny" / "synthesize_scene.log").read_text().count("[synthesize]") > 3
     assert (checkout / "benchmarks" / "synthtown_tiny" / "synthesize_scene.tsv").exists()
+    sfm = json.loads((res / "sfm" / "base_report.json").read_text())
+    assert sfm["registered_fraction"] >= 0.9 and sfm["alignment"]["residual_median_m"] < 0.02
+    assert (res / "sfm" / "base" / "images.bin").exists()
+    assert "Elapsed time" in (checkout / "logs" / "synthtown_tiny" / "sfm_base.log").read_text()  # COLMAP's own log lines
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr

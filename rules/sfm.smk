@@ -1,0 +1,22 @@
+# Structure from motion with pycolmap: the base model (given or built), scaled to metres.
+
+
+rule sfm_base:
+    input:
+        unpack(lambda w: dataset_files(w.ds)),
+        check="results/{ds}/dataset_check.json",
+    output:
+        model=directory("results/{ds}/sfm/base"),
+        report="results/{ds}/sfm/base_report.json",
+    params:
+        work=lambda w: f"results/{w.ds}/sfm/work_base",
+        conf=lambda w: config.get("sfm", {}),
+    log:
+        "logs/{ds}/sfm_base.log",
+    benchmark:
+        "benchmarks/{ds}/sfm_base.tsv"
+    threads: 2
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/sfm_base.py"

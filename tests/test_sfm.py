@@ -8,7 +8,11 @@ from refpose import io
 from refpose.poses import Pose, pose_difference
 from refpose.sfm import align, features, mapping, matching
 
-SACRE_COEUR = Path(__file__).resolve().parents[2] / "shared" / "data" / "sacre_coeur" / "images"
+import os
+
+# the project's shared folder sits beside the checkout (as in CI); REFPOSE_SHARED overrides
+SHARED = Path(os.environ.get("REFPOSE_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+SACRE_COEUR = SHARED / "data" / "sacre_coeur" / "images"
 
 
 def build(images, names, cameras, tmp):

@@ -61,16 +61,17 @@ def pixel_grid(width: int, height: int) -> np.ndarray:
     return np.stack([u.ravel(), v.ravel()], axis=1)
 
 
-def undistortion_map(cam: pycolmap.Camera, K_pinhole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def undistortion_map(cam: pycolmap.Camera, K_pinhole: np.ndarray, rays: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """For every pixel of ``cam`` (distorted), the position in a pinhole image with ``K_pinhole``
-    that shows the same ray, as float32 maps in OpenCV's convention (integer = pixel centre), ready
-    for ``cv2.remap``: distorted = remap(pinhole, map_x, map_y)."""
-    pts = pixel_grid(cam.width, cam.height)
-    rays = np.asarray(cam.cam_from_img(pts), dtype=np.float64)  # normalised (x/z, y/z)
+    that shows the same ray, as maps in OpenCV's convention (integer = pixel centre):
+    distorted = cv2.remap(pinhole, map_x.astype(np.float32), map_y.astype(np.float32)).
+    ``rays``: the normalised coordinates of ``pixel_grid`` if already computed."""
+    if rays is None:
+        rays = np.asarray(cam.cam_from_img(pixel_grid(cam.width, cam.height)), dtype=np.float64)  # (x/z, y/z)
     u = K_pinhole[0, 0] * rays[:, 0] + K_pinhole[0, 2] - 0.5
     v = K_pinhole[1, 1] * rays[:, 1] + K_pinhole[1, 2] - 0.5
     shape = (cam.height, cam.width)
-    return u.reshape(shape).astype(np.float32), v.reshape(shape).astype(np.float32)
+    return u.reshape(shape), v.reshape(shape)
 
 
 def project(cam: pycolmap.Camera, X_cam: np.ndarray) -> np.ndarray:

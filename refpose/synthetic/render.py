@@ -18,6 +18,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..cameras import pixel_grid, undistortion_map  # noqa: E402
 from ..poses import Pose  # noqa: E402
 
 # OpenGL camera (x right, y up, looking along -z) from COLMAP camera (x right, y down, +z)
@@ -65,9 +66,9 @@ def pinhole_for(camera):
         return hit
     f = np.asarray(camera.calibration_matrix(), dtype=np.float64)
     fx, fy = f[0, 0], f[1, 1]
-    rays = np.asarray(camera.cam_from_img(_pix(camera)), dtype=np.float64)
-    mx = (fx * rays[:, 0] - 0.5).reshape(camera.height, camera.width)
-    my = (fy * rays[:, 1] - 0.5).reshape(camera.height, camera.width)
+    rays = np.asarray(camera.cam_from_img(pixel_grid(camera.width, camera.height)), dtype=np.float64)
+    # positions relative to a principal point at (0, 0); shifted below so the margin fits
+    mx, my = undistortion_map(camera, np.array([[fx, 0, 0], [0, fy, 0], [0, 0, 1.0]]), rays)
     x0, x1 = np.floor(mx.min()) - 2, np.ceil(mx.max()) + 3
     y0, y1 = np.floor(my.min()) - 2, np.ceil(my.max()) + 3
     K = np.array([[fx, 0, -x0], [0, fy, -y0], [0, 0, 1.0]])
@@ -114,7 +115,6 @@ class TruthRenderer:
             g.is_visible = False
             self._nodes.append(self.scene.add(g))
             self.layers["glow"].append(g)
-        self.cam_nodes = {}
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         # Draw in a fixed order, so that depth ties (edges where walls meet the ground) resolve
         # alike in every run: byte-identical images for a seed.
@@ -263,8 +263,3 @@ class TruthRenderer:
 
     def close(self):
         self.renderer.delete()
-
-
-def _pix(camera):
-    u, v = np.meshgrid(np.arange(camera.width) + 0.5, np.arange(camera.height) + 0.5)
-    return np.stack([u.ravel(), v.ravel()], 1)

@@ -9,8 +9,8 @@ import numpy as np
 
 from ..cameras import make_camera
 from ..poses import Pose, axis_angle_to_rotmat, perturb
+from .town import DIRS
 
-DIRS = {"east": (1, 0), "north": (0, 1), "west": (-1, 0), "south": (0, -1)}
 
 
 @dataclass

@@ -34,17 +34,6 @@ def photo(name: str) -> np.ndarray:
     return np.ascontiguousarray(img)
 
 
-def tile_to(img: np.ndarray, h: int, w: int, scale: float = 1.0) -> np.ndarray:
-    """Repeat (mirror-tiled, so seams don't show) ``img`` scaled by ``scale`` to fill h x w."""
-    if scale != 1.0:
-        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
-    ih, iw = img.shape[:2]
-    tile = np.concatenate([img, img[:, ::-1]], axis=1)
-    tile = np.concatenate([tile, tile[::-1]], axis=0)
-    reps = (int(np.ceil(h / (2 * ih))), int(np.ceil(w / (2 * iw))), 1)
-    return np.tile(tile, reps)[:h, :w]
-
-
 def value_noise(h: int, w: int, rng: np.random.Generator, scales=(4, 16, 64), weights=(0.5, 0.3, 0.2)) -> np.ndarray:
     """Smooth multi-octave noise in [0, 1] (float32), deterministic from ``rng``."""
     out = np.zeros((h, w), np.float32)

@@ -20,6 +20,9 @@ from . import textures as tx
 # ---------------------------------------------------------------------------------------------
 # presets
 
+# streets leave the plaza in these directions (unit vectors in the ground plane)
+DIRS = {"east": (1, 0), "north": (0, 1), "west": (-1, 0), "south": (0, -1)}
+
 
 @dataclass(frozen=True)
 class TownSpec:
@@ -205,8 +208,7 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
     town.regions["plaza"] = (-P, -P, P, P)
 
     rows = []  # (region, origin, along, normal, length): facades face `normal`
-    dirs = {"east": (1, 0), "north": (0, 1), "west": (-1, 0), "south": (0, -1)}
-    for side, (dx, dy) in dirs.items():
+    for side, (dx, dy) in DIRS.items():
         a = np.array([-dy, dx], float)  # along the plaza side, counter-clockwise
         n = -np.array([dx, dy], float)   # facades face the plaza centre
         o = np.array([dx, dy], float) * P
@@ -216,7 +218,7 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
         else:
             rows.append(("plaza", o - a * P, a, n, 2 * P))
     for st in spec.streets:
-        dx, dy = dirs[st]
+        dx, dy = DIRS[st]
         d = np.array([dx, dy], float)
         lat = np.array([-dy, dx], float)
         start, L = P + D, spec.street_len
@@ -411,9 +413,8 @@ def _lamps(town: Town, rng):
     for k in range(8 if P > 10 else 4):
         a = k * 2 * np.pi / (8 if P > 10 else 4) + np.pi / 8
         spots.append((0.72 * P * np.cos(a), 0.72 * P * np.sin(a)))
-    dirs = {"east": (1, 0), "north": (0, 1), "west": (-1, 0), "south": (0, -1)}
     for st in spec.streets:
-        d = np.array(dirs[st], float)
+        d = np.array(DIRS[st], float)
         lat = np.array([-d[1], d[0]])
         s = P + spec.plaza_depth + 3
         side = 1

@@ -27,3 +27,4 @@ sfm:
   refine_intrinsics: false
   align_max_error_m: 0.5
   num_threads: 2
+  sequence_overlap: 5

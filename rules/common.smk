@@ -58,7 +58,7 @@ def has_pairs(ds):
 
 
 def all_targets(ds):
-    t = [f"results/{ds}/dataset_check.json", f"results/{ds}/sfm/base_report.json"]
+    t = [f"results/{ds}/dataset_check.json", f"results/{ds}/sfm/base_report.json", f"results/{ds}/sfm/extended_report.json"]
     if has_pairs(ds):
         t.append(f"results/{ds}/scene/difficulty.json")
     if is_synthetic(ds):

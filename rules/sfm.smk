@@ -20,3 +20,26 @@ rule sfm_base:
         "../envs/refpose.yaml"
     script:
         "../scripts/sfm_base.py"
+
+
+rule sfm_extend:
+    input:
+        unpack(lambda w: dataset_files(w.ds)),
+        base="results/{ds}/sfm/base",
+        base_report="results/{ds}/sfm/base_report.json",
+    output:
+        model=directory("results/{ds}/sfm/extended"),
+        report="results/{ds}/sfm/extended_report.json",
+    params:
+        base_db=lambda w: f"results/{w.ds}/sfm/work_base/database.db",
+        work=lambda w: f"results/{w.ds}/sfm/work_extended",
+        conf=lambda w: config.get("sfm", {}),
+    log:
+        "logs/{ds}/sfm_extend.log",
+    benchmark:
+        "benchmarks/{ds}/sfm_extend.tsv"
+    threads: 2
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/sfm_extend.py"

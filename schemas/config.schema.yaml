@@ -19,6 +19,7 @@ properties:
       refine_intrinsics: {type: boolean, default: false, description: refine focal length and distortion of known cameras in bundle adjustment}
       align_max_error_m: {type: number, exclusiveMinimum: 0, default: 0.5, description: RANSAC threshold of the Sim3 onto scale_reference.txt}
       num_threads: {type: integer, minimum: 1, default: 2}
+      sequence_overlap: {type: integer, minimum: 1, default: 5, description: sequence frames matched with this many successors}
   datasets:
     type: object
     description: the datasets this workflow knows, by name

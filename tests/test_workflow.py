@@ -41,7 +41,7 @@ def test_dry_run_lists_jobs(checkout):
     r = snakemake(checkout, "-n")
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
-    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "all"):
+    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "all"):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
 
@@ -75,6 +75,18 @@ def test_tiny_preset_end_to_end(checkout):
     assert sfm["registered_fraction"] >= 0.9 and sfm["alignment"]["residual_median_m"] < 0.02
     assert (res / "sfm" / "base" / "images.bin").exists()
     assert "Elapsed time" in (checkout / "logs" / "synthtown_tiny" / "sfm_base.log").read_text()  # COLMAP's own log lines
+    ext = json.loads((res / "sfm" / "extended_report.json").read_text())
+    assert ext["extra_registered_fraction"] >= 0.9 and ext["sequence_registered"] >= 3
+    # the base frames are bit-identical before and after the extension
+    import numpy as np
+    import pycolmap
+
+    base = pycolmap.Reconstruction(str(res / "sfm" / "base"))
+    extended = pycolmap.Reconstruction(str(res / "sfm" / "extended"))
+    for im in base.images.values():
+        other = extended.find_image_with_name(im.name)
+        assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)), im.name
+    assert extended.num_reg_images() == base.num_reg_images() + ext["extra_registered"] + ext["sequence_registered"]
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr

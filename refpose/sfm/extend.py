@@ -1,0 +1,89 @@
+"""The extended base model: extra day images and sequence frames registered into the base model with
+the base frames held fixed (the paper's "extended base model")."""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from ..dataset import load_dataset
+from ..errors import InputError
+from . import features, mapping, matching
+
+
+def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict) -> dict:
+    """Register ``extra_day_images.txt`` and ``sequences.txt`` into the base model (COLMAP binary in
+    ``base_dir``, built from ``base_db``): each new image is matched against every base image, sequence
+    frames also against their ``sequence_overlap`` successors; COLMAP's mapper continues the base model
+    with its frames fixed and triangulates the new points. Writes ``out``; returns a report."""
+    t0 = time.perf_counter()
+    ds = load_dataset(root)
+    new = [n for n in ds.extra + ds.sequences]
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    base = pycolmap.Reconstruction(str(base_dir))
+    report = {"extra_day_images": len(ds.extra), "sequence_frames": len(ds.sequences)}
+    if not new:
+        rec = base
+    else:
+        if not base_db.is_file():
+            raise InputError("extending a given base_model/ needs its features; rebuild the base model from db_images.txt", base_db)
+        shutil.copy(base_db, work / "database.db")
+        sift = features.SiftConf(max_num_features=conf.get("max_num_features", 4096), num_threads=conf.get("num_threads", 2))
+        print(f"[sfm] extracting SIFT from {len(new)} new images", flush=True)
+        features.extract(work / "database.db", ds.images, new, ds.db_cameras or None, sift)
+        base_names = [im.name for im in base.images.values() if im.has_pose]
+        k = int(conf.get("sequence_overlap", 5))
+        seq = ds.sequences
+        pairs = [(n, b) for n in new for b in base_names]
+        pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
+        print(f"[sfm] matching {len(pairs)} pairs (new x base, sequence neighbours)", flush=True)
+        matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", sift.num_threads)
+        opts = pycolmap.IncrementalPipelineOptions()
+        opts.fix_existing_frames = True
+        opts.num_threads = sift.num_threads
+        refine = conf.get("refine_intrinsics", False)
+        opts.ba_refine_focal_length = refine
+        opts.ba_refine_extra_params = refine
+        opts.ba_refine_principal_point = False
+        print("[sfm] registering new images into the base model (base frames fixed)", flush=True)
+        recs = pycolmap.incremental_mapping(work / "database.db", ds.images, work / "models", options=opts, input_path=str(base_dir))
+        if not recs:
+            raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir)
+        rec = max(recs.values(), key=lambda r: r.num_reg_images())
+        # Fixed frames stay fixed up to float round-off (~1e-15 from COLMAP's rig/frame composition);
+        # write back the base values so that the base frames are bit-identical, as promised.
+        drift = 0.0
+        for im in base.images.values():
+            if not im.has_pose:
+                continue
+            other = rec.find_image_with_name(im.name)
+            if other is None or not other.has_pose:
+                raise InputError(f"base image {im.name!r} lost its pose while extending", base_dir)
+            a, b = np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)
+            drift = max(drift, float(np.abs(a - b).max()))
+            rec.frames[other.frame_id].rig_from_world = base.frames[im.frame_id].rig_from_world
+        report["base_pose_roundoff_max"] = drift
+    reg = mapping.registered_names(rec)
+    report["extra_registered"] = sum(n in reg for n in ds.extra)
+    report["extra_registered_fraction"] = report["extra_registered"] / len(ds.extra) if ds.extra else None
+    report["sequence_registered"] = sum(n in reg for n in ds.sequences)
+    report["unregistered"] = sorted(n for n in new if n not in reg)
+    report["stats"] = mapping.model_stats(rec)
+    report["seconds"] = round(time.perf_counter() - t0, 1)
+    tmp = out.parent / f".{out.name}.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    rec.write_binary(str(tmp))
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+    print(f"[sfm] extended model: {report['extra_registered']}/{len(ds.extra)} extra, "
+          f"{report['sequence_registered']}/{len(ds.sequences)} sequence images registered", flush=True)
+    return report

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pycolmap
 
-from .. import io
 from ..dataset import load_dataset
 from ..errors import InputError
 from . import align, features, mapping, matching
@@ -66,13 +65,6 @@ def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
     report["unregistered"] = unregistered
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)
-    tmp = out.parent / f".{out.name}.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    rec.write_binary(str(tmp))
-    if out.exists():
-        shutil.rmtree(out)
-    tmp.rename(out)
+    mapping.write_model(rec, out)
     print(f"[sfm] base model: {report['registered']} images registered, {len(unregistered)} not; {report['stats']['points']} points", flush=True)
     return report

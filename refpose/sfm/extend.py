@@ -22,7 +22,7 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
     with its frames fixed and triangulates the new points. Writes ``out``; returns a report."""
     t0 = time.perf_counter()
     ds = load_dataset(root)
-    new = [n for n in ds.extra + ds.sequences]
+    new = ds.extra + ds.sequences
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
@@ -44,18 +44,13 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
         pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
         print(f"[sfm] matching {len(pairs)} pairs (new x base, sequence neighbours)", flush=True)
         matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", sift.num_threads)
-        opts = pycolmap.IncrementalPipelineOptions()
-        opts.fix_existing_frames = True
-        opts.num_threads = sift.num_threads
-        refine = conf.get("refine_intrinsics", False)
-        opts.ba_refine_focal_length = refine
-        opts.ba_refine_extra_params = refine
-        opts.ba_refine_principal_point = False
         print("[sfm] registering new images into the base model (base frames fixed)", flush=True)
-        recs = pycolmap.incremental_mapping(work / "database.db", ds.images, work / "models", options=opts, input_path=str(base_dir))
-        if not recs:
-            raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir)
-        rec = max(recs.values(), key=lambda r: r.num_reg_images())
+        try:
+            rec, _ = mapping.incremental(work / "database.db", ds.images, work / "models",
+                                         refine_intrinsics=conf.get("refine_intrinsics", False),
+                                         num_threads=sift.num_threads, seed=None, input_path=base_dir)
+        except mapping.NothingRegistered:
+            raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir) from None
         # Fixed frames stay fixed up to float round-off (~1e-15 from COLMAP's rig/frame composition);
         # write back the base values so that the base frames are bit-identical, as promised.
         drift = 0.0
@@ -76,14 +71,7 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
     report["unregistered"] = sorted(n for n in new if n not in reg)
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)
-    tmp = out.parent / f".{out.name}.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    rec.write_binary(str(tmp))
-    if out.exists():
-        shutil.rmtree(out)
-    tmp.rename(out)
+    mapping.write_model(rec, out)
     print(f"[sfm] extended model: {report['extra_registered']}/{len(ds.extra)} extra, "
           f"{report['sequence_registered']}/{len(ds.sequences)} sequence images registered", flush=True)
     return report

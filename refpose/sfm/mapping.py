@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pycolmap
@@ -14,21 +15,39 @@ class NothingRegistered(RefposeError):
 
 
 def incremental(database: Path, images: Path, workdir: Path, refine_intrinsics: bool = False, num_threads: int = 2,
-                seed: int = 0):
-    """Run COLMAP's incremental mapper; return (largest reconstruction, {model index: size})."""
+                seed: int | None = 0, input_path: Path | None = None):
+    """Run COLMAP's incremental mapper; return (largest reconstruction, {model index: size}).
+    With ``input_path`` it continues that model with its frames fixed."""
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = num_threads
-    opts.random_seed = seed
+    if seed is not None:
+        opts.random_seed = seed
     opts.ba_refine_focal_length = refine_intrinsics
     opts.ba_refine_extra_params = refine_intrinsics
     opts.ba_refine_principal_point = False
+    if input_path is not None:
+        opts.fix_existing_frames = True
     workdir.mkdir(parents=True, exist_ok=True)
-    recs = pycolmap.incremental_mapping(database, images, workdir, options=opts)
+    recs = pycolmap.incremental_mapping(database, images, workdir, options=opts,
+                                        input_path="" if input_path is None else str(input_path))
     sizes = {int(k): r.num_reg_images() for k, r in recs.items()}
     if not recs:
         raise NothingRegistered(f"COLMAP's mapper registered no images (database {database}); too few matches between the images?")
     best = max(recs.values(), key=lambda r: r.num_reg_images())
     return best, sizes
+
+
+def write_model(rec, out: Path) -> None:
+    """Write ``rec`` as a COLMAP binary model to the folder ``out``, atomically (a temporary folder
+    beside it, renamed into place)."""
+    tmp = out.parent / f".{out.name}.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    rec.write_binary(str(tmp))
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
 
 
 def registered_names(rec) -> set[str]:

@@ -14,6 +14,8 @@ include: "rules/common.smk"
 include: "rules/synthetic.smk"
 include: "rules/dataset.smk"
 include: "rules/sfm.smk"
+include: "rules/initial.smk"
+include: "rules/gt.smk"
 
 
 rule all:

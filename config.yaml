@@ -28,3 +28,9 @@ sfm:
   align_max_error_m: 0.5
   num_threads: 2
   sequence_overlap: 5
+  remove_alignment_outliers: true   # de-register database images farther than align_max_error_m from their known centre
+
+# Initial poses of the night queries: from initial_poses.txt ("given") or from the registered pose of
+# the day photo taken beside the query (day_night_pairs.txt); `prefer` decides when a query has both.
+initial:
+  prefer: given

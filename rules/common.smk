@@ -57,10 +57,18 @@ def has_pairs(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "day_night_pairs.txt").exists()
 
 
+def has_ground_truth(ds):
+    return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
+
+
 def all_targets(ds):
-    t = [f"results/{ds}/dataset_check.json", f"results/{ds}/sfm/base_report.json", f"results/{ds}/sfm/extended_report.json"]
+    r = f"results/{ds}"
+    t = [f"{r}/dataset_check.json", f"{r}/sfm/base_report.json", f"{r}/sfm/extended_report.json",
+         f"{r}/sfm/stats.json", f"{r}/initial_poses.txt"]
     if has_pairs(ds):
-        t.append(f"results/{ds}/scene/difficulty.json")
+        t.append(f"{r}/scene/difficulty.json")
     if is_synthetic(ds):
         t.append(f"{dataset_dir(ds)}/preview.jpg")
+    if has_ground_truth(ds):
+        t.append(f"{r}/gt/sfm.json")
     return t

@@ -43,3 +43,20 @@ rule sfm_extend:
         "../envs/refpose.yaml"
     script:
         "../scripts/sfm_extend.py"
+
+
+rule sfm_reference:
+    input:
+        unpack(lambda w: dataset_files(w.ds)),
+        base="results/{ds}/sfm/base",
+        extended="results/{ds}/sfm/extended",
+    output:
+        model=directory("results/{ds}/sfm/reference"),
+        stats="results/{ds}/sfm/stats.json",
+    log:
+        "logs/{ds}/sfm_reference.log",
+    threads: 1
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/sfm_reference.py"

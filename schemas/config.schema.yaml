@@ -20,6 +20,18 @@ properties:
       align_max_error_m: {type: number, exclusiveMinimum: 0, default: 0.5, description: RANSAC threshold of the Sim3 onto scale_reference.txt}
       num_threads: {type: integer, minimum: 1, default: 2}
       sequence_overlap: {type: integer, minimum: 1, default: 5, description: sequence frames matched with this many successors}
+      remove_alignment_outliers: {type: boolean, default: true, description: "de-register database images whose camera centre is farther than align_max_error_m from scale_reference.txt after alignment"}
+  initial:
+    type: object
+    description: initial poses of the night queries
+    additionalProperties: false
+    default: {}
+    properties:
+      prefer:
+        type: string
+        enum: [given, day_photo]
+        default: given
+        description: "the source used when a query has both a pose in initial_poses.txt and a registered day photo in day_night_pairs.txt"
   datasets:
     type: object
     description: the datasets this workflow knows, by name

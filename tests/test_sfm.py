@@ -73,3 +73,28 @@ def test_given_base_model_must_match_images(tiny_dataset, tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(Exception, match="not a readable COLMAP model"):
         load_model(tmp_path / "empty", tiny_dataset / "images")
+
+
+def test_unreadable_image_is_named(tiny_dataset, tmp_path):
+    import shutil
+
+    images = tmp_path / "images"
+    shutil.copytree(tiny_dataset / "images" / "db", images / "db")
+    (images / "db" / "0002.jpg").write_bytes(b"not a jpeg at all")
+    with pytest.raises(Exception, match=r"could not read 1 image\(s\), e.g. 'db/0002.jpg'"):
+        features.extract(tmp_path / "db.db", images, ["db/0001.jpg", "db/0002.jpg", "db/0003.jpg"])
+
+
+def test_nothing_registers_is_a_clear_error(tmp_path):
+    """Images that share nothing (independent noise): the mapper finds no model and says so."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    (tmp_path / "images").mkdir()
+    names = []
+    for i in range(4):
+        img = cv2.GaussianBlur(rng.integers(0, 255, (240, 320, 3), dtype=np.uint8), (0, 0), 2)
+        cv2.imwrite(str(tmp_path / "images" / f"{i}.jpg"), img)
+        names.append(f"{i}.jpg")
+    with pytest.raises(mapping.NothingRegistered, match="registered no images"):
+        build(tmp_path / "images", names, None, tmp_path)

@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from refpose import io
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -41,7 +43,8 @@ def test_dry_run_lists_jobs(checkout):
     r = snakemake(checkout, "-n")
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
-    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "all"):
+    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "sfm_reference",
+                 "initial_poses", "gt_sfm", "all"):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
 
@@ -87,9 +90,52 @@ def test_tiny_preset_end_to_end(checkout):
         other = extended.find_image_with_name(im.name)
         assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)), im.name
     assert extended.num_reg_images() == base.num_reg_images() + ext["extra_registered"] + ext["sequence_registered"]
+    # the published reference model: the database images only, with their base poses
+    ref = pycolmap.Reconstruction(str(res / "sfm" / "reference"))
+    assert {im.name for im in ref.images.values()} == {im.name for im in base.images.values() if im.has_pose}
+    for im in ref.images.values():
+        assert np.array_equal(np.asarray(im.cam_from_world().params),
+                              np.asarray(base.find_image_with_name(im.name).cam_from_world().params)), im.name
+    stats = json.loads((res / "sfm" / "stats.json").read_text())
+    assert set(stats) == {"base", "extended", "reference"}
+    for m in stats.values():
+        assert {"images", "points", "observations", "mean_track_length", "mean_reprojection_error_px"} <= set(m)
+    assert stats["reference"]["images"] == ref.num_reg_images() and stats["reference"]["points"] == ref.num_points3D()
+    # initial poses: every night query of the tiny preset has one (two from day photos, one given)
+    init = io.read_poses(res / "initial_poses.txt")
+    assert sorted(init) == sorted(io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt"))
+    gt = json.loads((res / "gt" / "sfm.json").read_text())
+    for key in ("db_registered_fraction", "db_position_error_median_m", "db_position_error_p90_m", "db_rotation_error_median_deg",
+                "extra_registered_fraction", "extra_position_error_median_m", "initial_position_error_median_m",
+                "initial_rotation_error_median_deg"):
+        assert isinstance(gt[key], float), key
+    assert gt["db_registered_fraction"] >= 0.9 and gt["db_position_error_median_m"] < 0.02
+    # the initial poses of the paired queries are those of their day photos, < 0.5 m / 4 deg from the truth
+    assert gt["initial_position_error_median_m"] < 1.0
+    # only the ground-truth evaluation rules (and the generator that writes it) touch ground_truth/
+    summary = snakemake(checkout, "--detailed-summary", "--config", "dataset=synthtown_tiny")
+    assert summary.returncode == 0, summary.stderr[-2000:]
+    rows = [line.split("\t") for line in summary.stdout.splitlines() if "\t" in line]
+    header = rows[0]
+    readers = {row[header.index("rule")] for row in rows[1:] if "ground_truth/" in row[header.index("input-file(s)")]}
+    assert readers and readers <= {"gt_sfm"}, readers
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
+
+
+def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
+    """The tiny dataset as a user's own dataset, without ground_truth/: the whole workflow runs (the
+    pipeline never reads the truth) and no evaluation is asked for."""
+    root = checkout / "data" / "tinycopy"
+    shutil.copytree(tiny_dataset, root, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg"))
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("dataset: tinycopy\ndatasets:\n  tinycopy: {}\n")
+    r = snakemake(checkout, "--configfile", str(cfg))
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    res = checkout / "results" / "tinycopy"
+    assert (res / "sfm" / "reference" / "images.bin").exists() and (res / "initial_poses.txt").exists()
+    assert not (res / "gt").exists()
 
 
 def test_bad_real_dataset_fails_with_its_reason(checkout, tmp_path):

@@ -52,13 +52,21 @@ def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
                                          num_threads=sift.num_threads)
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
-        unregistered = sorted(set(ds.db) - mapping.registered_names(rec))
         if ds.scale_reference:
             report["alignment"] = align.align_to_centres(rec, ds.scale_reference, conf.get("align_max_error_m", 0.5),
                                                          source=str(root / "scale_reference.txt"))
+            removed = report["alignment"]["outliers"] if conf.get("remove_alignment_outliers", True) else []
+            for name in removed:
+                # an image registered metres away from where it was taken: wrongly registered (e.g. on
+                # a repeated facade); its points are dropped with it (tracks shorter than 2 vanish)
+                rec.deregister_frame(rec.find_image_with_name(name).frame_id)
+            report["removed_alignment_outliers"] = removed
+            if removed:
+                print(f"[sfm] removed {len(removed)} image(s) whose centre is off their known position: {', '.join(removed)}", flush=True)
         else:
             report["alignment"] = None
             print("[sfm] warning: no scale_reference.txt; the model keeps COLMAP's arbitrary scale and gauge", flush=True)
+        unregistered = sorted(set(ds.db) - mapping.registered_names(rec))
     report["db_images"] = len(ds.db)
     report["registered"] = int(rec.num_reg_images())
     report["registered_fraction"] = rec.num_reg_images() / len(ds.db) if ds.db else None

@@ -48,7 +48,10 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
         try:
             rec, _ = mapping.incremental(work / "database.db", ds.images, work / "models",
                                          refine_intrinsics=conf.get("refine_intrinsics", False),
-                                         num_threads=sift.num_threads, seed=None, input_path=base_dir)
+                                         num_threads=sift.num_threads, seed=None, input_path=base_dir,
+                                         # not the database images the base step left out (unregistered, or
+                                         # removed as alignment outliers): the base model is final
+                                         image_names=base_names + new)
         except mapping.NothingRegistered:
             raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir) from None
         # Fixed frames stay fixed up to float round-off (~1e-15 from COLMAP's rig/frame composition);

@@ -15,9 +15,10 @@ class NothingRegistered(RefposeError):
 
 
 def incremental(database: Path, images: Path, workdir: Path, refine_intrinsics: bool = False, num_threads: int = 2,
-                seed: int | None = 0, input_path: Path | None = None):
+                seed: int | None = 0, input_path: Path | None = None, image_names: list[str] | None = None):
     """Run COLMAP's incremental mapper; return (largest reconstruction, {model index: size}).
-    With ``input_path`` it continues that model with its frames fixed."""
+    With ``input_path`` it continues that model with its frames fixed; ``image_names`` restricts it to
+    those images of the database."""
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = num_threads
     if seed is not None:
@@ -27,6 +28,8 @@ def incremental(database: Path, images: Path, workdir: Path, refine_intrinsics: 
     opts.ba_refine_principal_point = False
     if input_path is not None:
         opts.fix_existing_frames = True
+    if image_names:
+        opts.image_names = list(image_names)
     workdir.mkdir(parents=True, exist_ok=True)
     recs = pycolmap.incremental_mapping(database, images, workdir, options=opts,
                                         input_path="" if input_path is None else str(input_path))

@@ -26,7 +26,7 @@ from .render import TruthRenderer
 from .shots import plan_shots
 from .town import PRESETS, build_town
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"
 
 
 def _rng(seed: int, *keys) -> np.random.Generator:

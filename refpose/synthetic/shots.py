@@ -39,6 +39,7 @@ def view_pose(center, yaw_deg, pitch_deg=0.0, roll_deg=0.0) -> Pose:
 class Planner:
     def __init__(self, town, spec, rng, ray_scene):
         self.town, self.spec, self.rng, self.rays = town, spec, rng, ray_scene
+        self.cover: list[Pose] = []  # the day cameras (database, sequence) that queries must be covered by
 
     # -- checks ------------------------------------------------------------------------------
     def view_ok(self, pose: Pose, min_hit=0.5, depth_range=(2.5, 35.0)) -> bool:
@@ -54,16 +55,53 @@ class Planner:
         med = np.median(t[hit])
         return bool(depth_range[0] <= med <= depth_range[1]) and float(np.min(t[hit])) > 0.8
 
+    def covered(self, pose: Pose, min_fraction=0.6, min_views=2, max_dist=30.0, max_incidence=70.0) -> bool:
+        """Is most of what ``pose`` sees also seen by ``min_views`` database or sequence cameras (in
+        their field of view, unoccluded, within ``max_dist`` and less than ``max_incidence`` degrees off
+        the surface normal)? A benchmark's queries show places its reference model covers; views of
+        surfaces no day image sees could be neither registered nor refined by anybody."""
+        import open3d as o3d
+
+        if not self.cover:
+            return True
+        u, v = np.meshgrid(np.linspace(-0.45, 0.45, 12), np.linspace(-0.33, 0.33, 9))
+        d = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1) @ pose.R
+        rays = np.concatenate([np.broadcast_to(pose.center, d.shape), d], 1).astype(np.float32)
+        ans = self.rays.cast_rays(o3d.core.Tensor(rays))
+        t = ans["t_hit"].numpy()
+        hit = np.isfinite(t) & (t < 60)
+        if hit.sum() < 10:
+            return False
+        X = pose.center + d[hit] * t[hit, None]
+        N = ans["primitive_normals"].numpy()[hit]
+        count = np.zeros(len(X), int)
+        for p in self.cover:
+            xc = (X - p.center) @ p.R.T  # in that camera's frame
+            dist = np.linalg.norm(xc, axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                in_fov = (xc[:, 2] > 0.5) & (np.abs(xc[:, 0] / xc[:, 2]) < 0.55) & (np.abs(xc[:, 1] / xc[:, 2]) < 0.4)
+            ray = (X - p.center) / dist[:, None]
+            facing = np.abs(np.sum(ray * N, axis=1)) > np.cos(np.radians(max_incidence))
+            ok = in_fov & facing & (dist < max_dist)
+            if not ok.any():
+                continue
+            r = np.concatenate([np.broadcast_to(p.center, (ok.sum(), 3)), ray[ok]], 1).astype(np.float32)
+            th = self.rays.cast_rays(o3d.core.Tensor(r))["t_hit"].numpy()
+            vis = np.zeros(len(X), bool)
+            vis[ok] = th > dist[ok] - 0.05
+            count += vis
+        return bool(np.mean(count >= min_views) >= min_fraction)
+
     def free(self, xy, margin=0.6) -> bool:
         return self.town.is_free(xy[0], xy[1], margin)
 
     def eye(self):
         return self.rng.uniform(*self.spec.eye_height)
 
-    def try_view(self, make, tries=60, what="a camera", **kw):
+    def try_view(self, make, tries=60, what="a camera", covered=False, **kw):
         for _ in range(tries):
             pose = make()
-            if pose is not None and self.free(pose.center[:2]) and self.view_ok(pose, **kw):
+            if pose is not None and self.free(pose.center[:2]) and self.view_ok(pose, **kw) and (not covered or self.covered(pose)):
                 return pose
         raise RuntimeError(f"could not place {what} with a valid view in {tries} tries; the layout is too tight")
 
@@ -180,8 +218,9 @@ class Planner:
     def night_pose(self, want_region=None):
         r, town = self.rng, self.town
         if self.spec.night_like_db:
-            return self.try_view(self.plaza_view(int(r.integers(8)), 8), tries=300, what="a night query")
-        walls = [w for w in town.walls if want_region is None or w[0] == want_region]
+            return self.try_view(self.plaza_view(int(r.integers(8)), 8), tries=300, what="a night query", covered=True)
+        # queries show textured facades (blank walls may still be in view, at the side)
+        walls = [w for w in town.walls if (want_region is None or w[0] == want_region) and w[1] != "weak"]
 
         def make():
             # stand in the open space in front of a wall, a few metres out and along it, and look back
@@ -193,7 +232,7 @@ class Planner:
             look = centre + along * r.uniform(-2, 2) - c
             yaw = np.degrees(np.arctan2(look[1], look[0])) + r.uniform(-15, 15)
             return view_pose(c, yaw, r.uniform(2, 12), r.uniform(-3, 3))
-        return self.try_view(make, tries=200, what="a night query")
+        return self.try_view(make, tries=400, what="a night query", covered=True)
 
     def near_pose(self, pose: Pose):
         r = self.rng
@@ -204,7 +243,7 @@ class Planner:
             u /= np.linalg.norm(u)
             p = perturb(pose, 0.0, r.uniform(1.0, 4.0), r)
             return Pose.from_center(p.R, pose.center + u * r.uniform(0.1, 0.5))
-        return self.try_view(make, tries=100, min_hit=0.4, what="an extra day photo")
+        return self.try_view(make, tries=200, min_hit=0.4, what="an extra day photo", covered=True)
 
 
 def plan_shots(town, spec, rng, ray_scene) -> list[Shot]:
@@ -215,6 +254,7 @@ def plan_shots(town, spec, rng, ray_scene) -> list[Shot]:
     seq_region = town.spec.sparse_street or "plaza"
     for i, pose in enumerate(pl.sequence_shots(spec.n_sequence), start=1):
         shots.append(Shot(f"sequences/seq01/{i:04d}.jpg", "sequence", pose, pl.camera("sequence", spec.db_size), seq_region))
+    pl.cover = [s.pose for s in shots]
     n_night = spec.n_paired + spec.n_original
     sparse = town.spec.sparse_street
     for i in range(1, n_night + 1):

@@ -1,0 +1,54 @@
+"""Shared pieces of the ground-truth evaluations."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import io
+from ..poses import Pose, pose_difference
+
+
+def gt_dir(root: str | Path) -> Path:
+    return Path(root) / "ground_truth"
+
+
+def true_poses(root: str | Path) -> dict[str, Pose]:
+    return io.read_poses(gt_dir(root) / "poses.txt")
+
+
+def image_info(root: str | Path) -> dict:
+    p = gt_dir(root) / "images.json"
+    return json.loads(p.read_text()) if p.exists() else {}
+
+
+def errors(est: dict[str, Pose], truth: dict[str, Pose], names) -> dict[str, tuple[float, float]]:
+    """{name: (position error m, rotation error deg)} for the ``names`` that have an estimate."""
+    return {n: pose_difference(est[n], truth[n]) for n in names if n in est}
+
+
+def stat(values, fn, default=None):
+    v = np.asarray(list(values), float)
+    return float(fn(v)) if v.size else default
+
+
+def median(values):
+    return stat(values, np.median)
+
+
+def p90(values):
+    return stat(values, lambda v: np.percentile(v, 90))
+
+
+def fraction(n: int, total: int):
+    return n / total if total else None
+
+
+def within(errs: dict[str, tuple[float, float]], names, pos_m: float, rot_deg: float):
+    """Fraction of ``names`` whose error is within both thresholds (names without an estimate count
+    as failures)."""
+    names = list(names)
+    ok = sum(1 for n in names if n in errs and errs[n][0] <= pos_m and errs[n][1] <= rot_deg)
+    return fraction(ok, len(names))

@@ -1,0 +1,74 @@
+"""The published reference model: the extended model restricted to the database images (the paper's
+"extended reference SfM model"), and the statistics of all three models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pycolmap
+
+from . import mapping
+
+
+def subset(rec, keep: set[str], min_track_length: int = 2):
+    """A new reconstruction with only the registered images named in ``keep``: their cameras and poses
+    (copied exactly), their keypoints, and the 3D points that keep at least ``min_track_length``
+    observations in them (tracks cut to the kept images). Image and camera ids are preserved."""
+    out = pycolmap.Reconstruction()
+    images = [im for im in rec.images.values() if im.has_pose and im.name in keep]
+    for cid in sorted({im.camera_id for im in images}):
+        out.add_camera_with_trivial_rig(rec.cameras[cid])
+    for im in sorted(images, key=lambda i: i.image_id):
+        pts = pycolmap.Point2DList([pycolmap.Point2D(p.xy) for p in im.points2D])
+        new = pycolmap.Image(name=im.name, points2D=pts, camera_id=im.camera_id, image_id=im.image_id)
+        out.add_image_with_trivial_frame(new, im.cam_from_world())
+    kept_ids = {im.image_id for im in images}
+    for p in rec.points3D.values():
+        els = [e for e in p.track.elements if e.image_id in kept_ids]
+        if len(els) < min_track_length:
+            continue
+        out.add_point3D(p.xyz, pycolmap.Track(els), p.color)
+    out.update_point_3d_errors()
+    return out
+
+
+def kinds(rec, db: set[str], extra: set[str], sequences: set[str]) -> dict:
+    reg = mapping.registered_names(rec)
+    return {"db": len(reg & db), "extra": len(reg & extra), "sequence": len(reg & sequences),
+            "other": len(reg - db - extra - sequences)}
+
+
+def max_pose_difference(a, b, names) -> float:
+    """The largest absolute difference of pose parameters (quaternion, translation) of ``names``
+    between two reconstructions (0.0 when bit-identical)."""
+    d = 0.0
+    for n in names:
+        pa, pb = a.find_image_with_name(n).cam_from_world(), b.find_image_with_name(n).cam_from_world()
+        d = max(d, float(np.abs(np.asarray(pa.params) - np.asarray(pb.params)).max()))
+    return d
+
+
+def write_reference(root, base_dir, extended_dir, out, stats_path) -> dict:
+    """Write the reference model (COLMAP binary) and ``stats.json`` for the base, extended and
+    reference models; check that the database images kept their poses bit for bit."""
+    from .. import io
+    from ..dataset import load_dataset
+    from ..errors import RefposeError
+
+    ds = load_dataset(root, check_images=False)
+    base = pycolmap.Reconstruction(str(base_dir))
+    extended = pycolmap.Reconstruction(str(extended_dir))
+    db = set(ds.db) if ds.db else {im.name for im in base.images.values()}
+    ref = subset(extended, db)
+    kept = mapping.registered_names(ref)
+    moved = max_pose_difference(base, ref, kept & mapping.registered_names(base))
+    if moved != 0.0:
+        raise RefposeError(f"database poses differ between the base and the reference model (by up to {moved:g}); the extension must keep them fixed")
+    groups = (db, set(ds.extra), set(ds.sequences))
+    stats = {name: {**mapping.model_stats(r), "registered_by_kind": kinds(r, *groups)}
+             for name, r in (("base", base), ("extended", extended), ("reference", ref))}
+    stats["reference"]["db_pose_max_difference_from_base"] = moved
+    mapping.write_model(ref, out)
+    io.write_json(stats_path, stats)
+    print(f"[sfm] reference model: {stats['reference']['images']} database images, {stats['reference']['points']} points "
+          f"(extended: {stats['extended']['images']} images, {stats['extended']['points']} points)", flush=True)
+    return stats

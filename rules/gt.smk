@@ -1,0 +1,19 @@
+# Accuracy against ground truth, for datasets that have ground_truth/ (the synthetic town).
+# These are the only rules that read ground_truth/ (tests/test_workflow.py checks it).
+
+
+rule gt_sfm:
+    input:
+        unpack(lambda w: dataset_files(w.ds)),
+        gt_poses="data/{ds}/ground_truth/poses.txt",
+        extended="results/{ds}/sfm/extended",
+        initial="results/{ds}/initial_poses.txt",
+    output:
+        "results/{ds}/gt/sfm.json",
+    log:
+        "logs/{ds}/gt_sfm.log",
+    threads: 1
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/gt_sfm.py"

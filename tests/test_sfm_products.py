@@ -1,0 +1,99 @@
+"""The reference model, the initial poses and the SfM ground-truth evaluation, on synthetic COLMAP
+reconstructions (pycolmap.synthesize_dataset) and hand-made datasets."""
+import numpy as np
+import pycolmap
+import pytest
+
+from refpose import io
+from refpose.dataset import Dataset
+from refpose.gt import sfm as gt_sfm
+from refpose.initial import initial_poses
+from refpose.poses import Pose, image_pose, perturb
+from refpose.sfm import mapping, reference
+
+
+@pytest.fixture()
+def rec():
+    o = pycolmap.SyntheticDatasetOptions()
+    o.num_rigs, o.num_frames_per_rig, o.num_points3D, o.track_length = 1, 8, 300, 3
+    return pycolmap.synthesize_dataset(o)
+
+
+def test_reference_subset_keeps_poses_and_cuts_tracks(rec):
+    names = sorted(im.name for im in rec.images.values())
+    keep = set(names[:5])
+    kept_ids = {im.image_id for im in rec.images.values() if im.name in keep}
+    # independent count: points seen at least twice in the kept images, and their observations
+    obs = [sum(e.image_id in kept_ids for e in p.track.elements) for p in rec.points3D.values()]
+    want_points = sum(o >= 2 for o in obs)
+    want_obs = sum(o for o in obs if o >= 2)
+    sub = reference.subset(rec, keep)
+    assert {im.name for im in sub.images.values()} == keep
+    assert sub.num_points3D() == want_points and sub.compute_num_observations() == want_obs
+    assert 0 < want_points < rec.num_points3D()
+    assert reference.max_pose_difference(rec, sub, keep) == 0.0
+    for im in sub.images.values():
+        assert np.array_equal(im.cam_from_world().matrix(), rec.images[im.image_id].cam_from_world().matrix())
+        for p2 in im.points2D:  # every remaining observation still reprojects exactly
+            if p2.has_point3D():
+                X = sub.points3D[p2.point3D_id].xyz
+                uv = sub.cameras[im.camera_id].img_from_cam(im.cam_from_world() * X)
+                assert np.allclose(uv, p2.xy, atol=1e-6)
+    # written and read back, bit for bit
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        sub.write_binary(d)
+        back = pycolmap.Reconstruction(d)
+    assert reference.max_pose_difference(sub, back, keep) == 0.0
+
+
+def _dataset(rec, tmp_path, pairs, initial):
+    names = sorted(im.name for im in rec.images.values())
+    cam = pycolmap.Camera(model="SIMPLE_PINHOLE", width=640, height=480, params=[500, 320, 240])
+    queries = {f"query/{i}.jpg": cam for i in range(4)}
+    return Dataset(tmp_path, db=names, queries=queries, pairs=pairs, initial=initial), names
+
+
+def test_initial_pose_precedence_and_skips(rec, tmp_path):
+    names = sorted(im.name for im in rec.images.values())
+    rec.deregister_frame(rec.find_image_with_name(names[3]).frame_id)  # a day photo that did not register
+    given = Pose.look_at([1, 2, 3], [0, 0, 0])
+    pairs = [("query/0.jpg", names[0]), ("query/1.jpg", names[1]), ("query/2.jpg", names[3])]
+    ds, _ = _dataset(rec, tmp_path, pairs, {"query/1.jpg": given})
+    poses, rep = initial_poses(ds, rec, prefer="given")
+    day0 = image_pose(rec.find_image_with_name(names[0]))
+    assert np.array_equal(poses["query/0.jpg"].q, day0.q) and np.array_equal(poses["query/0.jpg"].t, day0.t)
+    assert poses["query/1.jpg"] is given and rep["source"]["query/1.jpg"] == "given"
+    assert "did not register" in rep["skipped"]["query/2.jpg"] and names[3] in rep["skipped"]["query/2.jpg"]
+    assert "no initial pose" in rep["skipped"]["query/3.jpg"]
+    assert rep["with_initial_pose"] == 2 and set(poses) == {"query/0.jpg", "query/1.jpg"}
+    poses, rep = initial_poses(ds, rec, prefer="day_photo")
+    assert rep["source"]["query/1.jpg"] == f"day_photo:{names[1]}"
+    with pytest.raises(ValueError):
+        initial_poses(ds, rec, prefer="best")
+
+
+def test_gt_sfm_errors_match_known_perturbations(rec, tmp_path):
+    """Errors reported against known offsets: the truth is the reconstruction's poses moved by exactly
+    d metres and a degrees per image."""
+    rng = np.random.default_rng(0)
+    names = sorted(im.name for im in rec.images.values())
+    est = {n: image_pose(rec.find_image_with_name(n)) for n in names}
+    offs = {n: (0.01 * (i + 1), 0.1 * (i + 1)) for i, n in enumerate(names)}
+    truth = {n: perturb(est[n], *offs[n], rng) for n in names}
+    qtruth = {f"query/{i}.jpg": Pose.look_at([i, 0, 1], [0, 5, 1]) for i in range(4)}
+    initial = {q: perturb(p, 0.4, 2.0, rng) for q, p in list(qtruth.items())[:3]}  # one query without
+    (tmp_path / "ground_truth").mkdir()
+    io.write_poses(tmp_path / "ground_truth" / "poses.txt", {**truth, **qtruth})
+    ds, _ = _dataset(rec, tmp_path, [], {})
+    ds.db, ds.extra = names[:6], names[6:]
+    rep = gt_sfm.evaluate(ds, rec, initial)
+    db_pos = [offs[n][0] for n in names[:6]]
+    assert rep["db_registered_fraction"] == 1.0
+    assert rep["db_position_error_median_m"] == pytest.approx(np.median(db_pos), abs=1e-9)
+    assert rep["db_position_error_p90_m"] == pytest.approx(np.percentile(db_pos, 90), abs=1e-9)
+    assert rep["db_rotation_error_median_deg"] == pytest.approx(np.median([offs[n][1] for n in names[:6]]), abs=1e-6)
+    assert rep["extra_position_error_median_m"] == pytest.approx(np.median([offs[n][0] for n in names[6:]]), abs=1e-9)
+    assert rep["initial_with_pose"] == 3 and rep["initial_position_error_median_m"] == pytest.approx(0.4, abs=1e-9)
+    assert rep["initial_rotation_error_median_deg"] == pytest.approx(2.0, abs=1e-6)
+    assert rep["initial_within_0.5m_5deg"] == pytest.approx(3 / 4)  # the query without a pose counts as a failure

@@ -22,8 +22,9 @@ datasets:
 
 # Structure from motion (pycolmap, CPU SIFT). Database images with db_intrinsics.txt keep those cameras.
 sfm:
-  max_num_features: 4096
-  exhaustive_max_images: 150
+  max_num_features: 2048          # SIFT per image: 2048 registers as many images as 4096 on synthtown, in 40 % of the time
+  exhaustive_max_images: 150      # match all pairs up to this many database images; retrieval pairs above
+  retrieval_num_images: 30
   refine_intrinsics: false
   align_max_error_m: 0.5
   num_threads: 2

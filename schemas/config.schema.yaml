@@ -14,8 +14,9 @@ properties:
     additionalProperties: false
     default: {}
     properties:
-      max_num_features: {type: integer, minimum: 256, default: 4096, description: SIFT features per image}
-      exhaustive_max_images: {type: integer, minimum: 2, default: 150, description: match all pairs up to this many database images}
+      max_num_features: {type: integer, minimum: 256, default: 2048, description: SIFT features per image}
+      exhaustive_max_images: {type: integer, minimum: 2, default: 150, description: match all pairs up to this many database images; retrieval pairs above}
+      retrieval_num_images: {type: integer, minimum: 1, default: 30, description: "above exhaustive_max_images: images matched with each image (vocabulary tree trained on the dataset's descriptors; covisibility for a given base_model/)"}
       refine_intrinsics: {type: boolean, default: false, description: refine focal length and distortion of known cameras in bundle adjustment}
       align_max_error_m: {type: number, exclusiveMinimum: 0, default: 0.5, description: RANSAC threshold of the Sim3 onto scale_reference.txt}
       num_threads: {type: integer, minimum: 1, default: 2}

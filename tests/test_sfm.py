@@ -98,3 +98,49 @@ def test_nothing_registers_is_a_clear_error(tmp_path):
         names.append(f"{i}.jpg")
     with pytest.raises(mapping.NothingRegistered, match="registered no images"):
         build(tmp_path / "images", names, None, tmp_path)
+
+
+def _tiny_copy(tiny_dataset, dst):
+    import shutil
+
+    shutil.copytree(tiny_dataset, dst, ignore=shutil.ignore_patterns("ground_truth", "depth"))
+    return dst
+
+
+def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path):
+    """Above sfm.exhaustive_max_images the database images are matched by vocabulary-tree retrieval."""
+    from refpose.sfm.base import build_base
+
+    root = _tiny_copy(tiny_dataset, tmp_path / "ds")
+    rep = build_base(root, tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8, "retrieval_num_images": 8})
+    assert rep["matching"]["pairs"] == "retrieval (vocabulary tree)"
+    assert rep["matching"]["num_pairs"] < 16 * 15 // 2
+    assert rep["registered_fraction"] >= 0.9 and rep["alignment"]["residual_median_m"] < 0.02
+
+
+def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path):
+    """A given base_model/ (text, no db_images.txt): its poses are kept bit for bit, its points are
+    re-triangulated from refpose's features, and extra images register into it."""
+    import pycolmap
+
+    from refpose.sfm.base import build_base
+    from refpose.sfm.extend import extend
+
+    root = _tiny_copy(tiny_dataset, tmp_path / "ds")
+    made = build_base(root, tmp_path / "made", tmp_path / "work0", {})
+    (root / "base_model").mkdir()
+    given = pycolmap.Reconstruction(str(tmp_path / "made"))
+    given.write_text(str(root / "base_model"))
+    for f in ("db_images.txt", "db_intrinsics.txt", "scale_reference.txt"):
+        (root / f).unlink()
+    rep = build_base(root, tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8})
+    assert rep["retriangulation"]["pairs"] == "covisible in base_model/"
+    assert rep["registered"] == made["registered"] and rep["stats"]["points"] > 0.8 * made["stats"]["points"]
+    base = pycolmap.Reconstruction(str(tmp_path / "base"))
+    for im in given.images.values():
+        b = base.find_image_with_name(im.name)
+        assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(b.cam_from_world().params)), im.name
+    ext = extend(root, tmp_path / "base", tmp_path / "work" / "database.db", tmp_path / "ext", tmp_path / "work_ext",
+                 {"exhaustive_max_images": 8})
+    assert ext["extra_registered_fraction"] == 1.0 and ext["sequence_registered"] >= 3
+    assert ext["matching"]["pairs"] == "retrieval"

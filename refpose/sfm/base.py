@@ -6,11 +6,12 @@ import shutil
 import time
 from pathlib import Path
 
+import numpy as np
 import pycolmap
 
 from ..dataset import load_dataset
 from ..errors import InputError
-from . import align, features, mapping, matching
+from . import align, features, mapping, matching, retrieval
 
 
 def load_model(path: Path, images: Path):
@@ -22,7 +23,87 @@ def load_model(path: Path, images: Path):
     missing = sorted(im.name for im in rec.images.values() if not (images / im.name).is_file())
     if missing:
         raise InputError(f"{len(missing)} image(s) of the model are not in images/, e.g. {missing[0]!r}", path)
+    if rec.num_reg_images() == 0:
+        raise InputError("the model has no registered images", path)
     return rec
+
+
+def _fresh(work: Path) -> None:
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+
+
+def match_database_images(database: Path, names: list[str], work: Path, conf: dict, given=None) -> dict:
+    """Match the database images among themselves: all pairs up to ``sfm.exhaustive_max_images``;
+    above it, the covisible pairs of a given model, or retrieval pairs (a vocabulary tree built from
+    these images' own descriptors, pycolmap.VisualIndex). Returns how the pairs were chosen."""
+    n_max = conf.get("exhaustive_max_images", 150)
+    threads = conf.get("num_threads", 2)
+    if len(names) <= n_max:
+        print(f"[sfm] exhaustive matching of {len(names) * (len(names) - 1) // 2} pairs", flush=True)
+        matching.match_exhaustive(database, threads)
+        return {"pairs": "exhaustive", "num_pairs": len(names) * (len(names) - 1) // 2}
+    k = conf.get("retrieval_num_images", 30)
+    if given is not None and given.num_points3D() > 0:
+        pairs = covisible_pairs(given, k)
+        how = "covisible in base_model/"
+    else:
+        pairs = retrieval.pairs(database, work / "vocab_tree.bin", names, names, k, threads)
+        how = "retrieval (vocabulary tree)"
+    print(f"[sfm] matching {len(pairs)} {how} pairs ({len(names)} images > sfm.exhaustive_max_images={n_max})", flush=True)
+    matching.match_pairs(database, pairs, work / "pairs.txt", threads)
+    return {"pairs": how, "num_pairs": len(pairs)}
+
+
+def covisible_pairs(rec, k: int) -> list[tuple[str, str]]:
+    """For each registered image, the ``k`` images it shares most 3D points with."""
+    from collections import Counter
+
+    shared: dict[int, Counter] = {i: Counter() for i in rec.reg_image_ids()}
+    for p in rec.points3D.values():
+        ids = sorted({e.image_id for e in p.track.elements})
+        for a in ids:
+            shared[a].update(b for b in ids if b != a)
+    pairs = set()
+    for a, c in shared.items():
+        for b, _ in c.most_common(k):
+            pairs.add((min(a, b), max(a, b)))
+    return sorted((rec.images[a].name, rec.images[b].name) for a, b in pairs)
+
+
+def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
+    """The given model with refpose's own SIFT features: extract them with the model's cameras, match,
+    and triangulate with the model's poses held fixed (pycolmap.triangulate_points), so that new
+    images can later be matched against it and registered. Poses come out exactly as given."""
+    names = sorted(mapping.registered_names(given))
+    cams = {im.name: given.cameras[im.camera_id] for im in given.images.values() if im.has_pose}
+    db_path = work / "database.db"
+    print(f"[sfm] base_model/ given: extracting SIFT from its {len(names)} registered images", flush=True)
+    features.extract(db_path, images, names, cams, features.SiftConf.from_conf(conf))
+    how = match_database_images(db_path, names, work, conf, given=given)
+    # a reconstruction with the database's ids (rig = camera, one frame per image) and the given poses
+    rec = pycolmap.Reconstruction()
+    db = pycolmap.Database.open(str(db_path))
+    try:
+        for im in db.read_all_images():
+            g = given.find_image_with_name(im.name)
+            rec.add_camera_with_trivial_rig(db.read_camera(im.camera_id))
+            rec.add_image_with_trivial_frame(pycolmap.Image(name=im.name, camera_id=im.camera_id, image_id=im.image_id),
+                                             g.cam_from_world())
+    finally:
+        db.close()
+    print("[sfm] triangulating with the given poses fixed", flush=True)
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = conf.get("num_threads", 2)
+    (work / "triangulated").mkdir(parents=True, exist_ok=True)
+    tri = pycolmap.triangulate_points(rec, db_path, images, work / "triangulated", clear_points=True, options=opts)
+    drift = 0.0
+    for im in tri.images.values():  # write back the given values: round-off only, but exact is exact
+        g = given.find_image_with_name(im.name).cam_from_world()
+        drift = max(drift, float(np.abs(np.asarray(im.cam_from_world().params) - np.asarray(g.params)).max()))
+        tri.frames[im.frame_id].rig_from_world = g
+    return tri, {**how, "given_pose_roundoff_max": drift, "given_points": int(given.num_points3D())}
 
 
 def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
@@ -30,22 +111,17 @@ def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
     t0 = time.perf_counter()
     ds = load_dataset(root)
     report = {"source": None}
+    _fresh(work)
     if ds.has_base_model:
-        rec = load_model(root / "base_model", ds.images)
-        report["source"] = "base_model/"
+        given = load_model(root / "base_model", ds.images)
+        rec, report["retriangulation"] = retriangulate(given, root, ds.images, work, conf)
+        report["source"] = "base_model/ (poses as given, points re-triangulated from refpose's SIFT features)"
         unregistered = sorted(set(ds.db) - mapping.registered_names(rec)) if ds.db else []
     else:
-        if work.exists():
-            shutil.rmtree(work)
-        work.mkdir(parents=True)
-        sift = features.SiftConf(max_num_features=conf.get("max_num_features", 4096), num_threads=conf.get("num_threads", 2))
+        sift = features.SiftConf.from_conf(conf)
         print(f"[sfm] extracting SIFT from {len(ds.db)} database images", flush=True)
         features.extract(work / "database.db", ds.images, ds.db, ds.db_cameras or None, sift)
-        n_max = conf.get("exhaustive_max_images", 150)
-        if len(ds.db) > n_max:
-            raise InputError(f"{len(ds.db)} database images exceed sfm.exhaustive_max_images={n_max}; pairs for larger sets (retrieval) are not implemented yet — raise the limit to match exhaustively", root / "db_images.txt")
-        print(f"[sfm] exhaustive matching of {len(ds.db) * (len(ds.db) - 1) // 2} pairs", flush=True)
-        matching.match_exhaustive(work / "database.db", sift.num_threads)
+        report["matching"] = match_database_images(work / "database.db", ds.db, work, conf)
         print("[sfm] incremental mapping", flush=True)
         rec, sizes = mapping.incremental(work / "database.db", ds.images, work / "models",
                                          refine_intrinsics=conf.get("refine_intrinsics", False) or not ds.db_cameras,
@@ -67,9 +143,10 @@ def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
             report["alignment"] = None
             print("[sfm] warning: no scale_reference.txt; the model keeps COLMAP's arbitrary scale and gauge", flush=True)
         unregistered = sorted(set(ds.db) - mapping.registered_names(rec))
-    report["db_images"] = len(ds.db)
+    n_db = len(ds.db) if ds.db else rec.num_images()
+    report["db_images"] = n_db
     report["registered"] = int(rec.num_reg_images())
-    report["registered_fraction"] = rec.num_reg_images() / len(ds.db) if ds.db else None
+    report["registered_fraction"] = rec.num_reg_images() / n_db if n_db else None
     report["unregistered"] = unregistered
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)

@@ -12,13 +12,14 @@ import pycolmap
 
 from ..dataset import load_dataset
 from ..errors import InputError
-from . import features, mapping, matching
+from . import features, mapping, matching, retrieval
 
 
 def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict) -> dict:
     """Register ``extra_day_images.txt`` and ``sequences.txt`` into the base model (COLMAP binary in
     ``base_dir``, built from ``base_db``): each new image is matched against every base image, sequence
-    frames also against their ``sequence_overlap`` successors; COLMAP's mapper continues the base model
+    frames also against their ``sequence_overlap`` successors (above ``exhaustive_max_images`` base
+    images: against the most similar images by retrieval); COLMAP's mapper continues the base model
     with its frames fixed and triangulates the new points. Writes ``out``; returns a report."""
     t0 = time.perf_counter()
     ds = load_dataset(root)
@@ -32,17 +33,24 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
         rec = base
     else:
         if not base_db.is_file():
-            raise InputError("extending a given base_model/ needs its features; rebuild the base model from db_images.txt", base_db)
+            raise InputError("the base step's feature database is missing; run rule sfm_base again", base_db)
         shutil.copy(base_db, work / "database.db")
-        sift = features.SiftConf(max_num_features=conf.get("max_num_features", 4096), num_threads=conf.get("num_threads", 2))
+        sift = features.SiftConf.from_conf(conf)
         print(f"[sfm] extracting SIFT from {len(new)} new images", flush=True)
         features.extract(work / "database.db", ds.images, new, ds.db_cameras or None, sift)
         base_names = [im.name for im in base.images.values() if im.has_pose]
         k = int(conf.get("sequence_overlap", 5))
         seq = ds.sequences
-        pairs = [(n, b) for n in new for b in base_names]
+        n_max = conf.get("exhaustive_max_images", 150)
+        if len(base_names) <= n_max:
+            pairs = [(n, b) for n in new for b in base_names]
+        else:  # retrieval: the most similar images (base or new) of each new image
+            pairs = retrieval.pairs(work / "database.db", work / "vocab_tree.bin", new, base_names + new,
+                                    conf.get("retrieval_num_images", 30), sift.num_threads)
         pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
-        print(f"[sfm] matching {len(pairs)} pairs (new x base, sequence neighbours)", flush=True)
+        how = "new x base" if len(base_names) <= n_max else "retrieval"
+        report["matching"] = {"pairs": how, "num_pairs": len(pairs)}
+        print(f"[sfm] matching {len(pairs)} pairs ({how}, sequence neighbours)", flush=True)
         matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", sift.num_threads)
         print("[sfm] registering new images into the base model (base frames fixed)", flush=True)
         try:

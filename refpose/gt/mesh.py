@@ -1,0 +1,70 @@
+"""Accuracy and completeness of the reconstructed mesh against the true surface
+(``results/<ds>/gt/mesh.json``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from .. import io
+from .common import gt_dir, true_poses
+
+
+def _scene(mesh) -> "o3d.t.geometry.RaycastingScene":
+    sc = o3d.t.geometry.RaycastingScene()
+    sc.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+    return sc
+
+
+def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_views: int = 2, max_dist: float = 60.0) -> np.ndarray:
+    """Mask of the points seen by at least ``min_views`` of ``cameras`` ((pycolmap.Camera, Pose)): in the
+    image, in front, unoccluded (ray cast against the true surface) and not edge-on."""
+    count = np.zeros(len(points), int)
+    for cam, pose in cameras:
+        Xc = points @ pose.R.T + pose.t
+        front = Xc[:, 2] > 0.1
+        uv = np.full((len(points), 2), -1.0)
+        uv[front] = np.asarray(cam.img_from_cam(Xc[front]))
+        inside = front & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
+        d = points - pose.center
+        dist = np.linalg.norm(d, axis=1)
+        ray = d / np.maximum(dist, 1e-9)[:, None]
+        ok = inside & (dist < max_dist) & (np.abs(np.sum(ray * normals, axis=1)) > 0.1)
+        if not ok.any():
+            continue
+        rays = np.concatenate([np.broadcast_to(pose.center, (ok.sum(), 3)), ray[ok]], 1).astype(np.float32)
+        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
+        vis = np.zeros(len(points), bool)
+        vis[ok] = t > dist[ok] - 0.02
+        count += vis
+    return count >= min_views
+
+
+def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 300_000, seed: int = 0) -> dict:
+    truth = o3d.io.read_triangle_mesh(str(gt_dir(root) / "mesh.ply"))
+    rec = o3d.io.read_triangle_mesh(str(mesh_path))
+    if len(rec.triangles) == 0:
+        return {"n_faces": 0, "accuracy_median_m": None, "accuracy_p90_m": None, "completeness_5cm": 0.0, "completeness_10cm": 0.0}
+    o3d.utility.random.seed(seed)
+    truth.compute_triangle_normals()
+    s_rec = np.asarray(rec.sample_points_uniformly(n_samples).points)
+    gt_scene = _scene(truth)
+    acc = gt_scene.compute_distance(o3d.core.Tensor(s_rec.astype(np.float32))).numpy()
+    sample = truth.sample_points_uniformly(n_samples, use_triangle_normal=True)
+    P, N = np.asarray(sample.points), np.asarray(sample.normals)
+    poses = true_poses(root)
+    cams = io.read_cameras(root / "db_intrinsics.txt") if (root / "db_intrinsics.txt").exists() else {}
+    seen = seen_by(P, N, [(cams[n], poses[n]) for n in db_names if n in cams and n in poses], gt_scene)
+    comp = _scene(rec).compute_distance(o3d.core.Tensor(P[seen].astype(np.float32))).numpy()
+    return {
+        "n_faces": len(rec.triangles),
+        "n_vertices": len(rec.vertices),
+        "accuracy_median_m": float(np.median(acc)),
+        "accuracy_p90_m": float(np.percentile(acc, 90)),
+        "completeness_5cm": float(np.mean(comp < 0.05)) if len(comp) else None,
+        "completeness_10cm": float(np.mean(comp < 0.10)) if len(comp) else None,
+        "true_samples_seen_by_2_db_images": int(seen.sum()),
+        "true_samples": int(len(P)),
+    }

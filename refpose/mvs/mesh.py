@@ -1,0 +1,47 @@
+"""Screened Poisson surface from the fused points (Open3D), trimmed so that no surface is invented far
+from the data, coloured from the points, and decimated to a face budget."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+
+@dataclass(frozen=True)
+class MeshConf:
+    poisson_depth: int = 11
+    density_quantile: float = 0.02   # drop vertices whose Poisson density is in this lowest quantile
+    trim_distance: float = 0.10      # metres: drop vertices farther than this from every fused point
+    max_faces: int = 2_000_000       # decimate (quadric) above this
+
+    @classmethod
+    def from_conf(cls, conf: dict) -> "MeshConf":
+        return cls(**{k: conf[k] for k in cls.__dataclass_fields__ if k in conf})
+
+
+def poisson_mesh(pcd: "o3d.geometry.PointCloud", conf: MeshConf = MeshConf()):
+    """(mesh, stats) from an oriented, coloured point cloud."""
+    from scipy.spatial import cKDTree
+
+    mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=conf.poisson_depth, linear_fit=False)
+    dens = np.asarray(dens)
+    stats = {"poisson_vertices": len(mesh.vertices), "poisson_faces": len(mesh.triangles)}
+    pts = np.asarray(pcd.points)
+    tree = cKDTree(pts)
+    V = np.asarray(mesh.vertices)
+    dist, nn = tree.query(V, k=1, workers=2)
+    drop = (dens < np.quantile(dens, conf.density_quantile)) | (dist > conf.trim_distance)
+    mesh.remove_vertices_by_mask(drop)
+    mesh.remove_unreferenced_vertices()
+    stats["trimmed_vertices"] = int(drop.sum())
+    if len(mesh.triangles) > conf.max_faces:
+        mesh = mesh.simplify_quadric_decimation(conf.max_faces)
+        stats["decimated_to"] = conf.max_faces
+    V = np.asarray(mesh.vertices)
+    _, nn = tree.query(V, k=1, workers=2)
+    mesh.vertex_colors = o3d.utility.Vector3dVector(np.asarray(pcd.colors)[nn])
+    mesh.compute_vertex_normals()
+    stats["vertices"], stats["faces"] = len(mesh.vertices), len(mesh.triangles)
+    return mesh, stats

@@ -1,0 +1,154 @@
+"""The MVS steps as the rules call them: depth maps of every view, fusion, meshing."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from .. import io
+from ..errors import InputError, RefposeError
+from ..names import to_wildcard
+from . import depth as dp
+from . import fusion as fu
+from . import mesh as me
+from . import workspace as ws
+
+
+def backend(conf: dict) -> str:
+    """``mvs.backend`` resolved: ``auto`` is COLMAP's PatchMatch where pycolmap has CUDA, else ``cpu``."""
+    b = conf.get("backend", "auto")
+    if b == "auto":
+        return "colmap" if pycolmap.has_cuda else "cpu"
+    if b == "colmap" and not pycolmap.has_cuda:
+        raise InputError("mvs.backend is 'colmap' but this pycolmap has no CUDA (COLMAP's PatchMatch stereo needs it); use 'cpu' or 'auto'", "config.yaml")
+    return b
+
+
+def _depth_file(out: Path, name: str) -> Path:
+    return out / "depth" / (to_wildcard(name) + ".npz")
+
+
+def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
+    """Undistort the registered day images of the extended model into ``out`` (a COLMAP workspace) and
+    compute a depth map per view (``out/depth/<name>.npz``); return the report."""
+    t0 = time.perf_counter()
+    rec = pycolmap.Reconstruction(str(extended))
+    names = sorted(im.name for im in rec.images.values() if im.has_pose)
+    if not names:
+        raise InputError("the extended model has no registered images", extended)
+    b = backend(conf)
+    print(f"[mvs] undistorting {len(names)} views (at most {conf.get('max_image_size', 512)} px), backend {b}", flush=True)
+    ws.undistort(extended, images, out, names, conf.get("max_image_size", 512), conf.get("num_threads", 2))
+    report = {"backend": b, "views": len(names), "skipped": {}, "seconds_per_view": {}}
+    if b == "colmap":  # pragma: no cover - needs CUDA
+        opts = pycolmap.PatchMatchOptions()
+        opts.geom_consistency = True
+        pycolmap.patch_match_stereo(str(out), options=opts)
+        report["seconds"] = round(time.perf_counter() - t0, 1)
+        return report
+    views, urec = ws.load_views(out)
+    ws.select_sources(urec, views, n=conf.get("num_sources", 4))
+    ws.depth_ranges(urec, views)
+    sconf = dp.StereoConf.from_conf(conf)
+    (out / "depth").mkdir(exist_ok=True)
+    gray_cache: dict[str, np.ndarray] = {}
+
+    def gray(n):
+        if n not in gray_cache:
+            gray_cache[n] = ws.read_gray(out, n)
+        return gray_cache[n]
+
+    for i, name in enumerate(sorted(views), 1):
+        v = views[name]
+        if not v.sources:
+            report["skipped"][name] = "no source view shares enough sparse points with it"
+        elif v.depth_range is None:
+            report["skipped"][name] = "too few sparse points to bound its depth range"
+        if name in report["skipped"]:
+            print(f"[mvs] {i}/{len(views)} {name}: skipped ({report['skipped'][name]})", flush=True)
+            continue
+        t = time.perf_counter()
+        D, cost = dp.depth_map(v, gray(name), [(views[s], gray(s)) for s in v.sources], sconf)
+        with io.atomic_path(_depth_file(out, name)) as tmp:
+            np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t,
+                                sources=np.array(v.sources), depth_range=np.array(v.depth_range))
+        dt = time.perf_counter() - t
+        report["seconds_per_view"][name] = round(dt, 2)
+        print(f"[mvs] {i}/{len(views)} {name}: {np.isfinite(D).mean():.0%} of pixels, {dt:.1f} s", flush=True)
+    report["seconds"] = round(time.perf_counter() - t0, 1)
+    if len(report["skipped"]) == len(views):
+        raise RefposeError(f"no view has a depth map: {next(iter(report['skipped'].values()))}")
+    return report
+
+
+def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
+    """Fuse the depth maps of ``work`` into ``out_ply`` (coloured, with normals); return the report."""
+    import open3d as o3d
+
+    t0 = time.perf_counter()
+    fconf = fu.FusionConf.from_conf(conf)
+    if backend(conf) == "colmap":  # pragma: no cover - needs CUDA
+        pycolmap.stereo_fusion(str(out_ply), str(work), output_type="PLY")
+        pcd = o3d.io.read_point_cloud(str(out_ply))
+        return {"points": len(pcd.points), "seconds": round(time.perf_counter() - t0, 1)}
+    views, _ = ws.load_views(work)
+    depth = {}
+    for name, v in views.items():
+        f = _depth_file(work, name)
+        if f.exists():
+            z = np.load(f)
+            v.sources = [str(s) for s in z["sources"]]
+            depth[name] = z["depth"]
+    if not depth:
+        raise RefposeError(f"no depth maps in {work / 'depth'}")
+    pts, cols, nrms = [], [], []
+    others = {n: (views[n], d) for n, d in depth.items()}
+    per_view = {}
+    for i, (name, D) in enumerate(sorted(depth.items()), 1):
+        p, c, n = fu.fuse_view(views[name], D, ws.read_rgb(work, name), others, fconf)
+        ok = np.isfinite(n).all(axis=1)
+        pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
+        per_view[name] = int(ok.sum())
+        if i % 10 == 0 or i == len(depth):
+            print(f"[mvs] fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points", flush=True)
+    P = np.concatenate(pts)
+    if len(P) == 0:
+        raise RefposeError("the fused point cloud is empty: no depth is confirmed by enough source views "
+                           f"(mvs.min_consistent={fconf.min_consistent}); too few overlapping views?")
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.colors = o3d.utility.Vector3dVector(np.concatenate(cols))
+    pcd.normals = o3d.utility.Vector3dVector(np.concatenate(nrms))
+    n_raw = len(pcd.points)
+    pcd = pcd.voxel_down_sample(fconf.voxel)
+    nn = np.asarray(pcd.normals)
+    pcd.normals = o3d.utility.Vector3dVector(nn / np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12))
+    with io.atomic_path(out_ply) as tmp:
+        o3d.io.write_point_cloud(str(tmp), pcd)
+    report = {"consistent_points": n_raw, "points": len(pcd.points), "voxel_m": fconf.voxel,
+              "points_per_view": per_view, "seconds": round(time.perf_counter() - t0, 1)}
+    print(f"[mvs] fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels", flush=True)
+    return report
+
+
+def run_mesh(fused_ply: Path, out_ply: Path, conf: dict, reports: list[Path] = ()) -> dict:
+    import open3d as o3d
+
+    t0 = time.perf_counter()
+    pcd = o3d.io.read_point_cloud(str(fused_ply))
+    if len(pcd.points) == 0:
+        raise InputError("the fused point cloud is empty", fused_ply)
+    print(f"[mvs] screened Poisson (depth {conf.get('poisson_depth', 11)}) on {len(pcd.points)} points", flush=True)
+    mesh, stats = me.poisson_mesh(pcd, me.MeshConf.from_conf(conf))
+    with io.atomic_path(out_ply) as tmp:
+        o3d.io.write_triangle_mesh(str(tmp), mesh)
+    stats["fused_points"] = len(pcd.points)
+    stats["seconds"] = {"mesh": round(time.perf_counter() - t0, 1)}
+    for r in reports:
+        d = json.loads(Path(r).read_text())
+        stats["seconds"][Path(r).stem] = d.get("seconds")
+    print(f"[mvs] mesh: {stats['vertices']} vertices, {stats['faces']} faces", flush=True)
+    return stats

@@ -15,6 +15,7 @@ include: "rules/synthetic.smk"
 include: "rules/dataset.smk"
 include: "rules/sfm.smk"
 include: "rules/initial.smk"
+include: "rules/mvs.smk"
 include: "rules/gt.smk"
 
 

@@ -31,6 +31,21 @@ sfm:
   sequence_overlap: 5
   remove_alignment_outliers: true   # de-register database images farther than align_max_error_m from their known centre
 
+# Dense reconstruction: depth maps of all registered day views (a CPU plane sweep: coarse-to-fine, NCC,
+# SGM; or COLMAP's PatchMatch where pycolmap has CUDA), fusion, screened Poisson trimmed to the data.
+mvs:
+  backend: auto          # auto | cpu | colmap
+  max_image_size: 512    # long side of the views used for stereo
+  num_sources: 4
+  coarse_planes: 64
+  fine_steps: 12
+  cost: ncc              # ncc | census | both
+  min_consistent: 2      # source views that must confirm a depth
+  voxel: 0.03            # metres
+  poisson_depth: 11
+  trim_distance: 0.10    # metres
+  max_faces: 2000000
+
 # Initial poses of the night queries: from initial_poses.txt ("given") or from the registered pose of
 # the day photo taken beside the query (day_night_pairs.txt); `prefer` decides when a query has both.
 initial:

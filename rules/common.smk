@@ -64,11 +64,11 @@ def has_ground_truth(ds):
 def all_targets(ds):
     r = f"results/{ds}"
     t = [f"{r}/dataset_check.json", f"{r}/sfm/base_report.json", f"{r}/sfm/extended_report.json",
-         f"{r}/sfm/stats.json", f"{r}/initial_poses.txt"]
+         f"{r}/sfm/stats.json", f"{r}/initial_poses.txt", f"{r}/mesh/stats.json"]
     if has_pairs(ds):
         t.append(f"{r}/scene/difficulty.json")
     if is_synthetic(ds):
         t.append(f"{dataset_dir(ds)}/preview.jpg")
     if has_ground_truth(ds):
-        t.append(f"{r}/gt/sfm.json")
+        t += [f"{r}/gt/sfm.json", f"{r}/gt/mesh.json"]
     return t

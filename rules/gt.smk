@@ -17,3 +17,22 @@ rule gt_sfm:
         "../envs/refpose.yaml"
     script:
         "../scripts/gt_sfm.py"
+
+
+rule gt_mesh:
+    input:
+        unpack(lambda w: dataset_files(w.ds)),
+        gt_mesh="data/{ds}/ground_truth/mesh.ply",
+        gt_poses="data/{ds}/ground_truth/poses.txt",
+        mesh="results/{ds}/mesh/mesh.ply",
+    output:
+        "results/{ds}/gt/mesh.json",
+    log:
+        "logs/{ds}/gt_mesh.log",
+    benchmark:
+        "benchmarks/{ds}/gt_mesh.tsv"
+    threads: 2
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/gt_mesh.py"

@@ -22,6 +22,31 @@ properties:
       num_threads: {type: integer, minimum: 1, default: 2}
       sequence_overlap: {type: integer, minimum: 1, default: 5, description: sequence frames matched with this many successors}
       remove_alignment_outliers: {type: boolean, default: true, description: "de-register database images whose camera centre is farther than align_max_error_m from scale_reference.txt after alignment"}
+  mvs:
+    type: object
+    description: dense reconstruction (depth maps, fusion, screened Poisson)
+    additionalProperties: false
+    default: {}
+    properties:
+      backend: {type: string, enum: [auto, cpu, colmap], default: auto, description: "auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep"}
+      max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
+      num_sources: {type: integer, minimum: 1, default: 4, description: source views per reference view}
+      coarse_planes: {type: integer, minimum: 8, default: 64, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
+      fine_steps: {type: integer, minimum: 2, default: 12, description: fine hypotheses on each side of the coarse estimate}
+      cost: {type: string, enum: [ncc, census, both], default: ncc, description: matching cost}
+      ncc_window: {type: integer, minimum: 3, default: 7}
+      census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
+      best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
+      max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
+      min_consistent: {type: integer, minimum: 1, default: 2, description: source views that must confirm a depth for fusion}
+      max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01}
+      max_reproj_px: {type: number, exclusiveMinimum: 0, default: 1.0}
+      voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}
+      poisson_depth: {type: integer, minimum: 6, maximum: 13, default: 11}
+      density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}
+      trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}
+      max_faces: {type: integer, minimum: 1000, default: 2000000}
+      num_threads: {type: integer, minimum: 1, default: 2}
   initial:
     type: object
     description: initial poses of the night queries

@@ -44,7 +44,7 @@ def test_dry_run_lists_jobs(checkout):
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
     for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "sfm_reference",
-                 "initial_poses", "gt_sfm", "all"):
+                 "initial_poses", "gt_sfm", "mvs_depth", "mvs_fuse", "mvs_mesh", "gt_mesh", "all"):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
 
@@ -112,13 +112,21 @@ def test_tiny_preset_end_to_end(checkout):
     assert gt["db_registered_fraction"] >= 0.9 and gt["db_position_error_median_m"] < 0.02
     # the initial poses of the paired queries are those of their day photos, < 0.5 m / 4 deg from the truth
     assert gt["initial_position_error_median_m"] < 1.0
+    # the dense mesh, and its accuracy against the true surface
+    mesh_stats = json.loads((res / "mesh" / "stats.json").read_text())
+    assert mesh_stats["faces"] > 10_000 and (res / "mesh" / "fused.ply").stat().st_size > 100_000
+    depth_report = json.loads((res / "mesh" / "depth_report.json").read_text())
+    assert depth_report["backend"] in ("cpu", "colmap") and len(depth_report["seconds_per_view"]) >= 15
+    assert "[mvs] 1/" in (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()  # progress per view
+    gt_mesh = json.loads((res / "gt" / "mesh.json").read_text())
+    assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
     # only the ground-truth evaluation rules (and the generator that writes it) touch ground_truth/
     summary = snakemake(checkout, "--detailed-summary", "--config", "dataset=synthtown_tiny")
     assert summary.returncode == 0, summary.stderr[-2000:]
     rows = [line.split("\t") for line in summary.stdout.splitlines() if "\t" in line]
     header = rows[0]
     readers = {row[header.index("rule")] for row in rows[1:] if "ground_truth/" in row[header.index("input-file(s)")]}
-    assert readers and readers <= {"gt_sfm"}, readers
+    assert readers and readers <= {"gt_sfm", "gt_mesh"}, readers
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
@@ -135,6 +143,7 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = checkout / "results" / "tinycopy"
     assert (res / "sfm" / "reference" / "images.bin").exists() and (res / "initial_poses.txt").exists()
+    assert (res / "mesh" / "mesh.ply").exists()
     assert not (res / "gt").exists()
 
 

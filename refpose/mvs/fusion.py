@@ -43,16 +43,19 @@ def _project(v: View, Xw: np.ndarray):
 
 
 def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
-    """World-frame normals (H, W, 3) from central differences of the depth map's 3D points, oriented
-    towards the camera (NaN where a neighbour is missing)."""
+    """World-frame normals (H, W, 3) from differences of the depth map's 3D points, oriented towards
+    the camera (NaN on the border and where a neighbour is missing)."""
     H, W = depth.shape
     u, w = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
     rays = np.stack([u, w, np.ones_like(u)], -1) @ np.linalg.inv(v.K).T
     P = rays * depth[..., None]
     dx = np.full_like(P, np.nan)
     dy = np.full_like(P, np.nan)
-    dx[:, 1:-1] = P[:, 2:] - P[:, :-2]
-    dy[1:-1] = P[2:] - P[:-2]
+    # the one-sided difference with the smaller depth change: no normal bends across a depth edge
+    fx, bx = P[:, 2:] - P[:, 1:-1], P[:, 1:-1] - P[:, :-2]
+    dx[:, 1:-1] = np.where((np.abs(fx[..., 2]) < np.abs(bx[..., 2]))[..., None], fx, bx)
+    fy, by = P[2:] - P[1:-1], P[1:-1] - P[:-2]
+    dy[1:-1] = np.where((np.abs(fy[..., 2]) < np.abs(by[..., 2]))[..., None], fy, by)
     n = np.cross(dx, dy)
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     flip = np.sum(n * P, axis=-1) > 0  # must face the camera (at the origin)

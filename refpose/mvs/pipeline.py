@@ -55,34 +55,50 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
     ws.depth_ranges(urec, views)
     sconf = dp.StereoConf.from_conf(conf)
     (out / "depth").mkdir(exist_ok=True)
-    gray_cache: dict[str, np.ndarray] = {}
+    todo = []
+    for name in sorted(views):
+        why = skip_reason(views[name])
+        if why:
+            report["skipped"][name] = why
+            print(f"[mvs] {name}: skipped ({why})", flush=True)
+        else:
+            todo.append(name)
+    jobs = [(views[n], [views[s] for s in views[n].sources], out, sconf) for n in todo]
+    workers = max(1, int(conf.get("num_threads", 2)))
+    if workers == 1:
+        results = map(_depth_job, jobs)
+    else:  # one view per process: NumPy's element-wise work is single-threaded
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
 
-    def gray(n):
-        if n not in gray_cache:
-            gray_cache[n] = ws.read_gray(out, n)
-        return gray_cache[n]
-
-    for i, name in enumerate(sorted(views), 1):
-        v = views[name]
-        if not v.sources:
-            report["skipped"][name] = "no source view shares enough sparse points with it"
-        elif v.depth_range is None:
-            report["skipped"][name] = "too few sparse points to bound its depth range"
-        if name in report["skipped"]:
-            print(f"[mvs] {i}/{len(views)} {name}: skipped ({report['skipped'][name]})", flush=True)
-            continue
-        t = time.perf_counter()
-        D, cost = dp.depth_map(v, gray(name), [(views[s], gray(s)) for s in v.sources], sconf)
-        with io.atomic_path(_depth_file(out, name)) as tmp:
-            np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t,
-                                sources=np.array(v.sources), depth_range=np.array(v.depth_range))
-        dt = time.perf_counter() - t
+        pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_single_threaded)
+        results = pool.map(_depth_job, jobs)
+    for i, (name, frac, dt) in enumerate(results, 1):
         report["seconds_per_view"][name] = round(dt, 2)
-        print(f"[mvs] {i}/{len(views)} {name}: {np.isfinite(D).mean():.0%} of pixels, {dt:.1f} s", flush=True)
+        print(f"[mvs] {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s", flush=True)
+    if workers > 1:
+        pool.shutdown()
     report["seconds"] = round(time.perf_counter() - t0, 1)
     if len(report["skipped"]) == len(views):
         raise RefposeError(f"no view has a depth map: {next(iter(report['skipped'].values()))}")
     return report
+
+
+def _single_threaded():
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _depth_job(job):
+    """Depth map of one view, written to the workspace: (name, valid fraction, seconds)."""
+    v, sources, out, sconf = job
+    t = time.perf_counter()
+    D, _ = dp.depth_map(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], sconf)
+    with io.atomic_path(_depth_file(out, v.name)) as tmp:
+        np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t,
+                            sources=np.array(v.sources), depth_range=np.array(v.depth_range))
+    return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t
 
 
 def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
@@ -105,17 +121,40 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
             depth[name] = z["depth"]
     if not depth:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
+    pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)
+    with io.atomic_path(out_ply) as tmp:
+        o3d.io.write_point_cloud(str(tmp), pcd)
+    report = {"consistent_points": n_raw, "points": len(pcd.points), "voxel_m": fconf.voxel,
+              "points_per_view": per_view, "seconds": round(time.perf_counter() - t0, 1)}
+    print(f"[mvs] fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels", flush=True)
+    return report
+
+
+def skip_reason(v) -> str | None:
+    """Why a view gets no depth map, or None."""
+    if not v.sources:
+        return "no source view shares enough sparse points with it"
+    if v.depth_range is None:
+        return "too few sparse points to bound its depth range"
+    return None
+
+
+def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
+    """(voxel-filtered Open3D cloud, consistent points before the voxel filter, points per view) of the
+    depth maps ``depth`` ({name: H×W}); RefposeError when no depth is confirmed."""
+    import open3d as o3d
+
     pts, cols, nrms = [], [], []
     others = {n: (views[n], d) for n, d in depth.items()}
     per_view = {}
     for i, (name, D) in enumerate(sorted(depth.items()), 1):
-        p, c, n = fu.fuse_view(views[name], D, ws.read_rgb(work, name), others, fconf)
+        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf)
         ok = np.isfinite(n).all(axis=1)
         pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
         per_view[name] = int(ok.sum())
         if i % 10 == 0 or i == len(depth):
             print(f"[mvs] fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points", flush=True)
-    P = np.concatenate(pts)
+    P = np.concatenate(pts) if pts else np.zeros((0, 3))
     if len(P) == 0:
         raise RefposeError("the fused point cloud is empty: no depth is confirmed by enough source views "
                            f"(mvs.min_consistent={fconf.min_consistent}); too few overlapping views?")
@@ -126,12 +165,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
     pcd = pcd.voxel_down_sample(fconf.voxel)
     nn = np.asarray(pcd.normals)
     pcd.normals = o3d.utility.Vector3dVector(nn / np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12))
-    with io.atomic_path(out_ply) as tmp:
-        o3d.io.write_point_cloud(str(tmp), pcd)
-    report = {"consistent_points": n_raw, "points": len(pcd.points), "voxel_m": fconf.voxel,
-              "points_per_view": per_view, "seconds": round(time.perf_counter() - t0, 1)}
-    print(f"[mvs] fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels", flush=True)
-    return report
+    return pcd, n_raw, per_view
 
 
 def run_mesh(fused_ply: Path, out_ply: Path, conf: dict, reports: list[Path] = ()) -> dict:

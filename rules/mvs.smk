@@ -1,0 +1,62 @@
+# Dense reconstruction: depth maps of the day views (CPU plane sweep, or COLMAP's PatchMatch with CUDA),
+# fusion into a coloured point cloud, a trimmed screened-Poisson mesh.
+
+
+rule mvs_depth:
+    input:
+        unpack(lambda w: dataset_files(w.ds)),
+        extended="results/{ds}/sfm/extended",
+    output:
+        work=directory("results/{ds}/mvs"),
+        report="results/{ds}/mesh/depth_report.json",
+    params:
+        conf=lambda w: config["mvs"],
+    log:
+        "logs/{ds}/mvs_depth.log",
+    benchmark:
+        "benchmarks/{ds}/mvs_depth.tsv"
+    threads: 2
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/mvs_depth.py"
+
+
+rule mvs_fuse:
+    input:
+        work="results/{ds}/mvs",
+        depth_report="results/{ds}/mesh/depth_report.json",
+    output:
+        fused="results/{ds}/mesh/fused.ply",
+        report="results/{ds}/mesh/fusion_report.json",
+    params:
+        conf=lambda w: config["mvs"],
+    log:
+        "logs/{ds}/mvs_fuse.log",
+    benchmark:
+        "benchmarks/{ds}/mvs_fuse.tsv"
+    threads: 2
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/mvs_fuse.py"
+
+
+rule mvs_mesh:
+    input:
+        fused="results/{ds}/mesh/fused.ply",
+        reports=["results/{ds}/mesh/depth_report.json", "results/{ds}/mesh/fusion_report.json"],
+    output:
+        mesh="results/{ds}/mesh/mesh.ply",
+        stats="results/{ds}/mesh/stats.json",
+    params:
+        conf=lambda w: config["mvs"],
+    log:
+        "logs/{ds}/mvs_mesh.log",
+    benchmark:
+        "benchmarks/{ds}/mvs_mesh.tsv"
+    threads: 2
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/mvs_mesh.py"

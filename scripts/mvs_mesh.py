@@ -1,0 +1,15 @@
+"""Snakemake entry point of rule mvs_mesh (see refpose.mvs.pipeline.run_mesh)."""
+import sys
+
+sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+
+from pathlib import Path
+
+from refpose import io
+from refpose.mvs.pipeline import run_mesh
+from refpose.smk import rule_log
+
+with rule_log(snakemake):  # noqa: F821
+    stats = run_mesh(Path(snakemake.input.fused), Path(snakemake.output.mesh), snakemake.params.conf,  # noqa: F821
+                     [Path(p) for p in snakemake.input.reports])  # noqa: F821
+    io.write_json(snakemake.output.stats, stats)  # noqa: F821

@@ -1,0 +1,158 @@
+"""Dense reconstruction: depth estimation against analytic geometry and real stereo ground truth,
+consistency filtering, Poisson trimming, and the bad-input paths."""
+import numpy as np
+import pytest
+
+from refpose.mvs import depth as dp
+from refpose.mvs import fusion as fu
+from refpose.mvs import stereo
+from refpose.mvs.workspace import View
+from refpose.poses import Pose
+
+
+def _view(name, center, look_at, f=300.0, w=320, h=240):
+    p = Pose.look_at(center, look_at, up=(0.0, -1.0, 0.0))
+    K = np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
+    return View(name, K, p.R, p.t, w, h)
+
+
+def _render_plane(v: View, texture, n, d, origin, ex, ey, scale):
+    """Image of the textured plane n·X = d as camera ``v`` sees it (exact ray-plane intersection; the
+    texture spans the plane with ``scale`` metres per texture pixel along ex, ey from origin), and the
+    true z-depth."""
+    import cv2
+
+    u, w = np.meshgrid(np.arange(v.width) + 0.5, np.arange(v.height) + 0.5)
+    rays_c = np.stack([u, w, np.ones_like(u)], -1) @ np.linalg.inv(v.K).T  # z = 1
+    rays_w = rays_c @ v.R
+    c = v.center
+    s = (d - n @ c) / (rays_w @ n)  # X = c + s·ray, and z-depth = s since ray z = 1
+    X = c + s[..., None] * rays_w
+    tx = ((X - origin) @ ex / scale).astype(np.float32)
+    ty = ((X - origin) @ ey / scale).astype(np.float32)
+    img = cv2.remap(texture, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+    return img, s.astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def plane_scene():
+    import cv2
+    from skimage import data
+
+    tex = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    tex = np.tile(tex, (2, 2))
+    n = np.array([0.0, -0.2, 1.0])
+    n /= np.linalg.norm(n)
+    d = 8.0  # a slanted plane about 8 m in front of the cameras
+    ex, ey = np.array([1.0, 0, 0]), np.cross(n, [1.0, 0, 0])
+    origin = n * d - 6 * ex - 6 * ey
+    views = [_view("ref", [0, 0, 0], [0, 0, 8]), _view("a", [0.6, 0, 0], [0, 0, 8]), _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
+             _view("c", [0, -0.5, 0.2], [0, 0, 8]), _view("e", [0.4, 0.4, -0.2], [0, 0, 8])]
+    imgs, depths = {}, {}
+    for v in views:
+        imgs[v.name], depths[v.name] = _render_plane(v, tex, n, d, origin, ex, ey, 0.005)
+    return views, imgs, depths
+
+
+def test_plane_sweep_recovers_a_slanted_plane(plane_scene):
+    views, imgs, depths = plane_scene
+    ref = views[0]
+    ref.depth_range = (3.0, 30.0)
+    D, _ = dp.depth_map(ref, imgs["ref"], [(v, imgs[v.name]) for v in views[1:]])
+    truth = depths["ref"]
+    ok = np.isfinite(D)
+    rel = np.abs(D[ok] - truth[ok]) / truth[ok]
+    assert ok.mean() > 0.8
+    assert np.median(rel) < 0.004 and np.mean(rel < 0.01) > 0.93  # measured: 0.28 %, 95 %
+
+
+def test_fusion_drops_inconsistent_depths(plane_scene):
+    views, imgs, depths = plane_scene
+    vs = views[:4]
+    for v in vs:
+        v.sources = [o.name for o in vs if o is not v]
+    bad = depths["ref"].copy()
+    bad[60:160, 80:240] *= 1.2  # a wrong patch in one view
+    others = {v.name: (v, depths[v.name]) for v in vs[1:]}
+    rgb = np.repeat((imgs["ref"][..., None] * 255).astype(np.uint8), 3, axis=2)
+    pts, cols, nrm = fu.fuse_view(vs[0], bad, rgb, others, fu.FusionConf(min_consistent=2))
+    n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
+    dist = np.abs(pts @ n - 8.0)
+    assert len(pts) > 0.5 * (bad.size - 100 * 160)
+    assert dist.max() < 0.05  # no point of the wrong patch survives
+    assert len(pts) < bad.size - 0.9 * 100 * 160
+    fin = np.isfinite(nrm).all(axis=1)  # normals need both neighbours: not on the image border
+    assert fin.mean() > 0.98 and np.all(np.abs(nrm[fin] @ n) > 0.99)
+
+
+def test_poisson_trimming_removes_invented_surface():
+    import open3d as o3d
+
+    from refpose.mvs.mesh import MeshConf, poisson_mesh
+
+    rng = np.random.default_rng(0)
+    P = np.c_[rng.uniform(0, 2, (20000, 2)), np.zeros(20000)]  # a 2 m square at z = 0
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.normals = o3d.utility.Vector3dVector(np.tile([0, 0, 1.0], (len(P), 1)))
+    pcd.colors = o3d.utility.Vector3dVector(np.full((len(P), 3), 0.5))
+    mesh, stats = poisson_mesh(pcd, MeshConf(poisson_depth=7, trim_distance=0.05))
+    V = np.asarray(mesh.vertices)
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(P).query(V)
+    assert stats["trimmed_vertices"] > 0 and len(V) > 100
+    assert d.max() <= 0.05
+    untrimmed, _ = poisson_mesh(pcd, MeshConf(poisson_depth=7, trim_distance=1e9, density_quantile=0.0))
+    assert cKDTree(P).query(np.asarray(untrimmed.vertices))[0].max() > 0.05  # Poisson alone invents surface
+
+
+def test_two_view_middlebury_motorcycle():
+    """The depth estimator's cost and aggregation as a two-view matcher on real images with ground
+    truth (Middlebury 2014 motorcycle, as scikit-image ships it), beside OpenCV's SGBM."""
+    import cv2
+    from skimage import data
+
+    left, right, gt = data.stereo_motorcycle()
+    known = np.isfinite(gt)
+    D = stereo.disparity_two_view(left, right, max_disp=80)
+    est = known & np.isfinite(D)
+    density = est.sum() / known.sum()
+    bad2 = float(np.mean(np.abs(D[est] - gt[est]) > 2.0))
+    sgbm = cv2.StereoSGBM_create(0, 96, 5, P1=8 * 3 * 25, P2=32 * 3 * 25, disp12MaxDiff=1, uniquenessRatio=10,
+                                 speckleWindowSize=100, speckleRange=2).compute(left, right).astype(np.float32) / 16
+    s_est = known & (sgbm >= 0)
+    s_bad2 = float(np.mean(np.abs(sgbm[s_est] - gt[s_est]) > 2.0))
+    print(f"refpose: bad-2.0 {bad2:.3f} at density {density:.3f}; SGBM: {s_bad2:.3f} at {s_est.sum() / known.sum():.3f}")
+    assert density >= 0.85 and bad2 <= 0.07
+
+
+def test_backend_resolution():
+    import pycolmap
+
+    from refpose.errors import InputError
+    from refpose.mvs.pipeline import backend
+
+    assert backend({"backend": "cpu"}) == "cpu"
+    assert backend({"backend": "auto"}) == ("colmap" if pycolmap.has_cuda else "cpu")
+    if not pycolmap.has_cuda:
+        with pytest.raises(InputError, match="no CUDA"):
+            backend({"backend": "colmap"})
+
+
+def test_views_without_sources_are_skipped_and_empty_fusion_is_an_error(plane_scene):
+    from refpose.errors import RefposeError
+    from refpose.mvs.fusion import FusionConf
+    from refpose.mvs.pipeline import fuse_all, skip_reason
+
+    views, imgs, depths = plane_scene
+    lonely = View("lonely", views[0].K, views[0].R, views[0].t, 320, 240, depth_range=(1, 10), sources=[])
+    assert "no source view" in skip_reason(lonely)
+    assert "depth range" in skip_reason(View("x", views[0].K, views[0].R, views[0].t, 320, 240, sources=["a"]))
+    vs = {v.name: v for v in views[:3]}
+    for v in vs.values():
+        v.sources = [o for o in vs if o != v.name]
+    rgb = lambda n: np.repeat((imgs[n][..., None] * 255).astype(np.uint8), 3, axis=2)  # noqa: E731
+    pcd, n_raw, per_view = fuse_all(vs, {n: depths[n] for n in vs}, rgb, FusionConf(min_consistent=2, voxel=0.05))
+    assert len(pcd.points) > 1000 and set(per_view) == set(vs)
+    with pytest.raises(RefposeError, match="fused point cloud is empty"):
+        fuse_all(vs, {n: depths[n] for n in vs}, rgb, FusionConf(min_consistent=3))  # only 2 sources each

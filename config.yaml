@@ -36,9 +36,9 @@ sfm:
 mvs:
   backend: auto          # auto | cpu | colmap
   max_image_size: 512    # long side of the views used for stereo
-  num_sources: 4
-  coarse_planes: 64
-  fine_steps: 12
+  num_sources: 6         # source views per view (the best 2 count at each pixel)
+  coarse_planes: 128
+  fine_steps: 8
   cost: ncc              # ncc | census | both
   min_consistent: 2      # source views that must confirm a depth
   voxel: 0.03            # metres

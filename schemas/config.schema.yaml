@@ -30,9 +30,9 @@ properties:
     properties:
       backend: {type: string, enum: [auto, cpu, colmap], default: auto, description: "auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep"}
       max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
-      num_sources: {type: integer, minimum: 1, default: 4, description: source views per reference view}
-      coarse_planes: {type: integer, minimum: 8, default: 64, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
-      fine_steps: {type: integer, minimum: 2, default: 12, description: fine hypotheses on each side of the coarse estimate}
+      num_sources: {type: integer, minimum: 1, default: 6, description: source views per reference view}
+      coarse_planes: {type: integer, minimum: 8, default: 128, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
+      fine_steps: {type: integer, minimum: 2, default: 8, description: fine hypotheses on each side of the coarse estimate}
       cost: {type: string, enum: [ncc, census, both], default: ncc, description: matching cost}
       ncc_window: {type: integer, minimum: 3, default: 7}
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}

@@ -18,9 +18,11 @@ def _scene(mesh) -> "o3d.t.geometry.RaycastingScene":
     return sc
 
 
-def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_views: int = 2, max_dist: float = 60.0) -> np.ndarray:
+def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_views: int = 2, max_dist: float = 1e9,
+            max_incidence_deg: float = 84.0) -> np.ndarray:
     """Mask of the points seen by at least ``min_views`` of ``cameras`` ((pycolmap.Camera, Pose)): in the
-    image, in front, unoccluded (ray cast against the true surface) and not edge-on."""
+    image, in front, unoccluded (ray cast against the true surface), nearer than ``max_dist`` and less
+    than ``max_incidence_deg`` off the surface normal."""
     count = np.zeros(len(points), int)
     for cam, pose in cameras:
         Xc = points @ pose.R.T + pose.t
@@ -31,7 +33,7 @@ def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_v
         d = points - pose.center
         dist = np.linalg.norm(d, axis=1)
         ray = d / np.maximum(dist, 1e-9)[:, None]
-        ok = inside & (dist < max_dist) & (np.abs(np.sum(ray * normals, axis=1)) > 0.1)
+        ok = inside & (dist < max_dist) & (np.abs(np.sum(ray * normals, axis=1)) > np.cos(np.radians(max_incidence_deg)))
         if not ok.any():
             continue
         rays = np.concatenate([np.broadcast_to(pose.center, (ok.sum(), 3)), ray[ok]], 1).astype(np.float32)
@@ -56,8 +58,13 @@ def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 
     P, N = np.asarray(sample.points), np.asarray(sample.normals)
     poses = true_poses(root)
     cams = io.read_cameras(root / "db_intrinsics.txt") if (root / "db_intrinsics.txt").exists() else {}
-    seen = seen_by(P, N, [(cams[n], poses[n]) for n in db_names if n in cams and n in poses], gt_scene)
-    comp = _scene(rec).compute_distance(o3d.core.Tensor(P[seen].astype(np.float32))).numpy()
+    cameras = [(cams[n], poses[n]) for n in db_names if n in cams and n in poses]
+    seen = seen_by(P, N, cameras, gt_scene)
+    dist = _scene(rec).compute_distance(o3d.core.Tensor(P.astype(np.float32))).numpy()
+    comp = dist[seen]
+    # the same where two database images resolve the surface: within 30 m, less than 70° incidence
+    near = seen_by(P, N, cameras, gt_scene, max_dist=30.0, max_incidence_deg=70.0)
+    ground = np.abs(N[:, 2]) > 0.9
     return {
         "n_faces": len(rec.triangles),
         "n_vertices": len(rec.vertices),
@@ -65,6 +72,9 @@ def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 
         "accuracy_p90_m": float(np.percentile(acc, 90)),
         "completeness_5cm": float(np.mean(comp < 0.05)) if len(comp) else None,
         "completeness_10cm": float(np.mean(comp < 0.10)) if len(comp) else None,
+        "completeness_10cm_ground": float(np.mean(dist[seen & ground] < 0.10)) if (seen & ground).any() else None,
+        "completeness_10cm_walls_and_objects": float(np.mean(dist[seen & ~ground] < 0.10)) if (seen & ~ground).any() else None,
+        "completeness_10cm_within_30m_70deg": float(np.mean(dist[near] < 0.10)) if near.any() else None,
         "true_samples_seen_by_2_db_images": int(seen.sum()),
         "true_samples": int(len(P)),
     }

@@ -21,8 +21,8 @@ from .workspace import View
 
 @dataclass(frozen=True)
 class StereoConf:
-    coarse_planes: int = 64
-    fine_steps: int = 12        # hypotheses on each side of the coarse estimate
+    coarse_planes: int = 128
+    fine_steps: int = 8         # hypotheses on each side of the coarse estimate
     fine_span: float = 2.0      # the fine window covers ± this many coarse plane steps
     census_radius: int = 3
     cost: str = "ncc"           # ncc | census | both (the mean of the two)

@@ -51,7 +51,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
         report["seconds"] = round(time.perf_counter() - t0, 1)
         return report
     views, urec = ws.load_views(out)
-    ws.select_sources(urec, views, n=conf.get("num_sources", 4))
+    ws.select_sources(urec, views, n=conf.get("num_sources", 6))
     ws.depth_ranges(urec, views)
     sconf = dp.StereoConf.from_conf(conf)
     (out / "depth").mkdir(exist_ok=True)
@@ -122,6 +122,15 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
     if not depth:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
     pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)
+    # the scene's extent from the sparse model: a few far-away outliers would coarsen Poisson's grid
+    sparse = np.array([p.xyz for p in pycolmap.Reconstruction(str(work / "sparse")).points3D.values()])
+    if len(sparse) >= 100:
+        lo, hi = np.percentile(sparse, 0.5, axis=0), np.percentile(sparse, 99.5, axis=0)
+        pad = 0.1 * (hi - lo) + 1.0
+        box = o3d.geometry.AxisAlignedBoundingBox(lo - pad, hi + pad)
+        before = len(pcd.points)
+        pcd = pcd.crop(box)
+        print(f"[mvs] cropped to the sparse model's extent: {before - len(pcd.points)} of {before} points outside", flush=True)
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_point_cloud(str(tmp), pcd)
     report = {"consistent_points": n_raw, "points": len(pcd.points), "voxel_m": fconf.voxel,

@@ -40,7 +40,8 @@ mvs:
   coarse_planes: 128
   fine_steps: 8
   cost: ncc              # ncc | census | both
-  min_consistent: 2      # source views that must confirm a depth
+  min_consistent: 1      # source views that must confirm a depth ...
+  max_rel_depth: 0.003   # ... within this relative depth difference
   voxel: 0.03            # metres
   poisson_depth: 11
   trim_distance: 0.10    # metres

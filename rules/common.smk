@@ -57,6 +57,19 @@ def has_pairs(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "day_night_pairs.txt").exists()
 
 
+MVS_KEYS = {
+    "depth": ["backend", "max_image_size", "num_sources", "coarse_planes", "fine_steps", "cost", "ncc_window",
+              "census_radius", "best_k", "max_cost", "num_threads"],
+    "fuse": ["backend", "min_consistent", "max_rel_depth", "max_reproj_px", "voxel"],
+    "mesh": ["poisson_depth", "density_quantile", "trim_distance", "max_faces"],
+}
+
+
+def mvs_params(step):
+    """The mvs settings one step uses: changing a meshing setting does not recompute depth maps."""
+    return {k: v for k, v in config["mvs"].items() if k in MVS_KEYS[step]}
+
+
 def has_ground_truth(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
 

@@ -10,7 +10,7 @@ rule mvs_depth:
         work=directory("results/{ds}/mvs"),
         report="results/{ds}/mesh/depth_report.json",
     params:
-        conf=lambda w: config["mvs"],
+        conf=lambda w: mvs_params("depth"),
     log:
         "logs/{ds}/mvs_depth.log",
     benchmark:
@@ -30,7 +30,7 @@ rule mvs_fuse:
         fused="results/{ds}/mesh/fused.ply",
         report="results/{ds}/mesh/fusion_report.json",
     params:
-        conf=lambda w: config["mvs"],
+        conf=lambda w: mvs_params("fuse"),
     log:
         "logs/{ds}/mvs_fuse.log",
     benchmark:
@@ -50,7 +50,7 @@ rule mvs_mesh:
         mesh="results/{ds}/mesh/mesh.ply",
         stats="results/{ds}/mesh/stats.json",
     params:
-        conf=lambda w: config["mvs"],
+        conf=lambda w: mvs_params("mesh"),
     log:
         "logs/{ds}/mvs_mesh.log",
     benchmark:

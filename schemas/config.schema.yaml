@@ -38,8 +38,8 @@ properties:
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
-      min_consistent: {type: integer, minimum: 1, default: 2, description: source views that must confirm a depth for fusion}
-      max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01}
+      min_consistent: {type: integer, minimum: 1, default: 1, description: source views that must confirm a depth for fusion}
+      max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.003, description: relative depth difference within which a source view confirms a depth}
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 1.0}
       voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}
       poisson_depth: {type: integer, minimum: 6, maximum: 13, default: 11}

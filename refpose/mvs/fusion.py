@@ -11,9 +11,9 @@ from .workspace import View
 
 @dataclass(frozen=True)
 class FusionConf:
-    min_consistent: int = 2        # source views that must agree with a pixel's depth
+    min_consistent: int = 1        # source views that must agree with a pixel's depth
     max_reproj_px: float = 1.0     # forward-backward reprojection error
-    max_rel_depth: float = 0.01    # relative depth difference
+    max_rel_depth: float = 0.003   # relative depth difference
     voxel: float = 0.03            # metres: the fused cloud's resolution
     stride: int = 1                # use every stride-th pixel of each depth map
 

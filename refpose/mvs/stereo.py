@@ -73,71 +73,46 @@ def census_code(img: np.ndarray, radius: int = 3) -> np.ndarray:
     return code
 
 
-def sgm(cost: np.ndarray, p1: float, p2: float, paths: int = 8, guide: np.ndarray | None = None) -> np.ndarray:
+def sgm(cost: np.ndarray, p1: float, p2: float, paths: int = 8) -> np.ndarray:
     """Semi-global aggregation of a (D, H, W) cost volume along 4 or 8 straight paths: the sum over
-    paths of L_r(p, d) = C(p, d) + min(L_r(p−r, d), L_r(p−r, d±1) + P1, min_k L_r(p−r, k) + P2) − min_k L_r(p−r, k).
-    With ``guide`` (an image, H×W), P2 is lowered across its edges (P2 / (1 + |ΔI|/σ)), so depth may jump
-    where the image does."""
+    paths of L_r(p, d) = C(p, d) + min(L_r(p−r, d), L_r(p−r, d±1) + P1, min_k L_r(p−r, k) + P2) − min_k L_r(p−r, k)."""
     C = np.ascontiguousarray(np.moveaxis(cost, 0, -1), dtype=np.float32)  # (H, W, D)
     H, W, D = C.shape
     total = np.zeros_like(C)
-    g = None if guide is None else guide.astype(np.float32)
     dirs = [(0, 1), (0, -1), (1, 0), (-1, 0)]
     if paths == 8:
         dirs += [(1, 1), (1, -1), (-1, 1), (-1, -1)]
     for dy, dx in dirs:
-        total += _path(C, dy, dx, p1, p2, g)
+        total += _path(C, dy, dx, p1, p2)
     return np.moveaxis(total, -1, 0)
 
 
-def _path(C, dy, dx, p1, p2, g):
+def _path(C, dy, dx, p1, p2):
     H, W, D = C.shape
     L = np.empty_like(C)
-    # march along the main axis of the direction; diagonal paths shift the previous line by one
-    if dy == 0:  # horizontal: iterate over columns
-        order = range(W) if dx > 0 else range(W - 1, -1, -1)
+    if dy == 0:  # horizontal: march over columns
         prev = None
-        for x in order:
-            cur = C[:, x, :]
-            if prev is None:
-                L[:, x, :] = cur
-            else:
-                L[:, x, :] = _step(cur, prev, p1, _p2(p2, g, (slice(None), x), (slice(None), x - dx)))
+        for x in (range(W) if dx > 0 else range(W - 1, -1, -1)):
+            L[:, x, :] = C[:, x, :] if prev is None else _step(C[:, x, :], prev, p1, p2)
             prev = L[:, x, :]
         return L
-    order = range(H) if dy > 0 else range(H - 1, -1, -1)
     prev = None
-    for y in order:
+    for y in (range(H) if dy > 0 else range(H - 1, -1, -1)):
         cur = C[y]
         if prev is None:
             L[y] = cur
         else:
-            if dx == 0:
-                p_prev = prev
-                p2y = _p2(p2, g, (y, slice(None)), (y - dy, slice(None)))
-            else:
-                # the predecessor of pixel x is x − dx on the previous row (edge pixels restart)
+            p_prev = prev
+            if dx != 0:
+                # diagonal: the predecessor of pixel x is x − dx on the previous row (edge pixels restart)
                 p_prev = np.empty_like(prev)
                 if dx > 0:
-                    p_prev[1:] = prev[:-1]
-                    p_prev[0] = cur[0]
+                    p_prev[1:], p_prev[0] = prev[:-1], cur[0]
                 else:
-                    p_prev[:-1] = prev[1:]
-                    p_prev[-1] = cur[-1]
-                if g is None:
-                    p2y = p2
-                else:
-                    gp = np.roll(g[y - dy], dx)
-                    p2y = p2 / (1.0 + np.abs(g[y] - gp)[:, None] / 0.05)
-            L[y] = _step(cur, p_prev, p1, p2y)
+                    p_prev[:-1], p_prev[-1] = prev[1:], cur[-1]
+            L[y] = _step(cur, p_prev, p1, p2)
         prev = L[y]
     return L
-
-
-def _p2(p2, g, here, there):
-    if g is None:
-        return p2
-    return p2 / (1.0 + np.abs(g[here] - g[there])[:, None] / 0.05)
 
 
 def _step(cur, prev, p1, p2):
@@ -206,9 +181,7 @@ def disparity_two_view(left: np.ndarray, right: np.ndarray, max_disp: int, min_d
     xs = np.round(np.arange(W)[None, :] - disp).astype(int)
     back = np.take_along_axis(dr, np.clip(xs, 0, W - 1), axis=1)
     ok = unique & (np.abs(back - disp) <= lr_max_diff) & (xs >= 0)
-    stats = {"unique": float(unique.mean()), "lr": float((np.abs(back - disp) <= lr_max_diff).mean())}
     out = np.where(ok, disp, np.nan).astype(np.float32)
-    disparity_two_view.last_stats = stats
     return _speckle(out)
 
 

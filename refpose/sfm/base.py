@@ -6,7 +6,6 @@ import shutil
 import time
 from pathlib import Path
 
-import numpy as np
 import pycolmap
 
 from ..dataset import load_dataset
@@ -98,12 +97,8 @@ def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
     opts.num_threads = conf.get("num_threads", 2)
     (work / "triangulated").mkdir(parents=True, exist_ok=True)
     tri = pycolmap.triangulate_points(rec, db_path, images, work / "triangulated", clear_points=True, options=opts)
-    drift = 0.0
-    for im in tri.images.values():  # write back the given values: round-off only, but exact is exact
-        g = given.find_image_with_name(im.name).cam_from_world()
-        drift = max(drift, float(np.abs(np.asarray(im.cam_from_world().params) - np.asarray(g.params)).max()))
-        tri.frames[im.frame_id].rig_from_world = g
-    return tri, {**how, "given_pose_roundoff_max": drift, "given_points": int(given.num_points3D())}
+    roundoff = mapping.restore_poses(tri, given)  # exactly the given poses
+    return tri, {**how, "given_pose_roundoff_max": roundoff, "given_points": int(given.num_points3D())}
 
 
 def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:

@@ -7,7 +7,6 @@ import shutil
 import time
 from pathlib import Path
 
-import numpy as np
 import pycolmap
 
 from ..dataset import load_dataset
@@ -62,19 +61,8 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
                                          image_names=base_names + new)
         except mapping.NothingRegistered:
             raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir) from None
-        # Fixed frames stay fixed up to float round-off (~1e-15 from COLMAP's rig/frame composition);
-        # write back the base values so that the base frames are bit-identical, as promised.
-        drift = 0.0
-        for im in base.images.values():
-            if not im.has_pose:
-                continue
-            other = rec.find_image_with_name(im.name)
-            if other is None or not other.has_pose:
-                raise InputError(f"base image {im.name!r} lost its pose while extending", base_dir)
-            a, b = np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)
-            drift = max(drift, float(np.abs(a - b).max()))
-            rec.frames[other.frame_id].rig_from_world = base.frames[im.frame_id].rig_from_world
-        report["base_pose_roundoff_max"] = drift
+        # the base frames were held fixed: write back their exact values so they are bit-identical
+        report["base_pose_roundoff_max"] = mapping.restore_poses(rec, base)
     reg = mapping.registered_names(rec)
     report["extra_registered"] = sum(n in reg for n in ds.extra)
     report["extra_registered_fraction"] = report["extra_registered"] / len(ds.extra) if ds.extra else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pycolmap
 
 from ..errors import RefposeError
@@ -51,6 +52,23 @@ def write_model(rec, out: Path) -> None:
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
+
+
+def restore_poses(rec, source) -> float:
+    """Give each registered image of ``source`` its exact pose from ``source`` in ``rec`` (frames held
+    fixed by COLMAP still pick up ~1e-15 of round-off from its rig/frame composition); return the
+    largest round-off undone. An image of ``source`` without a pose in ``rec`` is an error."""
+    roundoff = 0.0
+    for im in source.images.values():
+        if not im.has_pose:
+            continue
+        other = rec.find_image_with_name(im.name)
+        if other is None or not other.has_pose:
+            raise RefposeError(f"image {im.name!r} lost its pose (it was to be held fixed)")
+        a, b = np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)
+        roundoff = max(roundoff, float(np.abs(a - b).max()))
+        rec.frames[other.frame_id].rig_from_world = source.frames[im.frame_id].rig_from_world
+    return roundoff
 
 
 def registered_names(rec) -> set[str]:

@@ -1,0 +1,124 @@
+"""Rendering a coloured mesh at a query's camera (intrinsics and distortion included) and pose:
+colour and z-depth (camera frame, metres, NaN where no surface). Two interchangeable backends:
+
+* ``pyrender`` — OpenGL rasterization of the vertex-coloured mesh, headless through EGL; rendered as a
+  pinhole view with a margin and remapped through the camera's distortion;
+* ``raycast`` — Open3D's RaycastingScene (Embree): rays through the distorted pixel centres, colour by
+  barycentric interpolation of the vertex colours.
+
+A renderer is created once per job (the mesh is uploaded once) and reused for every render."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .errors import InputError
+from .poses import Pose
+from .synthetic.render import GL_FROM_CV, ZFAR, ZNEAR, pinhole_for
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+def load_mesh(path):
+    """(vertices (N, 3) float64, faces (M, 3) int64, colours (N, 3) float in 0..1) of a PLY mesh; grey
+    where it has no vertex colours. InputError when the file does not load or has no faces."""
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    if len(mesh.triangles) == 0:
+        raise InputError("not a triangle mesh, or it has no faces", path)
+    V, F = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+    C = np.asarray(mesh.vertex_colors) if mesh.has_vertex_colors() else np.full((len(V), 3), 0.6)
+    return V, F, C
+
+
+class RaycastRenderer:
+    name = "raycast"
+
+    def __init__(self, V, F, C):
+        import open3d as o3d
+
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
+        self.F, self.C = np.asarray(F), np.asarray(C, np.float32)
+
+    def render(self, camera, pose: Pose):
+        import open3d as o3d
+
+        rays_n = pinhole_for(camera)[5]  # (x/z, y/z) of every distorted pixel centre
+        d_cam = np.concatenate([rays_n, np.ones((len(rays_n), 1))], 1)
+        d_world = d_cam @ pose.R
+        rays = np.concatenate([np.broadcast_to(pose.center, d_world.shape), d_world], 1).astype(np.float32)
+        ans = self.scene.cast_rays(o3d.core.Tensor(rays))
+        t = ans["t_hit"].numpy()  # along rays with unit z: the z-depth
+        hit = np.isfinite(t)
+        prim = ans["primitive_ids"].numpy()[hit]
+        uv = ans["primitive_uvs"].numpy()[hit]
+        tri = self.F[prim]
+        col = np.zeros((len(t), 3), np.float32)
+        col[hit] = (1 - uv[:, :1] - uv[:, 1:]) * self.C[tri[:, 0]] + uv[:, :1] * self.C[tri[:, 1]] + uv[:, 1:] * self.C[tri[:, 2]]
+        h, w = camera.height, camera.width
+        depth = np.where(hit, t, np.nan).astype(np.float32).reshape(h, w)
+        return (np.clip(col, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(h, w, 3), depth
+
+
+class PyrenderRenderer:
+    name = "pyrender"
+
+    def __init__(self, V, F, C):
+        import pyrender
+        import trimesh
+
+        tm = trimesh.Trimesh(vertices=V, faces=F, vertex_colors=(np.asarray(C) * 255).astype(np.uint8), process=False)
+        self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
+        self.scene.add(pyrender.Mesh.from_trimesh(tm, smooth=False))
+        self.renderer = pyrender.OffscreenRenderer(64, 64)
+        self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
+
+    def render(self, camera, pose: Pose):
+        import cv2
+        import pyrender
+
+        K, w, h, mx, my, _ = pinhole_for(camera)
+        cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
+        node = self.scene.add(cam, pose=np.linalg.inv(pose.matrix) @ GL_FROM_CV)
+        try:
+            self.renderer.viewport_width, self.renderer.viewport_height = w, h
+            rgba, depth = self.renderer.render(self.scene, flags=self.flags)
+        finally:
+            self.scene.remove_node(node)
+        rgb = cv2.remap(rgba[..., :3], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        # pyrender reads depth from one multisample, not the pixel centre (DEPTH_SAMPLE_OFFSET): sample
+        # it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block around
+        # the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
+        dx, dy = DEPTH_SAMPLE_OFFSET
+        sx, sy = mx - dx, my - dy
+        w = np.where(depth > 0, 1.0 / np.maximum(depth, 1e-9), 0.0).astype(np.float32)
+        blk = np.zeros_like(w)  # |second difference| of inverse depth over the block at its top-left pixel
+        blk[:-1, :-1] = np.abs(w[:-1, :-1] + w[1:, 1:] - w[:-1, 1:] - w[1:, :-1])
+        full = np.zeros(w.shape, np.uint8)
+        full[:-1, :-1] = (w[:-1, :-1] > 0) & (w[1:, 1:] > 0) & (w[:-1, 1:] > 0) & (w[1:, :-1] > 0)
+        fx, fy = np.floor(sx).astype(np.float32), np.floor(sy).astype(np.float32)
+        planar = (cv2.remap(full, fx, fy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0) & (
+            cv2.remap(blk, fx, fy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=1) <= 1e-3 * cv2.remap(w, fx, fy, cv2.INTER_NEAREST))
+        wi = cv2.remap(w, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        d = np.where(planar & (wi > 0), 1.0 / np.maximum(wi, 1e-9), 0.0)
+        return rgb, np.where(d > 0, d, np.nan).astype(np.float32)
+
+    def close(self):
+        self.renderer.delete()
+
+
+# where pyrender's depth is sampled, relative to the pixel centre (OpenCV pixels): sample 0 of the 4×
+# multisampled buffer, measured on Mesa llvmpipe (see refpose.synthetic.render)
+DEPTH_SAMPLE_OFFSET = (-0.125, 0.375)
+
+BACKENDS = {"pyrender": PyrenderRenderer, "raycast": RaycastRenderer}
+
+
+def make_renderer(backend: str, mesh_path):
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown renderer {backend!r}; choose one of {', '.join(BACKENDS)}")
+    return BACKENDS[backend](*load_mesh(mesh_path))

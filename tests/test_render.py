@@ -1,0 +1,35 @@
+"""The two renderer backends of the refinement (refpose.render): same mesh, same pose, same depth."""
+import numpy as np
+import pytest
+
+from refpose import io
+from refpose.errors import InputError
+from refpose.render import make_renderer
+
+
+def test_pyrender_and_raycast_agree(tiny_dataset):
+    cams = io.read_cameras(tiny_dataset / "db_intrinsics.txt")
+    truth = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")
+    mesh = tiny_dataset / "ground_truth" / "mesh.ply"
+    ras, ray = make_renderer("pyrender", mesh), make_renderer("raycast", mesh)
+    for name in ["db/0001.jpg", "db/0008.jpg", "db/0014.jpg"]:
+        rgb_a, da = ras.render(cams[name], truth[name])
+        rgb_b, db = ray.render(cams[name], truth[name])
+        assert rgb_a.shape == rgb_b.shape == (cams[name].height, cams[name].width, 3) and da.shape == db.shape
+        both = np.isfinite(da) & np.isfinite(db)
+        assert both.mean() > 0.7, name
+        err = np.abs(da - db)[both]
+        assert np.mean(err < 0.01) >= 0.99, (name, np.mean(err < 0.01))
+        # and the ray-cast depth is the truth's (written by the generator, ray cast independently)
+        gt = np.load(tiny_dataset / "ground_truth" / "depth" / name.replace(".jpg", ".npz"))["depth"]
+        ok = np.isfinite(db) & np.isfinite(gt) & (gt > 0)
+        assert np.mean(np.abs(db[ok] - gt[ok]) < 0.01) > 0.99
+
+
+def test_unreadable_mesh_is_an_input_error(tmp_path):
+    bad = tmp_path / "mesh.ply"
+    bad.write_text("ply\nnot really\n")
+    with pytest.raises(InputError, match="mesh.ply"):
+        make_renderer("raycast", bad)
+    with pytest.raises(ValueError, match="unknown renderer"):
+        make_renderer("vulkan", bad)

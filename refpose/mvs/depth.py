@@ -39,13 +39,16 @@ class StereoConf:
 
 
 class Sweep:
-    """The reference view and its sources, prepared once: census codes, per-pixel rays."""
+    """The reference view and its sources, prepared once: the cost's reference statistics or census
+    codes, per-pixel rays."""
 
     def __init__(self, ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndarray]], conf: StereoConf):
         self.ref, self.conf = ref, conf
         self.H, self.W = ref_gray.shape
-        self.census = stereo.Census(ref_gray, conf.census_radius)
-        self.ncc = stereo.NCC(ref_gray, conf.ncc_window)
+        self.use_census, self.use_ncc = conf.cost in ("census", "both"), conf.cost in ("ncc", "both")
+        # only the cost in use is prepared (census codes of every source are the expensive part)
+        self.census = stereo.Census(ref_gray, conf.census_radius) if self.use_census else None
+        self.ncc = stereo.NCC(ref_gray, conf.ncc_window) if self.use_ncc else None
         u, v = np.meshgrid(np.arange(self.W) + 0.5, np.arange(self.H) + 0.5)
         pix = np.stack([u, v, np.ones_like(u)], 0).reshape(3, -1)  # COLMAP pixel coordinates
         self.src = []
@@ -54,16 +57,17 @@ class Sweep:
             t = sv.t - R @ ref.t
             a = (sv.K @ R @ np.linalg.inv(ref.K) @ pix).astype(np.float32)  # x_s ∝ a + w·b, w = 1/depth
             b = (sv.K @ t).astype(np.float32)
-            code = stereo.census_code(g, conf.census_radius).view(np.uint16).reshape(g.shape[0], g.shape[1], 4)
+            code = (stereo.census_code(g, conf.census_radius).view(np.uint16).reshape(g.shape[0], g.shape[1], 4)
+                    if self.use_census else None)
             self.src.append((a, b, code, g.astype(np.float32), g.shape))
         self.k = min(conf.best_k, len(self.src))
 
     def cost(self, w: np.ndarray) -> np.ndarray:
-        """Best-k census cost of the inverse depth ``w`` (scalar, or H×W per pixel)."""
+        """Best-k matching cost of the inverse depth ``w`` (scalar, or H×W per pixel)."""
         H, W = self.H, self.W
         w = np.broadcast_to(np.asarray(w, np.float32), (H, W)).reshape(-1)
         per = np.empty((len(self.src), H, W), np.float32)
-        use_census, use_ncc = self.conf.cost in ("census", "both"), self.conf.cost in ("ncc", "both")
+        use_census, use_ncc = self.use_census, self.use_ncc
         for s, (a, b, code, gray, (h, wd)) in enumerate(self.src):
             den = a[2] + w * b[2]
             with np.errstate(divide="ignore", invalid="ignore"):

@@ -111,7 +111,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
         pycolmap.stereo_fusion(str(out_ply), str(work), output_type="PLY")
         pcd = o3d.io.read_point_cloud(str(out_ply))
         return {"points": len(pcd.points), "seconds": round(time.perf_counter() - t0, 1)}
-    views, _ = ws.load_views(work)
+    views, sparse_rec = ws.load_views(work)
     depth = {}
     for name, v in views.items():
         f = _depth_file(work, name)
@@ -123,7 +123,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
     pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)
     # the scene's extent from the sparse model: a few far-away outliers would coarsen Poisson's grid
-    sparse = np.array([p.xyz for p in pycolmap.Reconstruction(str(work / "sparse")).points3D.values()])
+    sparse = np.array([p.xyz for p in sparse_rec.points3D.values()])
     if len(sparse) >= 100:
         lo, hi = np.percentile(sparse, 0.5, axis=0), np.percentile(sparse, 99.5, axis=0)
         pad = 0.1 * (hi - lo) + 1.0

@@ -54,6 +54,12 @@ def write_model(rec, out: Path) -> None:
     tmp.rename(out)
 
 
+def pose_param_difference(a, b) -> float:
+    """Largest absolute difference of the pose parameters (quaternion, translation) of two registered
+    pycolmap images (0.0 when bit-identical)."""
+    return float(np.abs(np.asarray(a.cam_from_world().params) - np.asarray(b.cam_from_world().params)).max())
+
+
 def restore_poses(rec, source) -> float:
     """Give each registered image of ``source`` its exact pose from ``source`` in ``rec`` (frames held
     fixed by COLMAP still pick up ~1e-15 of round-off from its rig/frame composition); return the
@@ -65,8 +71,7 @@ def restore_poses(rec, source) -> float:
         other = rec.find_image_with_name(im.name)
         if other is None or not other.has_pose:
             raise RefposeError(f"image {im.name!r} lost its pose (it was to be held fixed)")
-        a, b = np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)
-        roundoff = max(roundoff, float(np.abs(a - b).max()))
+        roundoff = max(roundoff, pose_param_difference(im, other))
         rec.frames[other.frame_id].rig_from_world = source.frames[im.frame_id].rig_from_world
     return roundoff
 

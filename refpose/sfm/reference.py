@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pycolmap
 
 from . import mapping
@@ -40,11 +39,8 @@ def kinds(rec, db: set[str], extra: set[str], sequences: set[str]) -> dict:
 def max_pose_difference(a, b, names) -> float:
     """The largest absolute difference of pose parameters (quaternion, translation) of ``names``
     between two reconstructions (0.0 when bit-identical)."""
-    d = 0.0
-    for n in names:
-        pa, pb = a.find_image_with_name(n).cam_from_world(), b.find_image_with_name(n).cam_from_world()
-        d = max(d, float(np.abs(np.asarray(pa.params) - np.asarray(pb.params)).max()))
-    return d
+    return max((mapping.pose_param_difference(a.find_image_with_name(n), b.find_image_with_name(n)) for n in names),
+               default=0.0)
 
 
 def write_reference(root, base_dir, extended_dir, out, stats_path) -> dict:

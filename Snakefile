@@ -16,6 +16,7 @@ include: "rules/dataset.smk"
 include: "rules/sfm.smk"
 include: "rules/initial.smk"
 include: "rules/mvs.smk"
+include: "rules/refine.smk"
 include: "rules/gt.smk"
 
 

@@ -51,3 +51,17 @@ mvs:
 # the day photo taken beside the query (day_night_pairs.txt); `prefer` decides when a query has both.
 initial:
   prefer: given
+
+refine:
+  features: xfeat        # xfeat | xfeat+lighterglue | disk+lightglue | aliked+lightglue | sift | d2net
+  d2net_weights: null    # path of D2-Net's d2_tf.pth, for features: d2net (no weights ship on PyPI)
+  renderer: pyrender     # pyrender | raycast
+  num_iterations: 5
+  min_effective_inliers: 10   # accepted with more than this many (one per cell_px x cell_px cell)
+  cell_px: 50
+  ransac_max_error_px: 6.0
+  stop_position_m: 0.002      # stop early when an iteration changes the pose less than this ...
+  stop_rotation_deg: 0.02     # ... and this
+  refine_focal_length: false
+  refine_extra_params: false
+  num_threads: 1              # per query job; --cores 2 runs two queries at once

@@ -9,6 +9,7 @@ from snakemake.utils import validate
 
 from refpose.config import check_config
 from refpose.errors import ConfigError
+from refpose.names import from_wildcard
 
 _SCHEMA = Path(workflow.basedir) / "schemas" / "config.schema.yaml"
 try:
@@ -74,14 +75,63 @@ def has_ground_truth(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
 
 
+REFINE_FIGURE_CATEGORY = "Refinement"
+
+
+def _read_cached(path, reader, _cache={}):
+    """``reader(path)``, re-read only when the file's modification time changes (input functions run per job)."""
+    p = Path(path)
+    key = (str(p), reader.__name__)
+    mtime = p.stat().st_mtime_ns
+    hit = _cache.get(key)
+    if hit is None or hit[0] != mtime:
+        _cache[key] = hit = (mtime, reader(p))
+    return hit[1]
+
+
+def refine_queries(ds):
+    """All night queries of ``ds`` (queries_with_intrinsics.txt), once checkpoint initial_poses is done."""
+    from refpose import io
+
+    checkpoints.initial_poses.get(ds=ds)
+    return list(_read_cached(f"{dataset_dir(ds)}/queries_with_intrinsics.txt", io.read_cameras))
+
+
+def refine_outputs(ds, kind="json"):
+    from refpose.names import to_wildcard
+
+    pattern = {"json": "results/{ds}/refine/{q}.json", "figure": "results/{ds}/figures/{q}.jpg"}[kind]
+    return [pattern.format(ds=ds, q=to_wildcard(q)) for q in refine_queries(ds)]
+
+
+def query_spec(w):
+    """What one query's job needs, passed as params (not input files), so that adding a query to the
+    lists re-runs only that query's job: its camera, its initial pose (or None) and the pose's source."""
+    import json
+
+    from refpose import io
+    from refpose.names import from_wildcard
+
+    name = from_wildcard(w.query)
+    out = checkpoints.initial_poses.get(ds=w.ds).output
+    cam = _read_cached(f"{dataset_dir(w.ds)}/queries_with_intrinsics.txt", io.read_cameras)[name]
+    pose = _read_cached(out.poses, io.read_poses).get(name)
+    rep = _read_cached(out.report, lambda p: json.loads(Path(p).read_text()))
+    source = rep["source"].get(name) or "none: " + rep.get("skipped", {}).get(name, "not in the query list")
+    return {"camera": {"model": cam.model.name, "width": cam.width, "height": cam.height,
+                       "params": [float(v) for v in cam.params]},
+            "initial": None if pose is None else {"qvec": pose.q.tolist(), "tvec": pose.t.tolist()},
+            "source": source}
+
+
 def all_targets(ds):
     r = f"results/{ds}"
     t = [f"{r}/dataset_check.json", f"{r}/sfm/base_report.json", f"{r}/sfm/extended_report.json",
-         f"{r}/sfm/stats.json", f"{r}/initial_poses.txt", f"{r}/mesh/stats.json"]
+         f"{r}/sfm/stats.json", f"{r}/initial_poses.txt", f"{r}/mesh/stats.json", f"{r}/refined_poses.txt"]
     if has_pairs(ds):
         t.append(f"{r}/scene/difficulty.json")
     if is_synthetic(ds):
         t.append(f"{dataset_dir(ds)}/preview.jpg")
     if has_ground_truth(ds):
-        t += [f"{r}/gt/sfm.json", f"{r}/gt/mesh.json"]
+        t += [f"{r}/gt/sfm.json", f"{r}/gt/mesh.json", f"{r}/gt/refine.json"]
     return t

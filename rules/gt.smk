@@ -36,3 +36,19 @@ rule gt_mesh:
         "../envs/refpose.yaml"
     script:
         "../scripts/gt_mesh.py"
+
+
+rule gt_refine:
+    input:
+        gt_poses="data/{ds}/ground_truth/poses.txt",
+        summary="results/{ds}/refine_summary.json",
+        poses="results/{ds}/refined_poses.txt",
+    output:
+        "results/{ds}/gt/refine.json",
+    log:
+        "logs/{ds}/gt_refine.log",
+    threads: 1
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/gt_refine.py"

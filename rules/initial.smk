@@ -1,7 +1,7 @@
 # Initial poses of the night queries: given ones, or those of the day photos taken beside them.
 
-
-rule initial_poses:
+# A checkpoint: the refinement's per-query jobs are known once the query list and initial poses are.
+checkpoint initial_poses:
     input:
         unpack(lambda w: dataset_files(w.ds)),
         extended="results/{ds}/sfm/extended",

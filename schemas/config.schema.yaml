@@ -47,6 +47,26 @@ properties:
       trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}
       max_faces: {type: integer, minimum: 1000, default: 2000000}
       num_threads: {type: integer, minimum: 1, default: 2}
+  refine:
+    type: object
+    description: per-query iterative refinement by view synthesis (render, match, lift, LO-RANSAC P3P, refine)
+    additionalProperties: false
+    default: {}
+    properties:
+      features: {type: string, enum: [xfeat, xfeat+lighterglue, disk+lightglue, aliked+lightglue, sift, d2net], default: xfeat, description: "feature configuration (refpose.features.CONFS)"}
+      d2net_weights: {type: [string, "null"], default: null, description: "path of D2-Net's d2_tf.pth (only for features: d2net; D2-Net ships no weights on PyPI)"}
+      renderer: {type: string, enum: [pyrender, raycast], default: pyrender, description: "pyrender: OpenGL through EGL; raycast: Open3D's Embree ray caster"}
+      num_iterations: {type: integer, minimum: 1, default: 5}
+      min_effective_inliers: {type: integer, minimum: 0, default: 10, description: a pose is accepted with more than this many effective inliers}
+      cell_px: {type: integer, minimum: 1, default: 50, description: effective inliers count at most one inlier per cell of this size (pixels)}
+      ransac_max_error_px: {type: number, exclusiveMinimum: 0, default: 6.0, description: LO-RANSAC inlier threshold (pixels)}
+      min_matches: {type: integer, minimum: 4, default: 6, description: fewer lifted matches end the query as failed}
+      max_depth_jump: {type: number, exclusiveMinimum: 0, default: 0.03, description: "rendered keypoints are lifted only where the 2x2 depth block varies less than this (relative): no points across depth edges"}
+      stop_position_m: {type: number, minimum: 0, default: 0.002, description: stop early when an iteration moves the camera less than this ...}
+      stop_rotation_deg: {type: number, minimum: 0, default: 0.02, description: "... and rotates it less than this"}
+      refine_focal_length: {type: boolean, default: false}
+      refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
+      num_threads: {type: integer, minimum: 1, default: 1, description: threads of one query's job (torch, rendering)}
   initial:
     type: object
     description: initial poses of the night queries

@@ -38,19 +38,27 @@ def synthetic_params(ds):
     return config["datasets"][ds]["synthetic"]
 
 
-def dataset_files(ds):
-    """The input files of a dataset that rules depend on: made by synthesize_scene for synthetic
-    datasets, expected on disk otherwise."""
+LIST_FILES = {"queries": "queries_with_intrinsics.txt", "db": "db_images.txt", "db_intrinsics": "db_intrinsics.txt",
+              "extra": "extra_day_images.txt", "sequences": "sequences.txt", "pairs": "day_night_pairs.txt",
+              "initial": "initial_poses.txt", "scale_reference": "scale_reference.txt"}
+
+
+def dataset_files(ds, *keys):
+    """The input files of a dataset that a rule depends on: ``images/`` and the list files named by
+    ``keys`` (LIST_FILES; all of them when none is named), plus ``base_model/`` where it is asked for and
+    present. Each rule names only the lists it reads, so that adding a query to the query lists does not
+    re-run the SfM or the mesh. Synthetic datasets: made by synthesize_scene; others: expected on disk."""
     root = dataset_dir(ds)
+    lists = [k for k in (keys or LIST_FILES) if k in LIST_FILES]
     if is_synthetic(ds):
-        return {"queries": f"{root}/queries_with_intrinsics.txt", "db": f"{root}/db_images.txt",
-                "images": f"{root}/images", "scene": f"{root}/scene.json"}
+        return {"images": f"{root}/images", "scene": f"{root}/scene.json",
+                **{k: f"{root}/{LIST_FILES[k]}" for k in lists}}
     if not Path(root).is_dir():
         raise WorkflowError(f"dataset '{ds}': folder {root}/ not found (see the input layout in DESIGN.md / README.md)")
-    files = {"queries": f"{root}/queries_with_intrinsics.txt", "images": f"{root}/images"}
-    for k, name in (("db", "db_images.txt"),):
-        if Path(root, name).exists():
-            files[k] = f"{root}/{name}"
+    files = {"images": f"{root}/images"}
+    files.update({k: f"{root}/{LIST_FILES[k]}" for k in lists if Path(root, LIST_FILES[k]).exists()})
+    if ("base_model" in keys or not keys) and Path(root, "base_model").is_dir():
+        files["base_model"] = f"{root}/base_model"
     return files
 
 

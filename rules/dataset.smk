@@ -17,7 +17,7 @@ rule check_dataset:
 
 rule scene_difficulty:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: dataset_files(w.ds, 'queries', 'pairs')),
         check="results/{ds}/dataset_check.json",
     output:
         report(

@@ -21,7 +21,7 @@ rule gt_sfm:
 
 rule gt_mesh:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: dataset_files(w.ds, 'db')),
         gt_mesh="data/{ds}/ground_truth/mesh.ply",
         gt_poses="data/{ds}/ground_truth/poses.txt",
         mesh="results/{ds}/mesh/mesh.ply",

@@ -3,7 +3,7 @@
 # A checkpoint: the refinement's per-query jobs are known once the query list and initial poses are.
 checkpoint initial_poses:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: dataset_files(w.ds, 'queries', 'pairs', 'initial')),
         extended="results/{ds}/sfm/extended",
     output:
         poses="results/{ds}/initial_poses.txt",

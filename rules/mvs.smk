@@ -4,7 +4,7 @@
 
 rule mvs_depth:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: dataset_files(w.ds, 'db')),
         extended="results/{ds}/sfm/extended",
     output:
         work=directory("results/{ds}/mvs"),

@@ -3,8 +3,8 @@
 
 rule sfm_base:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
-        check="results/{ds}/dataset_check.json",
+        unpack(lambda w: dataset_files(w.ds, 'db', 'db_intrinsics', 'scale_reference', 'base_model')),
+        check=ancient("results/{ds}/dataset_check.json"),  # the gate, not a reason to re-run: the check re-runs when any list changes
     output:
         model=directory("results/{ds}/sfm/base"),
         report="results/{ds}/sfm/base_report.json",
@@ -24,7 +24,7 @@ rule sfm_base:
 
 rule sfm_extend:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: dataset_files(w.ds, 'db', 'extra', 'sequences')),
         base="results/{ds}/sfm/base",
         base_report="results/{ds}/sfm/base_report.json",
     output:
@@ -47,7 +47,7 @@ rule sfm_extend:
 
 rule sfm_reference:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: dataset_files(w.ds, 'db')),
         base="results/{ds}/sfm/base",
         extended="results/{ds}/sfm/extended",
     output:

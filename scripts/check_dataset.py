@@ -10,7 +10,7 @@ from refpose.dataset import load_dataset
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    root = Path(snakemake.input.queries).parent  # noqa: F821
+    root = Path(snakemake.input.images).parent  # noqa: F821
     ds = load_dataset(root)
     s = ds.summary()
     for k, v in s.items():

@@ -11,7 +11,7 @@ from refpose.gt.mesh import evaluate
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    ds = load_dataset(Path(snakemake.input.queries).parent, check_images=False)  # noqa: F821
+    ds = load_dataset(Path(snakemake.input.images).parent, check_images=False)  # noqa: F821
     rep = evaluate(ds.root, Path(snakemake.input.mesh), ds.db)  # noqa: F821
     for k, v in rep.items():
         print(f"[gt] {k}: {v}")

@@ -13,7 +13,7 @@ from refpose.gt.sfm import evaluate
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    ds = load_dataset(Path(snakemake.input.queries).parent, check_images=False)  # noqa: F821
+    ds = load_dataset(Path(snakemake.input.images).parent, check_images=False)  # noqa: F821
     rep = evaluate(ds, pycolmap.Reconstruction(snakemake.input.extended), io.read_poses(snakemake.input.initial))  # noqa: F821
     for k, v in rep.items():
         if not isinstance(v, dict):

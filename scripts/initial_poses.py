@@ -13,7 +13,7 @@ from refpose.initial import initial_poses
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    ds = load_dataset(Path(snakemake.input.queries).parent, check_images=False)  # noqa: F821
+    ds = load_dataset(Path(snakemake.input.images).parent, check_images=False)  # noqa: F821
     poses, report = initial_poses(ds, pycolmap.Reconstruction(snakemake.input.extended), snakemake.params.prefer)  # noqa: F821
     for q, why in report["skipped"].items():
         print(f"[initial] skipped {q}: {why}")

@@ -10,6 +10,6 @@ from refpose.sfm.base import build_base
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    root = Path(snakemake.input.queries).parent  # noqa: F821
+    root = Path(snakemake.input.images).parent  # noqa: F821
     report = build_base(root, Path(snakemake.output.model), Path(snakemake.params.work), snakemake.params.conf)  # noqa: F821
     io.write_json(snakemake.output.report, report)  # noqa: F821

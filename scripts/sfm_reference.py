@@ -9,6 +9,6 @@ from refpose.sfm.reference import write_reference
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    root = Path(snakemake.input.queries).parent  # noqa: F821
+    root = Path(snakemake.input.images).parent  # noqa: F821
     write_reference(root, Path(snakemake.input.base), Path(snakemake.input.extended),  # noqa: F821
                     Path(snakemake.output.model), Path(snakemake.output.stats))  # noqa: F821

@@ -5,12 +5,13 @@ BIN    := $(VENV)/bin
 export PYOPENGL_PLATFORM ?= egl
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup demo test dry-run clean help
+.PHONY: setup demo test bench dry-run clean help
 
 help:
 	@echo "make setup    install system libraries (root), the pinned .venv and refpose"
 	@echo "make demo     setup, then snakemake --cores $(CORES) on the default dataset (synthtown)"
 	@echo "make test     setup, then the test suite (pytest)"
+	@echo "make bench    setup, then the refinement benchmark (needs the default dataset's mesh: make demo)"
 	@echo "make dry-run  setup, then snakemake -n (what would run, and why)"
 	@echo "make clean    remove results/, logs/, benchmarks/ and generated synthetic datasets"
 
@@ -24,6 +25,9 @@ demo: setup
 test: setup
 	@echo "[test] pytest"
 	@$(BIN)/python -m pytest -q tests || { echo "[test] FAILED: see the failures above" >&2; exit 1; }
+
+bench: setup
+	@$(BIN)/python -m refpose.bench --dataset synthtown
 
 dry-run: setup
 	@$(BIN)/snakemake -n --cores $(CORES)

@@ -44,7 +44,7 @@ def test_dry_run_lists_jobs(checkout):
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
     for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "sfm_reference",
-                 "initial_poses", "gt_sfm", "mvs_depth", "mvs_fuse", "mvs_mesh", "gt_mesh", "all"):
+                 "initial_poses", "gt_sfm", "mvs_depth", "mvs_fuse", "mvs_mesh", "gt_mesh", "refined_poses", "gt_refine", "all"):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
 
@@ -120,23 +120,62 @@ def test_tiny_preset_end_to_end(checkout):
     assert "[mvs] 1/" in (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()  # progress per view
     gt_mesh = json.loads((res / "gt" / "mesh.json").read_text())
     assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
+    # the refinement: one job per query, its record, inliers and figure; all queries in refined_poses.txt
+    queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
+    refined = io.read_poses(res / "refined_poses.txt")
+    assert sorted(refined) == sorted(queries)
+    import pandas as pd
+
+    for q in queries:
+        w = q.replace("/", "__")
+        rec = json.loads((res / "refine" / f"{w}.json").read_text())
+        assert rec["status"] in ("accepted", "failed") and rec["reason"]
+        its = rec["iterations"]
+        assert 1 <= len(its) <= 5
+        for key in ("pose", "matches", "inliers", "effective_inliers", "mean_reprojection_error_px", "seconds"):
+            assert key in its[0], key
+        assert {"render", "extract", "match", "solve"} <= set(its[0]["seconds"])
+        table = pd.read_parquet(res / "refine" / f"{w}_inliers.parquet")
+        assert list(table.columns) == ["u", "v", "X", "Y", "Z"]
+        if rec["status"] == "accepted":
+            assert len(table) == its[-1]["inliers"] and its[-1]["effective_inliers"] > 10
+        assert (res / "figures" / f"{w}.jpg").stat().st_size > 20_000
+        assert "iteration 1:" in (checkout / "logs" / "synthtown_tiny" / "refine" / f"{w}.log").read_text()
+    gt_ref = json.loads((res / "gt" / "refine.json").read_text())
+    for key in ("n_queries", "accepted_fraction", "initial_position_error_median_m", "initial_rotation_error_median_deg",
+                "position_error_median_m", "position_error_p90_m", "rotation_error_median_deg", "within_0.25m_1deg",
+                "within_0.25m_2deg", "within_0.5m_5deg", "within_5m_10deg", "improved_fraction"):
+        assert key in gt_ref, key
+    assert gt_ref["n_queries"] == 3 and gt_ref["accepted_fraction"] >= 2 / 3
+    assert gt_ref["position_error_median_m"] < gt_ref["initial_position_error_median_m"]
     # only the ground-truth evaluation rules (and the generator that writes it) touch ground_truth/
     summary = snakemake(checkout, "--detailed-summary", "--config", "dataset=synthtown_tiny")
     assert summary.returncode == 0, summary.stderr[-2000:]
     rows = [line.split("\t") for line in summary.stdout.splitlines() if "\t" in line]
     header = rows[0]
     readers = {row[header.index("rule")] for row in rows[1:] if "ground_truth/" in row[header.index("input-file(s)")]}
-    assert readers and readers <= {"gt_sfm", "gt_mesh"}, readers
+    assert readers and readers <= {"gt_sfm", "gt_mesh", "gt_refine"}, readers
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
 
 
+def _rules_run(output: str) -> list[str]:
+    import re
+
+    return re.findall(r"^(?:local)?rule (\w+):", output, flags=re.M)
+
+
 def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     """The tiny dataset as a user's own dataset, without ground_truth/: the whole workflow runs (the
-    pipeline never reads the truth) and no evaluation is asked for."""
+    pipeline never reads the truth) and no evaluation is asked for. Then one query is added to the
+    lists: only that query's job (and the cheap list checks and collection) runs."""
     root = checkout / "data" / "tinycopy"
     shutil.copytree(tiny_dataset, root, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg"))
+    added = "query/night/0003.jpg"  # the query with a given initial pose
+    lists = {f: (root / f).read_text() for f in ("queries_with_intrinsics.txt", "initial_poses.txt")}
+    for f, text in lists.items():
+        (root / f).write_text("".join(line for line in text.splitlines(True) if not line.startswith(added)))
     cfg = tmp_path / "c.yaml"
     cfg.write_text("dataset: tinycopy\ndatasets:\n  tinycopy: {}\n")
     r = snakemake(checkout, "--configfile", str(cfg))
@@ -145,6 +184,16 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     assert (res / "sfm" / "reference" / "images.bin").exists() and (res / "initial_poses.txt").exists()
     assert (res / "mesh" / "mesh.ply").exists()
     assert not (res / "gt").exists()
+    assert sorted(io.read_poses(res / "refined_poses.txt")) == ["query/night/0001.jpg", "query/night/0002.jpg"]
+    # add the query back: the SfM, the mesh and the other queries' jobs do not run again
+    for f, text in lists.items():
+        (root / f).write_text(text)
+    r = snakemake(checkout, "--configfile", str(cfg))
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    ran = _rules_run(r.stdout + r.stderr)
+    assert ran.count("refine_query") == 1 and "query__night__0003.jpg" in r.stdout + r.stderr, ran
+    assert set(ran) <= {"check_dataset", "scene_difficulty", "initial_poses", "refine_query", "refined_poses", "all"}, ran
+    assert sorted(io.read_poses(res / "refined_poses.txt")) == sorted(io.read_cameras(root / "queries_with_intrinsics.txt"))
 
 
 def test_bad_real_dataset_fails_with_its_reason(checkout, tmp_path):

@@ -18,7 +18,7 @@ from .base import Extractor, Features, Matcher, weights_file  # noqa: F401
 CONFS: dict[str, dict] = {
     "xfeat": {
         "extractor": {"name": "xfeat", "max_keypoints": 4096, "detection_threshold": 0.05},
-        "matcher": {"name": "mnn", "min_similarity": 0.82},
+        "matcher": {"name": "mnn", "min_similarity": 0.0},
     },
     "xfeat+lighterglue": {
         "extractor": {"name": "xfeat", "max_keypoints": 4096, "detection_threshold": 0.05},

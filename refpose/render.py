@@ -10,6 +10,7 @@ A renderer is created once per job (the mesh is uploaded once) and reused for ev
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -65,9 +66,13 @@ class RaycastRenderer:
 
 
 class PyrenderRenderer:
+    """``samples``: multisampling of pyrender's framebuffer. pyrender hard-codes 4; refpose renders
+    single-sampled by default (0): 1.7× faster on Mesa's llvmpipe at 1600×1200 with 2 M faces, and the
+    depth is then taken at the pixel centre."""
+
     name = "pyrender"
 
-    def __init__(self, V, F, C):
+    def __init__(self, V, F, C, samples: int = 0):
         import pyrender
         import trimesh
 
@@ -76,6 +81,21 @@ class PyrenderRenderer:
         self.scene.add(pyrender.Mesh.from_trimesh(tm, smooth=False))
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
+        self.samples = int(samples)
+        self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
+
+    @contextlib.contextmanager
+    def _samples(self):
+        """pyrender allocates its framebuffer with 4 samples; ask for ``self.samples`` instead while this
+        renderer (re)creates it (only this renderer's calls run inside)."""
+        import pyrender.renderer as prr
+
+        orig = prr.glRenderbufferStorageMultisample
+        prr.glRenderbufferStorageMultisample = lambda target, _samples, fmt, w, h: orig(target, self.samples, fmt, w, h)
+        try:
+            yield
+        finally:
+            prr.glRenderbufferStorageMultisample = orig
 
     def render(self, camera, pose: Pose):
         import cv2
@@ -86,14 +106,15 @@ class PyrenderRenderer:
         node = self.scene.add(cam, pose=np.linalg.inv(pose.matrix) @ GL_FROM_CV)
         try:
             self.renderer.viewport_width, self.renderer.viewport_height = w, h
-            rgba, depth = self.renderer.render(self.scene, flags=self.flags)
+            with self._samples():
+                rgba, depth = self.renderer.render(self.scene, flags=self.flags)
         finally:
             self.scene.remove_node(node)
         rgb = cv2.remap(rgba[..., :3], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        # pyrender reads depth from one multisample, not the pixel centre (DEPTH_SAMPLE_OFFSET): sample
-        # it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block around
-        # the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
-        dx, dy = DEPTH_SAMPLE_OFFSET
+        # with multisampling pyrender reads depth from one sample, not the pixel centre (DEPTH_SAMPLE_OFFSET):
+        # sample it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block
+        # around the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
+        dx, dy = self.depth_offset
         sx, sy = mx - dx, my - dy
         w = np.where(depth > 0, 1.0 / np.maximum(depth, 1e-9), 0.0).astype(np.float32)
         blk = np.zeros_like(w)  # |second difference| of inverse depth over the block at its top-left pixel

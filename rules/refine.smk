@@ -35,7 +35,8 @@ rule refine_query:
 
 rule refined_poses:
     input:
-        lambda w: refine_outputs(w.ds),
+        results=lambda w: refine_outputs(w.ds),
+        initial="results/{ds}/initial_poses.txt",  # re-evaluates the query list when the checkpoint re-runs
     output:
         poses="results/{ds}/refined_poses.txt",
         summary="results/{ds}/refine_summary.json",

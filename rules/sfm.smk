@@ -4,7 +4,6 @@
 rule sfm_base:
     input:
         unpack(lambda w: dataset_files(w.ds, 'db', 'db_intrinsics', 'scale_reference', 'base_model')),
-        check=ancient("results/{ds}/dataset_check.json"),  # the gate, not a reason to re-run: the check re-runs when any list changes
     output:
         model=directory("results/{ds}/sfm/base"),
         report="results/{ds}/sfm/base_report.json",

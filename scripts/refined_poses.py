@@ -9,7 +9,7 @@ from refpose.refine import collect
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    poses, summary = collect(snakemake.input)  # noqa: F821
+    poses, summary = collect(snakemake.input.results)  # noqa: F821
     print(f"[refine] {summary['accepted']}/{summary['n_queries']} accepted, {summary['failed']} failed "
           f"(kept their initial pose: {summary['kept_initial']}, without any pose: {summary['without_pose']})")
     for q, s in summary["queries"].items():

@@ -163,7 +163,7 @@ def test_tiny_preset_end_to_end(checkout):
 def _rules_run(output: str) -> list[str]:
     import re
 
-    return re.findall(r"^(?:local)?rule (\w+):", output, flags=re.M)
+    return re.findall(r"^(?:local)?(?:rule|checkpoint) (\w+):", output, flags=re.M)
 
 
 def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):

@@ -62,6 +62,7 @@ refine:
   ransac_max_error_px: 6.0
   stop_position_m: 0.002      # stop early when an iteration changes the pose less than this ...
   stop_rotation_deg: 0.02     # ... and this
+  select: best                # final pose: the iteration with the most effective inliers (best) or the last
   refine_focal_length: false
   refine_extra_params: false
   num_threads: 1              # per query job; --cores 2 runs two queries at once

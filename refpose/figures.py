@@ -97,5 +97,6 @@ def refinement_figure(real: np.ndarray, render_initial: np.ndarray | None, rende
     _label(tl, f"{title}: real image (contrast stretched)")
     _label(tr, "rendering at the initial pose" if render_initial is not None else "no rendering at the initial pose")
     _label(bl, "rendering at the refined pose" if render_final is not None else "not refined (failed)")
-    _label(br, f"{n} matches at the refined pose: offset real->rendered x{gain:g}, colour = direction")
+    _label(br, f"{n} matches at the refined pose: offset real->rendered x{gain:g}, colour = direction"
+           if matches_real is not None else "no refined pose: no verification matches")
     return np.vstack([np.hstack([tl, tr]), np.hstack([bl, br])])

@@ -30,6 +30,7 @@ class RefineConf:
     max_depth_jump: float = 0.03       # lift only where the 2×2 depth block varies less than this (relative)
     stop_position_m: float = 0.002     # stop when an iteration moves the camera less than this ...
     stop_rotation_deg: float = 0.02    # ... and rotates it less than this
+    select: str = "best"               # the final pose: "best" (most effective inliers) or "last" iteration
     refine_focal_length: bool = False
     refine_extra_params: bool = False
     d2net_weights: str | None = None
@@ -116,6 +117,7 @@ class RefineResult:
     camera_params: list | None = None
     verification: dict | None = None
     seconds_real_features: float = 0.0
+    selected_iteration: int | None = None  # the iteration whose pose is the final one
     renders: dict = field(default_factory=dict)  # 'initial' / 'final' -> rgb (for the figure)
 
     def to_json(self, name: str) -> dict:
@@ -123,7 +125,8 @@ class RefineResult:
             return {"qvec": p.q.tolist(), "tvec": p.t.tolist(), "center": p.center.tolist()}
 
         out = {"query": name, "status": self.status, "reason": self.reason, "initial_pose": pose_d(self.initial_pose),
-               "pose": pose_d(self.pose), "num_iterations": len(self.iterations), "iterations": self.iterations,
+               "pose": pose_d(self.pose), "num_iterations": len(self.iterations), "selected_iteration": self.selected_iteration,
+               "iterations": self.iterations,
                "seconds_real_features": round(self.seconds_real_features, 4)}
         if self.camera_params is not None:
             out["camera_params"] = self.camera_params
@@ -165,6 +168,8 @@ class Refiner:
         real = self.extractor(image)
         res = RefineResult("failed", "", initial_pose, initial_pose, seconds_real_features=time.perf_counter() - t)
         pose, cam = initial_pose, camera
+        if c.select not in ("best", "last"):
+            raise ValueError(f"refine.select must be 'best' or 'last', got {c.select!r}")
         last = None
         for it in range(1, c.num_iterations + 1):
             t_it = time.perf_counter()
@@ -198,15 +203,20 @@ class Refiner:
             res.iterations.append(rec)
             log(f"[refine]   iteration {it}: {info['matches']} matches, {rec['inliers']} inliers "
                 f"({rec['effective_inliers']} effective), moved {dpos:.3f} m / {drot:.3f} deg, {secs['total']:.2f} s")
-            last = (new_pose, p2[inl], X[inl], cam_new, rec)
+            # "best": a later iteration replaces the kept one unless it has fewer effective inliers (an
+            # iteration that loses matches and jumps away from a converged pose does not get the last word)
+            if last is None or c.select == "last" or rec["effective_inliers"] >= last[4]["effective_inliers"]:
+                last = (new_pose, p2[inl], X[inl], cam_new, rec)
             pose, cam = new_pose, (cam_new if (c.refine_focal_length or c.refine_extra_params) else cam)
             if dpos < c.stop_position_m and drot < c.stop_rotation_deg:
                 break
         if last is not None and not res.reason:
             new_pose, uv, X, cam_new, rec = last
+            res.selected_iteration = rec["iteration"]
             if rec["effective_inliers"] > c.min_effective_inliers:
                 res.status, res.pose = "accepted", new_pose
-                res.reason = f"{rec['effective_inliers']} effective inliers (> {c.min_effective_inliers})"
+                res.reason = (f"{rec['effective_inliers']} effective inliers (> {c.min_effective_inliers}) "
+                              f"at iteration {rec['iteration']} of {len(res.iterations)}")
                 res.inliers = {"u": uv[:, 0], "v": uv[:, 1], "X": X[:, 0], "Y": X[:, 1], "Z": X[:, 2]}
                 if c.refine_focal_length or c.refine_extra_params:
                     res.camera_params = np.asarray(cam_new.params).tolist()
@@ -316,7 +326,8 @@ def collect(json_paths) -> tuple[dict, dict]:
         its = r.get("iterations", [])
         queries[q] = {"status": r["status"], "reason": r["reason"], "initial_source": r.get("initial_source"),
                       "initial_pose": r.get("initial_pose"), "pose": r.get("pose"), "iterations": len(its),
-                      "effective_inliers": its[-1].get("effective_inliers") if its else None,
+                      "selected_iteration": r.get("selected_iteration"),
+                      "effective_inliers": (its[r["selected_iteration"] - 1] if r.get("selected_iteration") else its[-1]).get("effective_inliers") if its else None,
                       "seconds_per_iteration": float(np.median([i["seconds"]["total"] for i in its if "total" in i.get("seconds", {})]))
                       if any("total" in i.get("seconds", {}) for i in its) else None}
     n_acc = sum(s["status"] == "accepted" for s in queries.values())

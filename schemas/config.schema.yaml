@@ -64,6 +64,7 @@ properties:
       max_depth_jump: {type: number, exclusiveMinimum: 0, default: 0.03, description: "rendered keypoints are lifted only where the 2x2 depth block varies less than this (relative): no points across depth edges"}
       stop_position_m: {type: number, minimum: 0, default: 0.002, description: stop early when an iteration moves the camera less than this ...}
       stop_rotation_deg: {type: number, minimum: 0, default: 0.02, description: "... and rotates it less than this"}
+      select: {type: string, enum: [best, last], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties) or of the last iteration (the paper)"}
       refine_focal_length: {type: boolean, default: false}
       refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
       num_threads: {type: integer, minimum: 1, default: 1, description: threads of one query's job (torch, rendering)}

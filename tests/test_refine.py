@@ -129,9 +129,10 @@ def test_loop_recovers_a_known_pose_from_a_perturbed_one(tiny_dataset, truth_ref
         dpos, drot = pose_difference(res.pose, gt[q])
         assert dpos < 0.03 and drot < 0.15, (q, dpos, drot)
         it = res.iterations
-        assert 1 <= len(it) <= 5 and it[-1]["effective_inliers"] > 10
+        sel = it[res.selected_iteration - 1]
+        assert 1 <= len(it) <= 5 and sel["effective_inliers"] == max(i["effective_inliers"] for i in it) > 10
         assert {"render", "extract", "match", "solve", "total"} <= set(it[0]["seconds"])
-        assert res.inliers is not None and len(res.inliers["u"]) == it[-1]["inliers"]
+        assert res.inliers is not None and len(res.inliers["u"]) == sel["inliers"]
         # the stored inliers reproject under the final pose within the RANSAC threshold
         X = np.stack([res.inliers["X"], res.inliers["Y"], res.inliers["Z"]], 1)
         uv = np.asarray(cams[q].img_from_cam(res.pose.transform(X)))

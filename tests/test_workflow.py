@@ -138,7 +138,8 @@ def test_tiny_preset_end_to_end(checkout):
         table = pd.read_parquet(res / "refine" / f"{w}_inliers.parquet")
         assert list(table.columns) == ["u", "v", "X", "Y", "Z"]
         if rec["status"] == "accepted":
-            assert len(table) == its[-1]["inliers"] and its[-1]["effective_inliers"] > 10
+            sel = its[rec["selected_iteration"] - 1]
+            assert len(table) == sel["inliers"] and sel["effective_inliers"] > 10
         assert (res / "figures" / f"{w}.jpg").stat().st_size > 20_000
         assert "iteration 1:" in (checkout / "logs" / "synthtown_tiny" / "refine" / f"{w}.log").read_text()
     gt_ref = json.loads((res / "gt" / "refine.json").read_text())

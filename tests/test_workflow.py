@@ -156,6 +156,14 @@ def test_tiny_preset_end_to_end(checkout):
     header = rows[0]
     readers = {row[header.index("rule")] for row in rows[1:] if "ground_truth/" in row[header.index("input-file(s)")]}
     assert readers and readers <= {"gt_sfm", "gt_mesh", "gt_refine"}, readers
+    # the figures are in the Snakemake report
+    rep = snakemake(checkout, "--report", "report.zip", "--config", "dataset=synthtown_tiny")
+    assert rep.returncode == 0, rep.stderr[-2000:]
+    import zipfile
+
+    names = zipfile.ZipFile(checkout / "report.zip").namelist()
+    for q in queries:
+        assert any(n.endswith(q.replace("/", "__") + ".jpg") for n in names), q
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr

@@ -54,6 +54,7 @@ initial:
 
 refine:
   features: xfeat        # xfeat | xfeat+lighterglue | disk+lightglue | aliked+lightglue | sift | d2net
+  fallback_features: aliked+lightglue   # tried only on a query that `features` fails (null: none)
   d2net_weights: null    # path of D2-Net's d2_tf.pth, for features: d2net (no weights ship on PyPI)
   renderer: pyrender     # pyrender | raycast
   num_iterations: 5

@@ -31,6 +31,7 @@ class RefineConf:
     stop_position_m: float = 0.002     # stop when an iteration moves the camera less than this ...
     stop_rotation_deg: float = 0.02    # ... and rotates it less than this
     select: str = "best"               # the final pose: "best" (most effective inliers) or "last" iteration
+    fallback_features: str | None = None  # a second configuration tried when the first fails (None: none)
     refine_focal_length: bool = False
     refine_extra_params: bool = False
     d2net_weights: str | None = None
@@ -284,31 +285,45 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
         return failed(f"query image {image_path} is {real.shape[1]}x{real.shape[0]} but its intrinsics say "
                       f"{camera.width}x{camera.height}", initial_pose, real)
     if refiner is None:
+        from .render import make_renderer
+
         try:
-            refiner = make_refiner(mesh_path, conf)
+            renderer = make_renderer(conf.renderer, mesh_path)
         except Exception as e:
             return failed(f"mesh {mesh_path} could not be used: {e}", initial_pose, real)
+        refiner = Refiner(renderer, *_features(conf.features, conf), conf)  # a configuration error stops the job
+    attempts = []
     try:
         res = refiner.refine(real, camera, initial_pose, log=log)
+        if res.status == "failed" and conf.fallback_features and "nothing rendered" not in res.reason:
+            attempts.append({"features": conf.features, "status": res.status, "reason": res.reason,
+                             "iterations": res.iterations})
+            log(f"[refine] {name}: {conf.features} failed ({res.reason}); trying {conf.fallback_features}")
+            fallback = Refiner(refiner.renderer, *_features(conf.fallback_features, conf), conf)
+            res = fallback.refine(real, camera, initial_pose, log=log)
+            base["features"] = conf.fallback_features
     except Exception as e:
         traceback.print_exc()
         return failed(f"error during refinement: {type(e).__name__}: {e}", initial_pose, real)
-    out = {**base, **res.to_json(name)}
+    out = {**base, **res.to_json(name), "attempts": attempts}
     log(f"[refine] {name}: {res.status}: {res.reason}")
     table = pd.DataFrame(res.inliers) if res.inliers is not None else empty
     v = res.verification or {}
     fig = refinement_figure(real, res.renders.get("initial"), res.renders.get("final"), v.get("real"), v.get("rendered"),
-                            f"{name} {res.status}")
+                            f"{name} {res.status} ({base['features']})")
     return out, table, fig
 
 
-def make_refiner(mesh_path, conf: RefineConf) -> Refiner:
+def _features(name: str, conf: RefineConf):
     from . import features
+
+    return features.make(name, weights=conf.d2net_weights if name == "d2net" else None)
+
+
+def make_refiner(mesh_path, conf: RefineConf) -> Refiner:
     from .render import make_renderer
 
-    renderer = make_renderer(conf.renderer, mesh_path)
-    extractor, matcher = features.make(conf.features, weights=conf.d2net_weights if conf.features == "d2net" else None)
-    return Refiner(renderer, extractor, matcher, conf)
+    return Refiner(make_renderer(conf.renderer, mesh_path), *_features(conf.features, conf), conf)
 
 
 def collect(json_paths) -> tuple[dict, dict]:

@@ -54,6 +54,7 @@ properties:
     default: {}
     properties:
       features: {type: string, enum: [xfeat, xfeat+lighterglue, disk+lightglue, aliked+lightglue, sift, d2net], default: xfeat, description: "feature configuration (refpose.features.CONFS)"}
+      fallback_features: {type: [string, "null"], enum: [xfeat, xfeat+lighterglue, disk+lightglue, aliked+lightglue, sift, d2net, null], default: null, description: "a second feature configuration, tried only on a query that `features` fails (the record keeps both attempts)"}
       d2net_weights: {type: [string, "null"], default: null, description: "path of D2-Net's d2_tf.pth (only for features: d2net; D2-Net ships no weights on PyPI)"}
       renderer: {type: string, enum: [pyrender, raycast], default: pyrender, description: "pyrender: OpenGL through EGL; raycast: Open3D's Embree ray caster"}
       num_iterations: {type: integer, minimum: 1, default: 5}

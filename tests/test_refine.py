@@ -151,6 +151,24 @@ def test_acceptance_threshold_decides_the_status(tiny_dataset):
     assert res.pose is res.initial_pose and res.inliers is None
 
 
+def test_fallback_configuration_is_tried_when_the_first_fails(tiny_dataset, truth_refiner):
+    from refpose.features import Extractor
+
+    class Blind(Extractor):  # finds nothing: the first configuration fails
+        def _extract(self, rgb):
+            return np.zeros((0, 2)), np.zeros((0, 64)), np.zeros(0), None
+
+    gt = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")
+    q, cam = next(iter(io.read_cameras(tiny_dataset / "queries_with_intrinsics.txt").items()))
+    conf = RefineConf(features="blind", fallback_features="xfeat")
+    first = Refiner(truth_refiner.renderer, Blind(), truth_refiner.matcher, conf)
+    start = perturb(gt[q], 0.3, 2.0, np.random.default_rng(6))
+    out, table, _ = run_query(q, tiny_dataset / "images" / q, cam, start, None, conf, refiner=first, log=lambda *a: None)
+    assert out["status"] == "accepted" and out["features"] == "xfeat", out["reason"]
+    assert len(out["attempts"]) == 1 and out["attempts"][0]["features"] == "blind" and out["attempts"][0]["status"] == "failed"
+    assert pose_difference(Pose(out["pose"]["qvec"], out["pose"]["tvec"]), gt[q])[0] < 0.03 and len(table) > 10
+
+
 # --- bad input ends one query with a status and a reason ------------------------------------------
 
 @pytest.fixture(scope="module")

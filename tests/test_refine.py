@@ -139,13 +139,14 @@ def test_loop_recovers_a_known_pose_from_a_perturbed_one(tiny_dataset, truth_ref
         assert np.median(np.linalg.norm(uv - np.stack([res.inliers["u"], res.inliers["v"]], 1), axis=1)) < 3.0
 
 
-def test_acceptance_threshold_decides_the_status(tiny_dataset):
-    from refpose import features
+def test_acceptance_threshold_decides_the_status(tiny_dataset, truth_refiner):
+    # one TruthMesh per module: pyrender's EGL clean-up of a second one terminates the display the first uses
 
     gt = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")
     q, cam = next(iter(io.read_cameras(tiny_dataset / "queries_with_intrinsics.txt").items()))
     img = io.read_image(tiny_dataset / "images" / q)
-    strict = Refiner(TruthMesh(), *features.make("xfeat"), RefineConf(min_effective_inliers=10_000, num_iterations=1))
+    strict = Refiner(truth_refiner.renderer, truth_refiner.extractor, truth_refiner.matcher,
+                     RefineConf(min_effective_inliers=10_000, num_iterations=1))
     res = strict.refine(img, cam, gt[q], log=lambda *a: None)
     assert res.status == "failed" and "needs > 10000" in res.reason
     assert res.pose is res.initial_pose and res.inliers is None

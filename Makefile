@@ -27,7 +27,7 @@ test: setup
 	@$(BIN)/python -m pytest -q tests || { echo "[test] FAILED: see the failures above" >&2; exit 1; }
 
 bench: setup
-	@$(BIN)/python -m refpose.bench --dataset synthtown
+	@$(BIN)/python -m refpose.bench --dataset synthtown --threads $(CORES)
 
 dry-run: setup
 	@$(BIN)/snakemake -n --cores $(CORES)

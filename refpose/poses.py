@@ -148,6 +148,17 @@ class Pose:
         x, y, z, w = np.asarray(rigid.rotation.quat, dtype=np.float64)
         return cls(np.array([w, x, y, z]), np.asarray(rigid.translation, dtype=np.float64))
 
+    def to_record(self, center: bool = True) -> dict:
+        """JSON form: ``qvec`` and ``tvec`` (COLMAP's names), and the camera centre unless ``center=False``."""
+        rec = {"qvec": self.q.tolist(), "tvec": self.t.tolist()}
+        if center:
+            rec["center"] = self.center.tolist()
+        return rec
+
+    @classmethod
+    def from_record(cls, rec: dict) -> "Pose":
+        return cls(rec["qvec"], rec["tvec"])
+
     def __repr__(self) -> str:
         q = ", ".join(f"{v:.6g}" for v in self.q)
         t = ", ".join(f"{v:.6g}" for v in self.t)

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from .cameras import project
 from .poses import Pose, pose_difference
 
 
@@ -36,6 +37,10 @@ class RefineConf:
     refine_extra_params: bool = False
     d2net_weights: str | None = None
     num_threads: int = 1
+
+    @property
+    def refines_intrinsics(self) -> bool:
+        return self.refine_focal_length or self.refine_extra_params
 
     @classmethod
     def from_conf(cls, conf: dict | None) -> "RefineConf":
@@ -101,7 +106,7 @@ def reprojection_errors(points2D, points3D, camera, pose: Pose) -> np.ndarray:
     err = np.full(len(X), np.inf)
     front = X[:, 2] > 1e-6
     if front.any():
-        err[front] = np.linalg.norm(np.asarray(camera.img_from_cam(X[front]), np.float64) - points2D[front], axis=1)
+        err[front] = np.linalg.norm(project(camera, X[front]) - points2D[front], axis=1)
     return err
 
 
@@ -121,12 +126,14 @@ class RefineResult:
     selected_iteration: int | None = None  # the iteration whose pose is the final one
     renders: dict = field(default_factory=dict)  # 'initial' / 'final' -> rgb (for the figure)
 
-    def to_json(self, name: str) -> dict:
-        def pose_d(p):
-            return {"qvec": p.q.tolist(), "tvec": p.t.tolist(), "center": p.center.tolist()}
+    @property
+    def nothing_rendered(self) -> bool:
+        """The loop ended because the camera saw no surface of the mesh."""
+        return bool(self.iterations) and self.iterations[-1]["rendered_fraction"] == 0
 
-        out = {"query": name, "status": self.status, "reason": self.reason, "initial_pose": pose_d(self.initial_pose),
-               "pose": pose_d(self.pose), "num_iterations": len(self.iterations), "selected_iteration": self.selected_iteration,
+    def to_json(self, name: str) -> dict:
+        out = {"query": name, "status": self.status, "reason": self.reason, "initial_pose": self.initial_pose.to_record(),
+               "pose": self.pose.to_record(), "num_iterations": len(self.iterations), "selected_iteration": self.selected_iteration,
                "iterations": self.iterations,
                "seconds_real_features": round(self.seconds_real_features, 4)}
         if self.camera_params is not None:
@@ -143,7 +150,8 @@ class Refiner:
         self.renderer, self.extractor, self.matcher, self.conf = renderer, extractor, matcher, conf
 
     def _correspondences(self, real, camera, pose: Pose):
-        """Render at ``pose``, extract, match with ``real``, lift. Returns (rgb, timings, matches info)."""
+        """Render at ``pose``, extract, match with ``real``, lift. Returns (rgb, seconds, info, real
+        keypoints, their 3D points, the matched rendered keypoints), keypoints in COLMAP pixels."""
         t0 = time.perf_counter()
         rgb, depth = self.renderer.render(camera, pose)
         t1 = time.perf_counter()
@@ -165,23 +173,27 @@ class Refiner:
 
     def refine(self, image: np.ndarray, camera, initial_pose: Pose, log=print) -> RefineResult:
         c = self.conf
+        if c.select not in ("best", "last"):
+            raise ValueError(f"refine.select must be 'best' or 'last', got {c.select!r}")
         t = time.perf_counter()
         real = self.extractor(image)
         res = RefineResult("failed", "", initial_pose, initial_pose, seconds_real_features=time.perf_counter() - t)
         pose, cam = initial_pose, camera
-        if c.select not in ("best", "last"):
-            raise ValueError(f"refine.select must be 'best' or 'last', got {c.select!r}")
-        last = None
+        kept = None       # (pose, inlier 2D, inlier 3D, camera, record) of the iteration whose pose is kept
+        kept_view = None  # the correspondences at the kept pose, where a later iteration rendered there
         for it in range(1, c.num_iterations + 1):
             t_it = time.perf_counter()
-            rgb, secs, info, p2, X, _ = self._correspondences(real, cam, pose)
+            view = self._correspondences(real, cam, pose)
+            rgb, secs, info, p2, X, _ = view
             if it == 1:
                 res.renders["initial"] = rgb
+            if kept is not None and kept[4]["iteration"] == it - 1:  # this rendering is at the kept pose
+                kept_view = (it - 1, view)
             rec = {"iteration": it, **info, "real_keypoints": len(real)}
+            res.iterations.append(rec)
             if info["rendered_fraction"] == 0:
                 res.reason = f"iteration {it}: nothing rendered at the current pose (the camera sees no surface of the mesh)"
-                rec.update(seconds={k: round(v, 4) for k, v in secs.items()})
-                res.iterations.append(rec)
+                rec["seconds"] = _rounded(secs)
                 break
             t_s = time.perf_counter()
             sol = solve_pose(p2, X, cam, c) if len(p2) >= max(4, c.min_matches) else None
@@ -189,56 +201,59 @@ class Refiner:
             if sol is None:
                 res.reason = (f"iteration {it}: too few lifted matches ({len(p2)})" if len(p2) < max(4, c.min_matches)
                               else f"iteration {it}: LO-RANSAC found no pose from {len(p2)} matches")
-                rec.update(seconds={k: round(v, 4) for k, v in secs.items()})
-                res.iterations.append(rec)
+                rec["seconds"] = _rounded(secs)
                 break
             new_pose, inl, cam_new = sol
             err = reprojection_errors(p2[inl], X[inl], cam_new, new_pose)
             dpos, drot = pose_difference(pose, new_pose)
             secs["total"] = time.perf_counter() - t_it
-            rec.update(pose={"qvec": new_pose.q.tolist(), "tvec": new_pose.t.tolist()}, inliers=int(inl.sum()),
+            rec.update(pose=new_pose.to_record(center=False), inliers=int(inl.sum()),
                        effective_inliers=effective_inliers(p2[inl], c.cell_px),
                        mean_reprojection_error_px=float(err.mean()) if len(err) else None,
-                       change_position_m=dpos, change_rotation_deg=drot,
-                       seconds={k: round(v, 4) for k, v in secs.items()})
-            res.iterations.append(rec)
+                       change_position_m=dpos, change_rotation_deg=drot, seconds=_rounded(secs))
             log(f"[refine]   iteration {it}: {info['matches']} matches, {rec['inliers']} inliers "
                 f"({rec['effective_inliers']} effective), moved {dpos:.3f} m / {drot:.3f} deg, {secs['total']:.2f} s")
             # "best": a later iteration replaces the kept one unless it has fewer effective inliers (an
             # iteration that loses matches and jumps away from a converged pose does not get the last word)
-            if last is None or c.select == "last" or rec["effective_inliers"] >= last[4]["effective_inliers"]:
-                last = (new_pose, p2[inl], X[inl], cam_new, rec)
-            pose, cam = new_pose, (cam_new if (c.refine_focal_length or c.refine_extra_params) else cam)
+            if kept is None or c.select == "last" or rec["effective_inliers"] >= kept[4]["effective_inliers"]:
+                kept = (new_pose, p2[inl], X[inl], cam_new, rec)
+            pose, cam = new_pose, (cam_new if c.refines_intrinsics else cam)
             if dpos < c.stop_position_m and drot < c.stop_rotation_deg:
                 break
-        if last is not None and not res.reason:
-            new_pose, uv, X, cam_new, rec = last
+        if kept is not None and not res.reason:
+            new_pose, uv, X, cam_new, rec = kept
             res.selected_iteration = rec["iteration"]
             if rec["effective_inliers"] > c.min_effective_inliers:
                 res.status, res.pose = "accepted", new_pose
                 res.reason = (f"{rec['effective_inliers']} effective inliers (> {c.min_effective_inliers}) "
                               f"at iteration {rec['iteration']} of {len(res.iterations)}")
                 res.inliers = {"u": uv[:, 0], "v": uv[:, 1], "X": X[:, 0], "Y": X[:, 1], "Z": X[:, 2]}
-                if c.refine_focal_length or c.refine_extra_params:
+                if c.refines_intrinsics:
                     res.camera_params = np.asarray(cam_new.params).tolist()
+                # the verification needs the rendering at the kept pose: made already when a later
+                # iteration started from it, rendered once more otherwise
+                view = kept_view[1] if kept_view and kept_view[0] == rec["iteration"] else None
+                res.verification = self.verify(real, cam_new if c.refines_intrinsics else camera, res.pose, view)
+                res.renders["final"] = res.verification.pop("rgb")
             else:
                 res.reason = f"{rec['effective_inliers']} effective inliers (needs > {c.min_effective_inliers})"
-        if res.status == "accepted":
-            res.verification = self.verify(real, cam, res.pose)
-            res.renders["final"] = res.verification.pop("rgb")
         return res
 
-    def verify(self, real, camera, pose: Pose) -> dict:
+    def verify(self, real, camera, pose: Pose, view=None) -> dict:
         """Matches between the real image and the rendering at ``pose``: their 2D offsets (real minus
         rendered, pixels) show what is left of a pose error — random directions when it is right, a
-        coherent direction where it is off."""
-        rgb, secs, info, p2, X, pr = self._correspondences(real, camera, pose)
+        coherent direction where it is off. ``view``: the correspondences at ``pose`` if already made."""
+        rgb, _, info, p2, _, pr = view if view is not None else self._correspondences(real, camera, pose)
         off = p2 - pr
         close = np.linalg.norm(off, axis=1) <= self.conf.ransac_max_error_px
         d = off[close]
         return {"rgb": rgb, "real": p2[close], "rendered": pr[close], **info, "consistent": int(close.sum()),
                 "median_offset_px": float(np.median(np.linalg.norm(d, axis=1))) if len(d) else None,
                 "mean_offset_px": d.mean(0).tolist() if len(d) else None}
+
+
+def _rounded(seconds: dict) -> dict:
+    return {k: round(v, 4) for k, v in seconds.items()}
 
 
 def conf_dict(conf: RefineConf) -> dict:
@@ -269,7 +284,7 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
         log(f"[refine] {name}: failed: {reason}")
         out = {**base, "status": "failed", "reason": reason, "iterations": [], "num_iterations": 0}
         if pose is not None:
-            out["initial_pose"] = out["pose"] = {"qvec": pose.q.tolist(), "tvec": pose.t.tolist(), "center": pose.center.tolist()}
+            out["initial_pose"] = out["pose"] = pose.to_record()
         fig = refinement_figure(real if real is not None else np.zeros((camera.height, camera.width, 3), np.uint8),
                                 None, None, None, None, f"{name} FAILED: {reason}"[:90])
         return out, empty, fig
@@ -295,7 +310,7 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
     attempts = []
     try:
         res = refiner.refine(real, camera, initial_pose, log=log)
-        if res.status == "failed" and conf.fallback_features and "nothing rendered" not in res.reason:
+        if res.status == "failed" and conf.fallback_features and not res.nothing_rendered:
             attempts.append({"features": conf.features, "status": res.status, "reason": res.reason,
                              "iterations": res.iterations})
             log(f"[refine] {name}: {conf.features} failed ({res.reason}); trying {conf.fallback_features}")
@@ -337,14 +352,15 @@ def collect(json_paths) -> tuple[dict, dict]:
         r = json.loads(Path(p).read_text())
         q = r["query"]
         if r.get("pose"):
-            poses[q] = Pose(r["pose"]["qvec"], r["pose"]["tvec"])
+            poses[q] = Pose.from_record(r["pose"])
         its = r.get("iterations", [])
+        sel = r.get("selected_iteration")
+        totals = [i["seconds"]["total"] for i in its if "total" in i.get("seconds", {})]
         queries[q] = {"status": r["status"], "reason": r["reason"], "initial_source": r.get("initial_source"),
                       "initial_pose": r.get("initial_pose"), "pose": r.get("pose"), "iterations": len(its),
-                      "selected_iteration": r.get("selected_iteration"),
-                      "effective_inliers": (its[r["selected_iteration"] - 1] if r.get("selected_iteration") else its[-1]).get("effective_inliers") if its else None,
-                      "seconds_per_iteration": float(np.median([i["seconds"]["total"] for i in its if "total" in i.get("seconds", {})]))
-                      if any("total" in i.get("seconds", {}) for i in its) else None}
+                      "selected_iteration": sel,
+                      "effective_inliers": its[sel - 1 if sel else -1].get("effective_inliers") if its else None,
+                      "seconds_per_iteration": float(np.median(totals)) if totals else None}
     n_acc = sum(s["status"] == "accepted" for s in queries.values())
     summary = {"n_queries": len(queries), "accepted": n_acc, "failed": len(queries) - n_acc,
                "kept_initial": sum(s["status"] != "accepted" and s["pose"] is not None for s in queries.values()),

@@ -105,11 +105,11 @@ def refine_queries(ds):
     return list(_read_cached(f"{dataset_dir(ds)}/queries_with_intrinsics.txt", io.read_cameras))
 
 
-def refine_outputs(ds, kind="json"):
+def refine_outputs(ds):
+    """The per-query records (refine/<query>.json) of all night queries."""
     from refpose.names import to_wildcard
 
-    pattern = {"json": "results/{ds}/refine/{q}.json", "figure": "results/{ds}/figures/{q}.jpg"}[kind]
-    return [pattern.format(ds=ds, q=to_wildcard(q)) for q in refine_queries(ds)]
+    return [f"results/{ds}/refine/{to_wildcard(q)}.json" for q in refine_queries(ds)]
 
 
 def query_spec(w):
@@ -118,7 +118,6 @@ def query_spec(w):
     import json
 
     from refpose import io
-    from refpose.names import from_wildcard
 
     name = from_wildcard(w.query)
     out = checkpoints.initial_poses.get(ds=w.ds).output
@@ -128,7 +127,7 @@ def query_spec(w):
     source = rep["source"].get(name) or "none: " + rep.get("skipped", {}).get(name, "not in the query list")
     return {"camera": {"model": cam.model.name, "width": cam.width, "height": cam.height,
                        "params": [float(v) for v in cam.params]},
-            "initial": None if pose is None else {"qvec": pose.q.tolist(), "tvec": pose.t.tolist()},
+            "initial": None if pose is None else pose.to_record(center=False),
             "source": source}
 
 

@@ -18,7 +18,7 @@ with rule_log(snakemake):  # noqa: F821
     cam = p.spec["camera"]
     camera = make_camera(cam["model"], cam["width"], cam["height"], cam["params"])
     init = p.spec["initial"]
-    pose = None if init is None else Pose(init["qvec"], init["tvec"])
+    pose = None if init is None else Pose.from_record(init)
     print(f"[refine] {p.query}: features {conf.features}, renderer {conf.renderer}, initial pose from {p.spec['source']}", flush=True)
     out, table, fig = run_query(p.query, p.image, camera, pose, snakemake.input.mesh, conf)  # noqa: F821
     out["initial_source"] = p.spec["source"]

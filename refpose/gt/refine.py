@@ -12,7 +12,7 @@ def evaluate(summary: dict, refined: dict[str, Pose], truth: dict[str, Pose]) ->
     """Over all night queries of ``summary`` (refine_summary.json); a failed query counts with the
     pose it kept (its initial one); a query without any pose counts as outside every threshold."""
     queries = list(summary["queries"])
-    initial = {q: Pose(s["initial_pose"]["qvec"], s["initial_pose"]["tvec"])
+    initial = {q: Pose.from_record(s["initial_pose"])
                for q, s in summary["queries"].items() if s.get("initial_pose")}
     e0 = errors(initial, truth, queries)
     e1 = errors(refined, truth, queries)

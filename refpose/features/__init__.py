@@ -54,24 +54,24 @@ def conf(name: str, **overrides) -> dict:
     return c
 
 
-def make_extractor(options: dict, threads: int | None = None) -> Extractor:
-    from . import extractors
-
+def _build(registry: dict, kind: str, options: dict):
     options = dict(options)
     name = options.pop("name")
-    if name not in extractors.EXTRACTORS:
-        raise ValueError(f"unknown extractor {name!r}; choose one of {', '.join(extractors.EXTRACTORS)}")
-    return extractors.EXTRACTORS[name](**options)
+    if name not in registry:
+        raise ValueError(f"unknown {kind} {name!r}; choose one of {', '.join(registry)}")
+    return registry[name](**options)
+
+
+def make_extractor(options: dict) -> Extractor:
+    from .extractors import EXTRACTORS
+
+    return _build(EXTRACTORS, "extractor", options)
 
 
 def make_matcher(options: dict) -> Matcher:
-    from . import matchers
+    from .matchers import MATCHERS
 
-    options = dict(options)
-    name = options.pop("name")
-    if name not in matchers.MATCHERS:
-        raise ValueError(f"unknown matcher {name!r}; choose one of {', '.join(matchers.MATCHERS)}")
-    return matchers.MATCHERS[name](**options)
+    return _build(MATCHERS, "matcher", options)
 
 
 def make(name: str, **overrides) -> tuple[Extractor, Matcher]:

@@ -37,11 +37,16 @@ mvs:
   backend: auto          # auto | cpu | colmap
   max_image_size: 512    # long side of the views used for stereo
   num_sources: 6         # source views per view (the best 2 count at each pixel)
-  coarse_planes: 128
+  coarse_planes: 128     # fronto-parallel planes of the coarse sweep ...
+  coarse_scale: 0.5      # ... which runs at half resolution
+  plane_families: true   # also sweep planes along the ground and the main facade directions
+  family_planes: 64
   fine_steps: 8
   cost: ncc              # ncc | census | both
-  min_consistent: 1      # source views that must confirm a depth ...
-  max_rel_depth: 0.003   # ... within this relative depth difference
+  ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
+  min_consistent: 1      # views (of the `neighbours` most covisible) that must confirm a depth ...
+  neighbours: 12
+  max_rel_depth: 0.01    # ... within this relative depth difference
   voxel: 0.03            # metres
   poisson_depth: 11
   trim_distance: 0.10    # metres

@@ -32,15 +32,22 @@ properties:
       max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
       num_sources: {type: integer, minimum: 1, default: 6, description: source views per reference view}
       coarse_planes: {type: integer, minimum: 8, default: 128, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
+      coarse_scale: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: resolution of the coarse sweeps as a fraction of the views'}
+      plane_families: {type: boolean, default: true, description: "also sweep planes parallel to the scene's dominant directions (the ground, the main facade orientations), found in the sparse model"}
+      family_planes: {type: integer, minimum: 8, default: 64, description: planes of each dominant-direction family (uniform in inverse plane distance)}
       fine_steps: {type: integer, minimum: 2, default: 8, description: fine hypotheses on each side of the coarse estimate}
       cost: {type: string, enum: [ncc, census, both], default: ncc, description: matching cost}
       ncc_window: {type: integer, minimum: 3, default: 7}
+      ncc_eps: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "a window pair whose product of standard deviations (intensities 0..1) is below this is flat and has no NCC; 1e-6 is about 0.25 grey levels, so weakly textured walls still match"}
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
-      min_consistent: {type: integer, minimum: 1, default: 1, description: source views that must confirm a depth for fusion}
-      max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.003, description: relative depth difference within which a source view confirms a depth}
-      max_reproj_px: {type: number, exclusiveMinimum: 0, default: 1.0}
+      min_consistent: {type: integer, minimum: 1, default: 1, description: views that must confirm a depth for fusion}
+      neighbours: {type: integer, minimum: 1, default: 12, description: "views that may confirm a view's depths in fusion (best covisibility first; more than the stereo sources)"}
+      max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01, description: relative depth difference within which a view confirms a depth (COLMAP's default)}
+      free_space_margin: {type: number, minimum: 0, default: 0.05, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
+      max_violations_ratio: {type: number, minimum: 0, default: 1.0, description: "a fused point is dropped when more views than this times its confirming views see through it"}
+      max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}
       voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}
       poisson_depth: {type: integer, minimum: 6, maximum: 13, default: 11}
       density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}

@@ -156,3 +156,131 @@ def test_views_without_sources_are_skipped_and_empty_fusion_is_an_error(plane_sc
     assert len(pcd.points) > 1000 and set(per_view) == set(vs)
     with pytest.raises(RefposeError, match="fused point cloud is empty"):
         fuse_all(vs, {n: depths[n] for n in vs}, rgb, FusionConf(min_consistent=3))  # only 2 sources each
+
+
+def test_plane_directions_of_a_street_corner():
+    """Up from upright cameras, and the two facade normals from noisy points on two walls and the ground."""
+    from refpose.mvs.workspace import plane_directions
+
+    rng = np.random.default_rng(1)
+    a = np.radians(25.0)
+    f1, f2 = np.array([np.cos(a), np.sin(a), 0.0]), np.array([-np.sin(a), np.cos(a), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    s, t = rng.uniform(-5, 5, (2, 3000))
+    h = rng.uniform(0, 8, 3000)
+    walls = np.r_[(6 * f1 + s[:, None] * f2 + h[:, None] * up), (-4 * f2 + t[:, None] * f1 + h[:, None] * up)]
+    ground = rng.uniform(-5, 5, (3000, 1)) * f1 + rng.uniform(-5, 5, (3000, 1)) * f2
+    P = np.r_[walls, ground] + rng.normal(0, 0.01, (9000, 3))
+    # camera image y axes point down, with a little roll and pitch
+    ys = np.array([-up + rng.normal(0, 0.05, 3) for _ in range(20)])
+    d = plane_directions(P, ys)
+    assert len(d) == 3
+    assert np.degrees(np.arccos(d[0] @ up)) < 4
+    got = sorted(d[1:], key=lambda n: -abs(n @ f1))
+    assert np.degrees(np.arccos(abs(got[0] @ f1))) < 1.0 and np.degrees(np.arccos(abs(got[1] @ f2))) < 1.0
+    assert len(plane_directions(P, np.array([[0, -1.0, 0], [0, 1.0, 0]]))) == 0  # not upright: no directions
+
+
+def _street_scene(texture, contrast=1.0, noise=0.0, seed=0):
+    """A textured ground plane z = 0 seen from 1.6 m height at a grazing angle, by a reference and four
+    source cameras moving along the street."""
+    rng = np.random.default_rng(seed)
+    tex = 0.5 + contrast * (texture - texture.mean())
+    n, d = np.array([0.0, 0.0, 1.0]), 0.0
+    views = []
+    for i, (x, y) in enumerate([(0, 0), (0.8, 0.1), (-0.8, -0.1), (0.2, 1.0), (-0.2, -1.0)]):
+        c = np.array([x, y, 1.6])
+        p = Pose.look_at(c, c + np.array([0.0, 10.0, -1.6]), up=(0.0, 0.0, -1.0))
+        K = np.array([[250.0, 0, 160], [0, 250.0, 120], [0, 0, 1.0]])
+        views.append(View(f"v{i}", K, p.R, p.t, 320, 240))
+    imgs, depths = {}, {}
+    for v in views:
+        img, z = _render_plane(v, tex, n, d, np.array([-20.0, -5.0, 0.0]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 0.01)
+        z[~(z > 0) | (z > 60)] = np.nan
+        imgs[v.name] = np.clip(img + rng.normal(0, noise, img.shape), 0, 1).astype(np.float32) if noise else img
+        depths[v.name] = z
+    return views, imgs, depths
+
+
+def _accuracy(D, truth):
+    ok = np.isfinite(truth)
+    est = ok & np.isfinite(D)
+    return est.sum() / ok.sum(), float(np.mean(np.abs(D[est] - truth[est]) / truth[est] < 0.01)) if est.any() else 0.0
+
+
+def test_ground_plane_family_recovers_a_street_at_a_grazing_angle():
+    """The fronto-parallel sweep alone against one with the ground's plane family, on a street seen
+    from eye height: the family's planes warp the window as the ground does."""
+    import cv2
+    from skimage import data
+
+    from refpose.mvs.workspace import plane_directions  # noqa: F401  (the families below are what it gives)
+
+    tex = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    views, imgs, depths = _street_scene(np.tile(tex, (3, 3)))
+    ref = views[0]
+    ref.depth_range = (1.5, 60.0)
+    srcs = [(v, imgs[v.name]) for v in views[1:]]
+    n_cam = -(ref.R @ np.array([0.0, 0.0, 1.0]))  # planes below the camera: n·X = δ with δ the height
+    fronto = dp.depth_map(ref, imgs["v0"], srcs, dp.StereoConf(plane_families=False))[0]
+    ref.families = [(n_cam, 0.8, 2.4)]
+    family = dp.depth_map(ref, imgs["v0"], srcs, dp.StereoConf())[0]
+    dens_f, acc_f = _accuracy(fronto, depths["v0"])
+    dens_g, acc_g = _accuracy(family, depths["v0"])
+    print(f"fronto only: density {dens_f:.2f}, within 1 % {acc_f:.2f}; with the ground family: {dens_g:.2f}, {acc_g:.2f}")
+    assert dens_g * acc_g > 0.7 and dens_g * acc_g > dens_f * acc_f + 0.15  # measured: 0.75 against 0.48
+
+
+def test_weak_texture_matches_with_a_low_flatness_threshold():
+    """A wall with ±1.5 grey levels of texture under 0.4 grey levels of noise: a window is only flat
+    (no NCC) below ``ncc_eps``; the old threshold (1e-4, about 2.5 grey levels) saw nothing there."""
+    import cv2
+    from skimage import data
+
+    tex = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
+    tex = cv2.GaussianBlur(np.tile(tex, (2, 2)), (0, 0), 2.0)
+    weak = 0.5 + (tex - tex.mean()) * (1.5 / 255) / tex.std()
+    n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
+    ex, ey = np.array([1.0, 0, 0]), np.cross(n, [1.0, 0, 0])
+    origin = n * 8.0 - 6 * ex - 6 * ey
+    views = [_view("ref", [0, 0, 0], [0, 0, 8]), _view("a", [0.6, 0, 0], [0, 0, 8]), _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
+             _view("c", [0, -0.5, 0.2], [0, 0, 8])]
+    rng = np.random.default_rng(0)
+    imgs = {}
+    for v in views:
+        img, z = _render_plane(v, weak, n, 8.0, origin, ex, ey, 0.005)
+        imgs[v.name] = (img + rng.normal(0, 0.4 / 255, img.shape)).astype(np.float32)
+        if v.name == "ref":
+            truth = z
+    ref = views[0]
+    ref.depth_range = (3.0, 30.0)
+    srcs = [(v, imgs[v.name]) for v in views[1:]]
+    dens, acc = _accuracy(dp.depth_map(ref, imgs["ref"], srcs, dp.StereoConf())[0], truth)
+    dens_old, _ = _accuracy(dp.depth_map(ref, imgs["ref"], srcs, dp.StereoConf(ncc_eps=1e-4))[0], truth)
+    print(f"weak texture: density {dens:.2f}, within 1 % {acc:.2f}; with ncc_eps 1e-4: density {dens_old:.2f}")
+    assert dens > 0.7 and acc > 0.9 and dens_old < 0.2
+
+
+def test_fusion_drops_a_surface_that_other_views_see_through(plane_scene):
+    """Two views agree on a surface 20 % in front of the true plane, two others see the plane behind it:
+    a consistent but false surface, removed by the free-space test (Merrell et al. 2007)."""
+    views, imgs, depths = plane_scene
+    vs = views[:4]
+    for v in vs:
+        v.sources = [o.name for o in vs if o is not v]
+    n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
+
+    def plane_depth(v, d):  # z-depth of the plane n·X = d in view v (rays with z = 1)
+        u, w = np.meshgrid(np.arange(v.width) + 0.5, np.arange(v.height) + 0.5)
+        rays = (np.stack([u, w, np.ones_like(u)], -1) @ np.linalg.inv(v.K).T) @ v.R
+        return ((d - n @ v.center) / (rays @ n)).astype(np.float32)
+
+    false = {v.name: plane_depth(v, 6.4) for v in vs[:2]}
+    others = {"a": (vs[1], false["a"]), "b": (vs[2], depths["b"]), "c": (vs[3], depths["c"])}
+    rgb = np.repeat((imgs["ref"][..., None] * 255).astype(np.uint8), 3, axis=2)
+    kept, _, _ = fu.fuse_view(vs[0], false["ref"], rgb, others, fu.FusionConf())
+    assert len(kept) < 0.06 * false["ref"].size  # measured 3.8 %: where b and c do not see it
+    lenient, _, _ = fu.fuse_view(vs[0], false["ref"], rgb, others, fu.FusionConf(max_violations_ratio=2.0))
+    assert len(lenient) > 0.5 * false["ref"].size  # only the free-space test removed them
+    true_pts, _, _ = fu.fuse_view(vs[0], depths["ref"], rgb, {k: (vs[i + 1], depths[k]) for i, k in enumerate("abc")}, fu.FusionConf())
+    assert len(true_pts) > 0.9 * depths["ref"].size and np.abs(true_pts @ n - 8.0).max() < 0.05

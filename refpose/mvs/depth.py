@@ -1,12 +1,21 @@
-"""Plane-sweep depth maps on the CPU, coarse to fine.
+"""Plane-sweep depth maps on the CPU, coarse to fine, along several plane directions.
 
-Hypotheses are inverse depths. For each, every source view is sampled at the pixels the hypothesis
-projects to (OpenCV remap), a census matching cost is computed against the reference, and the best k
-sources count at each pixel (robust to occlusion). A coarse sweep of fronto-parallel planes over the
-whole depth range, aggregated semi-globally (SGM) over the planes, gives each pixel an inverse depth; a
-fine sweep around it (per-pixel hypotheses, again with SGM) refines it, then a parabola fit gives the
-sub-step value. Pixels with a high matching cost, or whose fine minimum is at the edge of its search
-window, are rejected."""
+Hypotheses are planes. For each, every source view is sampled at the pixels the plane projects to
+(OpenCV remap), a windowed NCC (or census) cost is computed against the reference, and the best k
+sources count at each pixel (robust to occlusion).
+
+* **Coarse**, at ``coarse_scale`` of the view's resolution: sweeps of *plane families*, aggregated
+  semi-globally (SGM) over the planes of each family. One family is fronto-parallel (uniform in inverse
+  depth over the view's depth range); the others are parallel to the scene's dominant directions
+  (:func:`refpose.mvs.workspace.dominant_directions`: the ground and the main facade orientations),
+  uniform in inverse plane distance. A family's planes warp the matching window the way such a surface
+  does, so a street seen at a grazing angle or a facade seen obliquely matches as well as a wall seen
+  head-on (Gallup et al., CVPR 2007). Each pixel takes the family whose aggregated cost is lowest.
+* **Fine**, at full resolution: per-pixel hypotheses around the upsampled coarse inverse depth (the
+  window follows the coarse surface), again with SGM, then a parabola fit gives the sub-step value.
+  Pixels with a high matching cost, or whose fine minimum is at the edge of its search window, are
+  rejected. Running the coarse sweep at half resolution also doubles its window's reach on the scene,
+  which helps on weak texture, and makes the extra families affordable."""
 
 from __future__ import annotations
 
@@ -22,20 +31,36 @@ from .workspace import View
 @dataclass(frozen=True)
 class StereoConf:
     coarse_planes: int = 128
+    family_planes: int = 64     # planes of each dominant-direction family
+    coarse_scale: float = 0.5   # resolution of the coarse sweeps (fraction of the view's)
+    plane_families: bool = True  # sweep the dominant directions too (else fronto-parallel only)
     fine_steps: int = 8         # hypotheses on each side of the coarse estimate
     fine_span: float = 2.0      # the fine window covers ± this many coarse plane steps
     census_radius: int = 3
     cost: str = "ncc"           # ncc | census | both (the mean of the two)
     ncc_window: int = 7
+    ncc_eps: float = 1e-6       # windows whose std product is below this are flat (no cost); 1e-6 ≈ 0.25 grey levels
     best_k: int = 2             # sources that count at each pixel and hypothesis (the best ones)
-    p1: float = 0.1             # SGM penalties (census cost is a fraction of bits, 0..1)
+    p1: float = 0.1             # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
     p2: float = 1.0
     paths: int = 4
-    max_cost: float = 0.3       # reject pixels whose best-k census cost is higher
+    max_cost: float = 0.3       # reject pixels whose best-k cost is higher
 
     @classmethod
     def from_conf(cls, conf: dict) -> "StereoConf":
         return cls(**{k: conf[k] for k in cls.__dataclass_fields__ if k in conf})
+
+
+def scaled(v: View, gray: np.ndarray, scale: float) -> tuple[View, np.ndarray]:
+    """``v`` and its image at ``scale`` of their resolution (COLMAP pixel convention: the image
+    rectangle maps onto the scaled one exactly)."""
+    if scale == 1.0:
+        return v, gray
+    H, W = gray.shape
+    w, h = max(8, round(W * scale)), max(8, round(H * scale))
+    S = np.diag([w / W, h / H, 1.0])
+    sv = View(v.name, S @ v.K, v.R, v.t, w, h, v.depth_range, v.sources, v.families)
+    return sv, cv2.resize(gray, (w, h), interpolation=cv2.INTER_AREA)
 
 
 class Sweep:
@@ -48,9 +73,10 @@ class Sweep:
         self.use_census, self.use_ncc = conf.cost in ("census", "both"), conf.cost in ("ncc", "both")
         # only the cost in use is prepared (census codes of every source are the expensive part)
         self.census = stereo.Census(ref_gray, conf.census_radius) if self.use_census else None
-        self.ncc = stereo.NCC(ref_gray, conf.ncc_window) if self.use_ncc else None
+        self.ncc = stereo.NCC(ref_gray, conf.ncc_window, conf.ncc_eps) if self.use_ncc else None
         u, v = np.meshgrid(np.arange(self.W) + 0.5, np.arange(self.H) + 0.5)
         pix = np.stack([u, v, np.ones_like(u)], 0).reshape(3, -1)  # COLMAP pixel coordinates
+        self.rays = (np.linalg.inv(ref.K) @ pix).reshape(3, self.H, self.W).astype(np.float32)  # z = 1
         self.src = []
         for sv, g in sources:
             R = sv.R @ ref.R.T
@@ -63,9 +89,12 @@ class Sweep:
         self.k = min(conf.best_k, len(self.src))
 
     def cost(self, w: np.ndarray) -> np.ndarray:
-        """Best-k matching cost of the inverse depth ``w`` (scalar, or H×W per pixel)."""
+        """Best-k matching cost of the inverse depth ``w`` (scalar, or H×W per pixel; w ≤ 0 is no
+        hypothesis and costs 1)."""
         H, W = self.H, self.W
-        w = np.broadcast_to(np.asarray(w, np.float32), (H, W)).reshape(-1)
+        w = np.broadcast_to(np.asarray(w, np.float32), (H, W))
+        none = ~(w > 0)
+        w = w.reshape(-1)
         per = np.empty((len(self.src), H, W), np.float32)
         use_census, use_ncc = self.use_census, self.use_ncc
         for s, (a, b, code, gray, (h, wd)) in enumerate(self.src):
@@ -73,7 +102,7 @@ class Sweep:
             with np.errstate(divide="ignore", invalid="ignore"):
                 mx = ((a[0] + w * b[0]) / den - 0.5).reshape(H, W)
                 my = ((a[1] + w * b[1]) / den - 0.5).reshape(H, W)
-            bad = ~(den.reshape(H, W) > 0) | ~(mx > -0.5) | ~(mx < wd - 0.5) | ~(my > -0.5) | ~(my < h - 0.5)
+            bad = ~(den.reshape(H, W) > 0) | ~(mx > -0.5) | ~(mx < wd - 0.5) | ~(my > -0.5) | ~(my < h - 0.5) | none
             mx[bad], my[bad] = -10, -10
             c = np.zeros((H, W), np.float32)
             if use_census:
@@ -90,19 +119,56 @@ class Sweep:
             return np.partition(per, self.k - 1, axis=0)[: self.k].mean(axis=0)
         return per.mean(axis=0)
 
+    def family_inverse_depth(self, n: np.ndarray, q: np.ndarray | float) -> np.ndarray:
+        """Per-pixel inverse depth of the plane n·X = 1/q (camera frame): w = q · (n·ray)."""
+        return np.tensordot(np.asarray(n, np.float32), self.rays, 1) * np.asarray(q, np.float32)
+
+
+def _sweep_family(sw: Sweep, hyps, conf: StereoConf):
+    """(per-pixel inverse depth of the winner, its aggregated cost) of one family of planes, given as a
+    list of per-pixel (or scalar) inverse depths, far to near."""
+    vol = np.stack([sw.cost(w) for w in hyps])
+    agg = stereo.sgm(vol, conf.p1, conf.p2, conf.paths)
+    sub, c0, _ = stereo.winner_take_all(agg)
+    i0 = np.clip(np.floor(sub).astype(int), 0, len(hyps) - 1)
+    i1 = np.clip(i0 + 1, 0, len(hyps) - 1)
+    f = (sub - i0).astype(np.float32)
+    H = np.stack([np.broadcast_to(np.asarray(w, np.float32), (sw.H, sw.W)) for w in hyps])
+    w = np.take_along_axis(H, i0[None], 0)[0] * (1 - f) + np.take_along_axis(H, i1[None], 0)[0] * f
+    return w, c0
+
+
+def coarse_inverse_depth(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndarray]], conf: StereoConf):
+    """(inverse depth H×W at the view's resolution, index of the winning family per pixel, the fronto
+    sweep's plane step in inverse depth) of the coarse stage."""
+    z0, z1 = ref.depth_range
+    H, W = ref_gray.shape
+    cref, cgray = scaled(ref, ref_gray, conf.coarse_scale)
+    csrc = [scaled(v, g, conf.coarse_scale) for v, g in sources]
+    sw = Sweep(cref, cgray, csrc, conf)
+    inv = np.linspace(1.0 / z1, 1.0 / z0, conf.coarse_planes).astype(np.float32)  # far to near
+    best_w, best_c = _sweep_family(sw, list(inv), conf)
+    family = np.zeros(best_w.shape, np.int8)
+    if conf.plane_families:
+        for k, (n, d0, d1) in enumerate(ref.families or [], 1):
+            q = np.linspace(1.0 / d1, 1.0 / d0, conf.family_planes)
+            w, c = _sweep_family(sw, [sw.family_inverse_depth(n, qq) for qq in q], conf)
+            better = (c < best_c) & (w > 0)
+            best_w[better], best_c[better], family[better] = w[better], c[better], k
+    if (sw.H, sw.W) != (H, W):
+        best_w = cv2.resize(best_w, (W, H), interpolation=cv2.INTER_LINEAR)
+        family = cv2.resize(family, (W, H), interpolation=cv2.INTER_NEAREST)
+    return best_w, family, float(inv[1] - inv[0])
+
 
 def depth_map(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndarray]], conf: StereoConf = StereoConf()):
     """(depth, cost) of ``ref`` (H×W float32, NaN where rejected) from its source views ((View, gray)).
-    Needs ``ref.depth_range``."""
-    z0, z1 = ref.depth_range
+    Needs ``ref.depth_range``; uses ``ref.families`` (plane families) when ``conf.plane_families``."""
+    w0, _, plane_step = coarse_inverse_depth(ref, ref_gray, sources, conf)
+    w0 = np.maximum(w0, 1e-6)
     sw = Sweep(ref, ref_gray, sources, conf)
-    H, W = sw.H, sw.W
-    inv = np.linspace(1.0 / z1, 1.0 / z0, conf.coarse_planes).astype(np.float32)  # far to near
-    vol = np.stack([sw.cost(w) for w in inv])
-    sub, _, _ = stereo.winner_take_all(stereo.sgm(vol, conf.p1, conf.p2, conf.paths))
-    w0 = np.interp(sub, np.arange(conf.coarse_planes), inv).astype(np.float32)
     # fine: per-pixel hypotheses around the coarse estimate
-    step = (inv[1] - inv[0]) * conf.fine_span / conf.fine_steps
+    step = plane_step * conf.fine_span / conf.fine_steps
     offs = np.arange(-conf.fine_steps, conf.fine_steps + 1, dtype=np.float32) * step
     fine = np.stack([sw.cost(np.maximum(w0 + o, 1e-6)) for o in offs])
     sub2, _, _ = stereo.winner_take_all(stereo.sgm(fine, conf.p1, conf.p2, conf.paths))

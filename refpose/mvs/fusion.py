@@ -12,10 +12,13 @@ from .workspace import View
 @dataclass(frozen=True)
 class FusionConf:
     min_consistent: int = 1        # source views that must agree with a pixel's depth
-    max_reproj_px: float = 1.0     # forward-backward reprojection error
-    max_rel_depth: float = 0.003   # relative depth difference
+    max_reproj_px: float = 2.0     # forward-backward reprojection error (COLMAP's default)
+    max_rel_depth: float = 0.01    # relative depth difference (COLMAP's default)
     voxel: float = 0.03            # metres: the fused cloud's resolution
     stride: int = 1                # use every stride-th pixel of each depth map
+    neighbours: int = 12           # views that may confirm a view's depths (best covisibility first)
+    free_space_margin: float = 0.05  # a view whose depth is this much (relative) behind a point sees through it
+    max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
 
     @classmethod
     def from_conf(cls, conf: dict) -> "FusionConf":
@@ -40,6 +43,30 @@ def _project(v: View, Xw: np.ndarray):
         p = Xc @ v.K.T
         uv = p[:, :2] / p[:, 2:3]
     return uv, z
+
+
+def sample_depth(D: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depths of the map ``D`` at the COLMAP pixel positions ``p`` (N, 2): (the nearest pixel's, the
+    bilinear interpolation in inverse depth of the four neighbours, NaN unless all four are valid); NaN
+    outside the map. Interpolating matters on surfaces seen at a grazing angle, where the depth changes
+    by more than the consistency tolerance from one pixel to the next; the nearest pixel matters at
+    depth edges, where interpolation mixes two surfaces."""
+    H, W = D.shape
+    near = np.full(len(p), np.nan)
+    bil = np.full(len(p), np.nan)
+    with np.errstate(invalid="ignore"):
+        x, y = p[:, 0] - 0.5, p[:, 1] - 0.5
+        inside = (x > -0.5) & (y > -0.5) & (x < W - 0.5) & (y < H - 0.5)
+    x, y = x[inside], y[inside]
+    near[inside] = D[np.clip(np.round(y).astype(int), 0, H - 1), np.clip(np.round(x).astype(int), 0, W - 1)]
+    x0 = np.clip(np.floor(x).astype(int), 0, W - 2)
+    y0 = np.clip(np.floor(y).astype(int), 0, H - 2)
+    fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = (1 / D[y0, x0] * (1 - fx) * (1 - fy) + 1 / D[y0, x0 + 1] * fx * (1 - fy)
+               + 1 / D[y0 + 1, x0] * (1 - fx) * fy + 1 / D[y0 + 1, x0 + 1] * fx * fy)
+        bil[inside] = 1 / inv
+    return near, bil
 
 
 def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
@@ -72,30 +99,32 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
     Xw = (Xc - v.t) @ v.R  # camera → world
     count = np.zeros(len(Xw), int)
+    violations = np.zeros(len(Xw), int)
     acc = Xw.copy()
     for name in v.sources:
         if name not in others:
             continue
         s, Ds = others[name]
         p, z = _project(s, Xw)
-        ix = np.floor(p[:, 0]).astype(int)
-        iy = np.floor(p[:, 1]).astype(int)
-        inside = (z > 0) & (ix >= 0) & (iy >= 0) & (ix < Ds.shape[1]) & (iy < Ds.shape[0])
-        ds = np.full(len(Xw), np.nan)
-        ds[inside] = Ds[iy[inside], ix[inside]]
-        good = np.isfinite(ds)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rel = np.abs(z - ds) / ds
-        # back-project the source's depth at that pixel and reproject into v
-        pix = np.stack([ix + 0.5, iy + 0.5, np.ones(len(ix))], 1)
-        Xs_c = (pix @ np.linalg.inv(s.K).T) * np.nan_to_num(ds)[:, None]
-        Xs_w = (Xs_c - s.t) @ s.R
-        back, _ = _project(v, Xs_w)
-        err = np.linalg.norm(back - uv, axis=1)
-        ok = good & (rel < conf.max_rel_depth) & (err < conf.max_reproj_px)
+        pix = np.concatenate([np.nan_to_num(p), np.ones((len(p), 1))], 1) @ np.linalg.inv(s.K).T
+        ok = np.zeros(len(Xw), bool)
+        conf_X = np.zeros_like(Xw)
+        for ds in sample_depth(Ds, p):  # a view confirms with either its nearest or its interpolated depth
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rel = np.abs(z - ds) / ds
+            # back-project the source's depth at that (sub-pixel) position and reproject into v
+            Xs_w = (pix * np.nan_to_num(ds)[:, None] - s.t) @ s.R
+            back, _ = _project(v, Xs_w)
+            err = np.linalg.norm(back - uv, axis=1)
+            new = ~ok & np.isfinite(ds) & (z > 0) & (rel < conf.max_rel_depth) & (err < conf.max_reproj_px)
+            conf_X[new] = Xs_w[new]
+            ok |= new
         count += ok
-        acc[ok] += Xs_w[ok]
-    keep = count >= conf.min_consistent
+        acc[ok] += conf_X[ok]
+        # free-space violation: that view sees a surface well behind the point, so it sees through it
+        with np.errstate(invalid="ignore"):
+            violations += ~ok & (z > 0) & (sample_depth(Ds, p)[0] > z * (1 + conf.free_space_margin))
+    keep = (count >= conf.min_consistent) & (violations <= conf.max_violations_ratio * count)
     pts = acc[keep] / (count[keep] + 1)[:, None]
     px = (uv[keep] - 0.5).astype(int)
     cols = rgb[px[:, 1], px[:, 0]].astype(np.float64) / 255.0

@@ -52,7 +52,11 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
         return report
     views, urec = ws.load_views(out)
     ws.select_sources(urec, views, n=conf.get("num_sources", 6))
-    ws.depth_ranges(urec, views)
+    dirs = ws.dominant_directions(urec, views) if conf.get("plane_families", True) else None
+    if dirs is not None:
+        print(f"[mvs] plane directions (world): {np.round(dirs, 3).tolist()}", flush=True)
+    ws.depth_ranges(urec, views, directions=dirs)
+    report["plane_directions"] = None if dirs is None else np.round(dirs, 4).tolist()
     sconf = dp.StereoConf.from_conf(conf)
     (out / "depth").mkdir(exist_ok=True)
     todo = []
@@ -96,7 +100,7 @@ def _depth_job(job):
     t = time.perf_counter()
     D, _ = dp.depth_map(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], sconf)
     with io.atomic_path(_depth_file(out, v.name)) as tmp:
-        np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t,
+        np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t, families=len(v.families),
                             sources=np.array(v.sources), depth_range=np.array(v.depth_range))
     return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t
 
@@ -112,13 +116,13 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
         pcd = o3d.io.read_point_cloud(str(out_ply))
         return {"points": len(pcd.points), "seconds": round(time.perf_counter() - t0, 1)}
     views, sparse_rec = ws.load_views(work)
+    # the views that may confirm a depth: more than the stereo sources (any view that sees the surface can)
+    ws.select_sources(sparse_rec, views, n=fconf.neighbours)
     depth = {}
     for name, v in views.items():
         f = _depth_file(work, name)
         if f.exists():
-            z = np.load(f)
-            v.sources = [str(s) for s in z["sources"]]
-            depth[name] = z["depth"]
+            depth[name] = np.load(f)["depth"]
     if not depth:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
     pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)

@@ -23,6 +23,7 @@ class View:
     height: int
     depth_range: tuple[float, float] | None = None
     sources: list[str] = field(default_factory=list)
+    families: list = field(default_factory=list)   # (camera-frame unit normal n, δ0, δ1): planes n·X = δ to sweep
 
     @property
     def center(self) -> np.ndarray:
@@ -85,22 +86,88 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
 
 
 def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.5, min_depth: float = 1.0,
-                 min_points: int = 10) -> None:
+                 min_points: int = 10, directions: np.ndarray | None = None, min_family_pixels: float = 0.1) -> None:
     """Depth range of each view from the depths of the sparse points it observes: from ``near`` × the
     1st percentile (weakly textured surfaces in front have no sparse points; at least ``min_depth``) to
-    ``far`` × the 99th."""
+    ``far`` × the 99th. With ``directions`` (world unit vectors, :func:`dominant_directions`), also the
+    view's plane families: for each direction and sign, camera-frame normal n and the range of δ (n·X = δ)
+    of the points in front of such planes, the same way; a family needs ``min_points`` points and
+    ``min_family_pixels`` of the image where its planes lie in front of the camera."""
     for im in rec.images.values():
         v = views.get(im.name)
         if v is None:
             continue
         X = np.array([rec.points3D[p.point3D_id].xyz for p in im.points2D if p.has_point3D()]).reshape(-1, 3)
-        z = (X @ v.R.T + v.t)[:, 2] if len(X) else np.zeros(0)
+        Xc = X @ v.R.T + v.t
+        z = Xc[:, 2]
+        Xc = Xc[z > 0]
         z = z[z > 0]
+        v.families = []
         if len(z) < min_points:
             v.depth_range = None
             continue
         lo, hi = np.percentile(z, [1, 99])
         v.depth_range = (float(max(min_depth, lo * near)), float(hi * far))
+        if directions is None:
+            continue
+        u, w_ = np.meshgrid(np.linspace(0.5, v.width - 0.5, 32), np.linspace(0.5, v.height - 0.5, 24))
+        rays = np.stack([u, w_, np.ones_like(u)], -1).reshape(-1, 3) @ np.linalg.inv(v.K).T
+        for d in directions:
+            for sign in (1.0, -1.0):
+                n = sign * (v.R @ d)
+                if abs(n[2]) > 0.95:  # nearly fronto-parallel: the fronto family covers it
+                    continue
+                delta = Xc @ n
+                delta = delta[delta > 0.2]
+                if len(delta) < min_points or np.mean(rays @ n > 0.02) < min_family_pixels:
+                    continue
+                lo, hi = np.percentile(delta, [1, 99])
+                v.families.append((n, float(max(0.3, lo * near)), float(hi * far)))
+
+
+def dominant_directions(rec, views: dict[str, View], max_facades: int = 2) -> np.ndarray:
+    """:func:`plane_directions` of the sparse model ``rec`` (points seen by at least 3 images) and the
+    views' image y axes."""
+    P = np.array([p.xyz for p in rec.points3D.values() if p.track.length() >= 3]).reshape(-1, 3)
+    return plane_directions(P, np.array([v.R[1] for v in views.values()]).reshape(-1, 3), max_facades)
+
+
+def plane_directions(points: np.ndarray, y_axes: np.ndarray, max_facades: int = 2, k: int = 12) -> np.ndarray:
+    """World unit vectors of a scene's dominant plane orientations: the up direction (against the mean
+    image y axis ``y_axes`` of the views, world frame: street-level photos are taken upright) and up to
+    ``max_facades`` horizontal normals of vertical structure, the peaks of the azimuth histogram (modulo
+    180°, peaks at least 20° apart) of the local normals of ``points`` (PCA of their ``k`` nearest
+    neighbours, where planar). Empty when the views are not upright enough to tell up."""
+    from scipy.spatial import cKDTree
+
+    m = y_axes.mean(axis=0) if len(y_axes) else np.zeros(3)
+    if len(y_axes) < 2 or np.linalg.norm(m) < 0.7:
+        return np.zeros((0, 3))
+    up = -m / np.linalg.norm(m)
+    out = [up]
+    if len(points) < 50:
+        return np.array(out)
+    _, nn = cKDTree(points).query(points, k=min(k, len(points)))
+    Q = points[nn] - points[nn].mean(axis=1, keepdims=True)
+    ev, evec = np.linalg.eigh(np.einsum("nki,nkj->nij", Q, Q))
+    normal = evec[:, :, 0]
+    vertical = (ev[:, 0] < 0.05 * ev[:, 1]) & (np.abs(normal @ up) < 0.2)
+    e1 = np.cross(up, [1.0, 0, 0] if abs(up[0]) < 0.9 else [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    az = np.degrees(np.arctan2(normal[vertical] @ e2, normal[vertical] @ e1)) % 180.0
+    hist = np.bincount(az.astype(int) % 180, minlength=180).astype(float)
+    hist = np.convolve(np.r_[hist[-3:], hist, hist[:3]], np.ones(7) / 7, mode="same")[3:-3]
+    first = hist.max()
+    for _ in range(max_facades):
+        i = int(np.argmax(hist))
+        if hist[i] <= 0 or hist[i] < 0.25 * first:
+            break
+        near = np.abs((az - (i + 0.5) + 90.0) % 180.0 - 90.0) < 4.0  # refine: the mean azimuth near the peak
+        a = 0.5 * np.angle(np.mean(np.exp(2j * np.radians(az[near])))) if near.any() else np.radians(i + 0.5)
+        out.append(np.cos(a) * e1 + np.sin(a) * e2)
+        hist[[j % 180 for j in range(i - 20, i + 21)]] = 0
+    return np.array(out)
 
 
 def read_gray(workspace: Path, name: str) -> np.ndarray:

@@ -45,7 +45,7 @@ properties:
       min_consistent: {type: integer, minimum: 1, default: 1, description: views that must confirm a depth for fusion}
       neighbours: {type: integer, minimum: 1, default: 12, description: "views that may confirm a view's depths in fusion (best covisibility first; more than the stereo sources)"}
       max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01, description: relative depth difference within which a view confirms a depth (COLMAP's default)}
-      free_space_margin: {type: number, minimum: 0, default: 0.05, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
+      free_space_margin: {type: number, minimum: 0, default: 0.02, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
       max_violations_ratio: {type: number, minimum: 0, default: 1.0, description: "a fused point is dropped when more views than this times its confirming views see through it"}
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}
       voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}

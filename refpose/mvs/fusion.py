@@ -17,7 +17,7 @@ class FusionConf:
     voxel: float = 0.03            # metres: the fused cloud's resolution
     stride: int = 1                # use every stride-th pixel of each depth map
     neighbours: int = 12           # views that may confirm a view's depths (best covisibility first)
-    free_space_margin: float = 0.05  # a view whose depth is this much (relative) behind a point sees through it
+    free_space_margin: float = 0.02  # a view whose depth is this much (relative) behind a point sees through it
     max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
 
     @classmethod

@@ -31,10 +31,11 @@ properties:
       backend: {type: string, enum: [auto, cpu, colmap], default: auto, description: "auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep"}
       max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
       num_sources: {type: integer, minimum: 1, default: 6, description: source views per reference view}
-      coarse_planes: {type: integer, minimum: 8, default: 128, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
+      coarse_planes: {type: integer, minimum: 8, default: 96, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
       coarse_scale: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: resolution of the coarse sweeps as a fraction of the views'}
       plane_families: {type: boolean, default: true, description: "also sweep planes parallel to the scene's dominant directions (the ground, the main facade orientations), found in the sparse model"}
       family_planes: {type: integer, minimum: 8, default: 64, description: planes of each dominant-direction family (uniform in inverse plane distance)}
+      min_plane_distance: {type: number, exclusiveMinimum: 0, default: 1.0, description: "metres; the nearest plane of a dominant-direction family (nearer surfaces are left to the fronto-parallel planes)"}
       fine_steps: {type: integer, minimum: 2, default: 8, description: fine hypotheses on each side of the coarse estimate}
       cost: {type: string, enum: [ncc, census, both], default: ncc, description: matching cost}
       ncc_window: {type: integer, minimum: 3, default: 7}

@@ -170,3 +170,24 @@ def test_unknown_preset_is_clear(tmp_path):
 
     with pytest.raises(ValueError, match="unknown synthetic preset 'huge'; known: default, tiny"):
         synthesize(tmp_path / "x", preset="huge")
+
+
+def test_surface_classes_label_the_true_mesh(tiny_dataset):
+    """Every face of the true mesh has a class; the geometry agrees: ground faces are horizontal, facades
+    vertical, and two triangles per blank weak wall are weak facades."""
+    import json
+
+    import open3d as o3d
+
+    gt = tiny_dataset / "ground_truth"
+    lab = json.loads((gt / "surface_classes.json").read_text())
+    mesh = o3d.io.read_triangle_mesh(str(gt / "mesh.ply"))
+    mesh.compute_triangle_normals()
+    n = np.asarray(mesh.triangle_normals)
+    cls = np.array([lab["classes"][i] for i in lab["face_class"]])
+    assert len(cls) == len(mesh.triangles)
+    assert np.all(np.abs(n[cls == "ground"][:, 2]) > 0.99) and (cls == "ground").any()
+    facades = (cls == "facade") | (cls == "facade_weak")
+    assert np.all(np.abs(n[facades][:, 2]) < 0.01)
+    weak_walls = json.loads((tiny_dataset / "scene.json").read_text())["weak_walls"]
+    assert (cls == "facade_weak").sum() == 2 * weak_walls > 0

@@ -120,6 +120,8 @@ def test_tiny_preset_end_to_end(checkout):
     assert "[mvs] 1/" in (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()  # progress per view
     gt_mesh = json.loads((res / "gt" / "mesh.json").read_text())
     assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
+    assert set(gt_mesh["completeness_10cm_by_class"]) <= {"ground", "facade", "facade_weak", "other"}
+    assert abs(sum(gt_mesh["seen_share_by_class"].values()) - 1) < 1e-6
     # the refinement: one job per query, its record, inliers and figure; all queries in refined_poses.txt
     queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
     refined = io.read_poses(res / "refined_poses.txt")

@@ -65,6 +65,7 @@ def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 
     # the same where two database images resolve the surface: within 30 m, less than 70° incidence
     near = seen_by(P, N, cameras, gt_scene, max_dist=30.0, max_incidence_deg=70.0)
     ground = np.abs(N[:, 2]) > 0.9
+    by_class = _by_class(root, gt_scene, P, seen, dist)
     return {
         "n_faces": len(rec.triangles),
         "n_vertices": len(rec.vertices),
@@ -77,4 +78,29 @@ def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 
         "completeness_10cm_within_30m_70deg": float(np.mean(dist[near] < 0.10)) if near.any() else None,
         "true_samples_seen_by_2_db_images": int(seen.sum()),
         "true_samples": int(len(P)),
+        **by_class,
     }
+
+
+def _by_class(root: Path, scene, P: np.ndarray, seen: np.ndarray, dist: np.ndarray) -> dict:
+    """Completeness (10 cm) and share of the seen true surface per surface class, where the dataset
+    labels the faces of its true mesh (``ground_truth/surface_classes.json``, written by the synthetic
+    generator: ground, textured facades, weakly textured facades, other); else nothing."""
+    f = gt_dir(root) / "surface_classes.json"
+    if not f.exists():
+        return {}
+    import json
+
+    lab = json.loads(f.read_text())
+    face_class = np.asarray(lab["face_class"])
+    fid = scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))["primitive_ids"].numpy()
+    if fid.max() >= len(face_class):
+        return {}  # labels of another mesh
+    cls = face_class[fid]
+    comp, share = {}, {}
+    for i, name in enumerate(lab["classes"]):
+        m = seen & (cls == i)
+        if m.any():
+            comp[name] = float(np.mean(dist[m] < 0.10))
+            share[name] = float(m.sum() / seen.sum())
+    return {"completeness_10cm_by_class": comp, "seen_share_by_class": share}

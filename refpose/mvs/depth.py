@@ -30,7 +30,7 @@ from .workspace import View
 
 @dataclass(frozen=True)
 class StereoConf:
-    coarse_planes: int = 128
+    coarse_planes: int = 96
     family_planes: int = 64     # planes of each dominant-direction family
     coarse_scale: float = 0.5   # resolution of the coarse sweeps (fraction of the view's)
     plane_families: bool = True  # sweep the dominant directions too (else fronto-parallel only)

@@ -55,7 +55,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
     dirs = ws.dominant_directions(urec, views) if conf.get("plane_families", True) else None
     if dirs is not None:
         print(f"[mvs] plane directions (world): {np.round(dirs, 3).tolist()}", flush=True)
-    ws.depth_ranges(urec, views, directions=dirs)
+    ws.depth_ranges(urec, views, directions=dirs, min_plane_distance=conf.get("min_plane_distance", 1.0))
     report["plane_directions"] = None if dirs is None else np.round(dirs, 4).tolist()
     sconf = dp.StereoConf.from_conf(conf)
     (out / "depth").mkdir(exist_ok=True)

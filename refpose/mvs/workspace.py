@@ -86,13 +86,16 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
 
 
 def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.5, min_depth: float = 1.0,
-                 min_points: int = 10, directions: np.ndarray | None = None, min_family_pixels: float = 0.1) -> None:
+                 min_points: int = 10, directions: np.ndarray | None = None, min_family_pixels: float = 0.1,
+                 min_plane_distance: float = 1.0) -> None:
     """Depth range of each view from the depths of the sparse points it observes: from ``near`` × the
     1st percentile (weakly textured surfaces in front have no sparse points; at least ``min_depth``) to
     ``far`` × the 99th. With ``directions`` (world unit vectors, :func:`dominant_directions`), also the
     view's plane families: for each direction and sign, camera-frame normal n and the range of δ (n·X = δ)
-    of the points in front of such planes, the same way; a family needs ``min_points`` points and
-    ``min_family_pixels`` of the image where its planes lie in front of the camera."""
+    of the points in front of such planes, the same way but from at least ``min_plane_distance`` (the
+    planes are uniform in 1/δ: a nearer start would spend most of them within a metre of the camera);
+    a family needs ``min_points`` points and ``min_family_pixels`` of the image where its planes lie in
+    front of the camera."""
     for im in rec.images.values():
         v = views.get(im.name)
         if v is None:
@@ -122,7 +125,7 @@ def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.
                 if len(delta) < min_points or np.mean(rays @ n > 0.02) < min_family_pixels:
                     continue
                 lo, hi = np.percentile(delta, [1, 99])
-                v.families.append((n, float(max(0.3, lo * near)), float(hi * far)))
+                v.families.append((n, float(max(min_plane_distance, lo * near)), float(hi * far)))
 
 
 def dominant_directions(rec, views: dict[str, View], max_facades: int = 2) -> np.ndarray:

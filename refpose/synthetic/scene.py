@@ -101,6 +101,7 @@ def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_dep
     io.write_poses(tmp / "ground_truth" / "poses.txt", {s.name: s.pose for s in shots},
                    header=hdr + "\ntrue cam_from_world of every image: name qw qx qy qz tx ty tz")
     _write_mesh(town, tmp / "ground_truth" / "mesh.ply")
+    io.write_json(tmp / "ground_truth" / "surface_classes.json", surface_classes(town))
     meta = {s.name: {"kind": s.kind, "region": s.region, "pair": s.pair} for s in shots}
     io.write_json(tmp / "ground_truth" / "images.json", meta)
     _preview(tmp, shots)
@@ -139,6 +140,25 @@ def _write_mesh(town, path: Path) -> None:
     with io.atomic_path(path) as tmp:
         if not o3d.io.write_triangle_mesh(str(tmp), mesh, write_ascii=False, compressed=False):
             raise RuntimeError(f"could not write {path}")
+
+
+SURFACE_CLASSES = ("ground", "facade", "facade_weak", "other")
+
+
+def surface_classes(town) -> dict:
+    """The class of every face of the true mesh (the order of ``town.mesh_arrays()``): the ground,
+    textured facades, the blank weakly textured facades, and everything else (back walls, roofs,
+    furniture, lamps). The mesh evaluation reports completeness per class."""
+    weak = {}
+    keys = [k for k in town.materials if k.startswith("facade/")]
+    for key, wall in zip(keys, town.walls):  # both were made in the same loop, in the same order
+        weak[key] = wall[1] == "weak"
+    classes = []
+    for p in town.parts:
+        m = p.material
+        c = "ground" if m.split("/")[0] == "ground" else ("facade_weak" if weak[m] else "facade") if m in weak else "other"
+        classes += [SURFACE_CLASSES.index(c)] * len(p.F)
+    return {"classes": list(SURFACE_CLASSES), "face_class": classes}
 
 
 def _preview(root: Path, shots) -> None:

@@ -40,7 +40,7 @@ mvs:
   coarse_planes: 96      # fronto-parallel planes of the coarse sweep ...
   coarse_scale: 0.5      # ... which runs at half resolution
   plane_families: true   # also sweep planes along the ground and the main facade directions
-  family_planes: 64     # per family, from min_plane_distance (1 m) on
+  family_planes: 64      # per family, from min_plane_distance (1 m) on
   fine_steps: 8
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match

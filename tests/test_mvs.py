@@ -214,8 +214,6 @@ def test_ground_plane_family_recovers_a_street_at_a_grazing_angle():
     import cv2
     from skimage import data
 
-    from refpose.mvs.workspace import plane_directions  # noqa: F401  (the families below are what it gives)
-
     tex = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2GRAY).astype(np.float32) / 255.0
     views, imgs, depths = _street_scene(np.tile(tex, (3, 3)))
     ref = views[0]

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -89,8 +90,6 @@ def _by_class(root: Path, scene, P: np.ndarray, seen: np.ndarray, dist: np.ndarr
     f = gt_dir(root) / "surface_classes.json"
     if not f.exists():
         return {}
-    import json
-
     lab = json.loads(f.read_text())
     face_class = np.asarray(lab["face_class"])
     fid = scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))["primitive_ids"].numpy()

@@ -19,6 +19,7 @@ sources count at each pixel (robust to occlusion).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -58,9 +59,8 @@ def scaled(v: View, gray: np.ndarray, scale: float) -> tuple[View, np.ndarray]:
         return v, gray
     H, W = gray.shape
     w, h = max(8, round(W * scale)), max(8, round(H * scale))
-    S = np.diag([w / W, h / H, 1.0])
-    sv = View(v.name, S @ v.K, v.R, v.t, w, h, v.depth_range, v.sources, v.families)
-    return sv, cv2.resize(gray, (w, h), interpolation=cv2.INTER_AREA)
+    K = np.diag([w / W, h / H, 1.0]) @ v.K
+    return dataclasses.replace(v, K=K, width=w, height=h), cv2.resize(gray, (w, h), interpolation=cv2.INTER_AREA)
 
 
 class Sweep:
@@ -124,18 +124,16 @@ class Sweep:
         return np.tensordot(np.asarray(n, np.float32), self.rays, 1) * np.asarray(q, np.float32)
 
 
-def _sweep_family(sw: Sweep, hyps, conf: StereoConf):
-    """(per-pixel inverse depth of the winner, its aggregated cost) of one family of planes, given as a
-    list of per-pixel (or scalar) inverse depths, far to near."""
-    vol = np.stack([sw.cost(w) for w in hyps])
-    agg = stereo.sgm(vol, conf.p1, conf.p2, conf.paths)
-    sub, c0, _ = stereo.winner_take_all(agg)
-    i0 = np.clip(np.floor(sub).astype(int), 0, len(hyps) - 1)
-    i1 = np.clip(i0 + 1, 0, len(hyps) - 1)
-    f = (sub - i0).astype(np.float32)
-    H = np.stack([np.broadcast_to(np.asarray(w, np.float32), (sw.H, sw.W)) for w in hyps])
-    w = np.take_along_axis(H, i0[None], 0)[0] * (1 - f) + np.take_along_axis(H, i1[None], 0)[0] * f
-    return w, c0
+FRONTO = np.array([0.0, 0.0, 1.0])  # the fronto-parallel family: n·X = z, so q is the inverse depth
+
+
+def _sweep_family(sw: Sweep, n: np.ndarray, q: np.ndarray, conf: StereoConf):
+    """(per-pixel inverse depth of the winner, its aggregated cost) of the family of planes n·X = 1/q
+    (camera frame), ``q`` ascending (far to near)."""
+    vol = np.stack([sw.cost(sw.family_inverse_depth(n, qq)) for qq in q])
+    sub, c0, _ = stereo.winner_take_all(stereo.sgm(vol, conf.p1, conf.p2, conf.paths))
+    # w = q · (n·ray) is linear in q: interpolating q at the sub-plane index interpolates w
+    return sw.family_inverse_depth(n, np.interp(sub, np.arange(len(q)), q)), c0
 
 
 def coarse_inverse_depth(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndarray]], conf: StereoConf):
@@ -147,14 +145,15 @@ def coarse_inverse_depth(ref: View, ref_gray: np.ndarray, sources: list[tuple[Vi
     csrc = [scaled(v, g, conf.coarse_scale) for v, g in sources]
     sw = Sweep(cref, cgray, csrc, conf)
     inv = np.linspace(1.0 / z1, 1.0 / z0, conf.coarse_planes).astype(np.float32)  # far to near
-    best_w, best_c = _sweep_family(sw, list(inv), conf)
-    family = np.zeros(best_w.shape, np.int8)
+    families = [(FRONTO, inv)]
     if conf.plane_families:
-        for k, (n, d0, d1) in enumerate(ref.families or [], 1):
-            q = np.linspace(1.0 / d1, 1.0 / d0, conf.family_planes)
-            w, c = _sweep_family(sw, [sw.family_inverse_depth(n, qq) for qq in q], conf)
-            better = (c < best_c) & (w > 0)
-            best_w[better], best_c[better], family[better] = w[better], c[better], k
+        families += [(n, np.linspace(1.0 / d1, 1.0 / d0, conf.family_planes)) for n, d0, d1 in ref.families]
+    best_w, best_c = _sweep_family(sw, *families[0], conf)
+    family = np.zeros(best_w.shape, np.int8)
+    for k, (n, q) in enumerate(families[1:], 1):
+        w, c = _sweep_family(sw, n, q, conf)
+        better = (c < best_c) & (w > 0)
+        best_w[better], best_c[better], family[better] = w[better], c[better], k
     if (sw.H, sw.W) != (H, W):
         best_w = cv2.resize(best_w, (W, H), interpolation=cv2.INTER_LINEAR)
         family = cv2.resize(family, (W, H), interpolation=cv2.INTER_NEAREST)

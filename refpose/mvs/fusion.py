@@ -11,7 +11,7 @@ from .workspace import View
 
 @dataclass(frozen=True)
 class FusionConf:
-    min_consistent: int = 1        # source views that must agree with a pixel's depth
+    min_consistent: int = 1        # views (of the neighbours) that must agree with a pixel's depth
     max_reproj_px: float = 2.0     # forward-backward reprojection error (COLMAP's default)
     max_rel_depth: float = 0.01    # relative depth difference (COLMAP's default)
     voxel: float = 0.03            # metres: the fused cloud's resolution
@@ -109,7 +109,8 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
         pix = np.concatenate([np.nan_to_num(p), np.ones((len(p), 1))], 1) @ np.linalg.inv(s.K).T
         ok = np.zeros(len(Xw), bool)
         conf_X = np.zeros_like(Xw)
-        for ds in sample_depth(Ds, p):  # a view confirms with either its nearest or its interpolated depth
+        nearest, interpolated = sample_depth(Ds, p)
+        for ds in (nearest, interpolated):  # a view confirms with either its nearest or its interpolated depth
             with np.errstate(invalid="ignore", divide="ignore"):
                 rel = np.abs(z - ds) / ds
             # back-project the source's depth at that (sub-pixel) position and reproject into v
@@ -123,7 +124,7 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
         acc[ok] += conf_X[ok]
         # free-space violation: that view sees a surface well behind the point, so it sees through it
         with np.errstate(invalid="ignore"):
-            violations += ~ok & (z > 0) & (sample_depth(Ds, p)[0] > z * (1 + conf.free_space_margin))
+            violations += ~ok & (z > 0) & (nearest > z * (1 + conf.free_space_margin))
     keep = (count >= conf.min_consistent) & (violations <= conf.max_violations_ratio * count)
     pts = acc[keep] / (count[keep] + 1)[:, None]
     px = (uv[keep] - 0.5).astype(int)

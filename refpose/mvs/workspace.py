@@ -143,8 +143,8 @@ def plane_directions(points: np.ndarray, y_axes: np.ndarray, max_facades: int = 
     neighbours, where planar). Empty when the views are not upright enough to tell up."""
     from scipy.spatial import cKDTree
 
-    m = y_axes.mean(axis=0) if len(y_axes) else np.zeros(3)
-    if len(y_axes) < 2 or np.linalg.norm(m) < 0.7:
+    m = y_axes.mean(axis=0) if len(y_axes) >= 2 else np.zeros(3)
+    if np.linalg.norm(m) < 0.7:
         return np.zeros((0, 3))
     up = -m / np.linalg.norm(m)
     out = [up]

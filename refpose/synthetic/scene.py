@@ -149,14 +149,18 @@ def surface_classes(town) -> dict:
     """The class of every face of the true mesh (the order of ``town.mesh_arrays()``): the ground,
     textured facades, the blank weakly textured facades, and everything else (back walls, roofs,
     furniture, lamps). The mesh evaluation reports completeness per class."""
-    weak = {}
-    keys = [k for k in town.materials if k.startswith("facade/")]
-    for key, wall in zip(keys, town.walls):  # both were made in the same loop, in the same order
-        weak[key] = wall[1] == "weak"
+    facades = [k for k in town.materials if k.startswith("facade/")]
+    # both were made in the same loop, in the same order
+    weak = {key: wall[1] == "weak" for key, wall in zip(facades, town.walls)}
     classes = []
     for p in town.parts:
         m = p.material
-        c = "ground" if m.split("/")[0] == "ground" else ("facade_weak" if weak[m] else "facade") if m in weak else "other"
+        if m.split("/")[0] == "ground":
+            c = "ground"
+        elif m in weak:
+            c = "facade_weak" if weak[m] else "facade"
+        else:
+            c = "other"
         classes += [SURFACE_CLASSES.index(c)] * len(p.F)
     return {"classes": list(SURFACE_CLASSES), "face_class": classes}
 

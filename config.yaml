@@ -44,9 +44,14 @@ mvs:
   fine_steps: 8
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
+  propagation: true      # second pass: depths from the source views' maps and from local planes nearby
+  propagation_iterations: 2
+  propagation_offsets: [4, 16, 64]   # pixels
+  propagation_max_cost: 0.45
   min_consistent: 1      # views (of the `neighbours` most covisible) that must confirm a depth ...
   neighbours: 12
   max_rel_depth: 0.01    # ... within this relative depth difference
+  max_grazing_gain: 1.0  # ... times 1/cos(incidence) on grazing surfaces, up to this (1: COLMAP's fixed tolerances)
   voxel: 0.03            # metres
   poisson_depth: 11
   trim_distance: 0.10    # metres

@@ -43,9 +43,14 @@ properties:
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
+      propagation: {type: boolean, default: true, description: "a second pass once every view has a depth map: each pixel also tries the depths its source views see there and the local planes of pixels propagation_offsets away, and keeps the one the images agree with best (PatchMatch-style propagation)"}
+      propagation_iterations: {type: integer, minimum: 0, default: 2, description: rounds of the in-image plane propagation}
+      propagation_offsets: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [4, 16, 64], description: "pixels; the distances (left, right, up, down) from which local planes are propagated"}
+      propagation_max_cost: {type: number, minimum: 0, default: 0.45, description: a propagated depth is kept at or below this matching cost}
       min_consistent: {type: integer, minimum: 1, default: 1, description: views that must confirm a depth for fusion}
       neighbours: {type: integer, minimum: 1, default: 12, description: "views that may confirm a view's depths in fusion (best covisibility first; more than the stereo sources)"}
       max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01, description: relative depth difference within which a view confirms a depth (COLMAP's default)}
+      max_grazing_gain: {type: number, minimum: 1, default: 1.0, description: "fusion tolerances (max_rel_depth, max_reproj_px) grow by 1/cos of the incidence on the confirming view's surface, up to this factor (1: COLMAP's fixed tolerances)"}
       free_space_margin: {type: number, minimum: 0, default: 0.02, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
       max_violations_ratio: {type: number, minimum: 0, default: 1.0, description: "a fused point is dropped when more views than this times its confirming views see through it"}
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}

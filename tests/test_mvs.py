@@ -66,6 +66,59 @@ def test_plane_sweep_recovers_a_slanted_plane(plane_scene):
     assert np.median(rel) < 0.004 and np.mean(rel < 0.01) > 0.93  # measured: 0.28 %, 95 %
 
 
+def test_splat_moves_a_depth_map_into_another_view(plane_scene):
+    views, imgs, depths = plane_scene
+    ref, src = views[0], views[1]
+    inv = dp.splat_inverse_depth(ref, src, depths[src.name])
+    truth = 1.0 / depths[ref.name]
+    ok = inv > 0
+    assert ok.mean() > 0.85  # the part of the plane that both see
+    rel = np.abs(inv[ok] - truth[ok]) / truth[ok]
+    assert np.percentile(rel, 99) < 0.01  # the nearest-pixel rounding only
+
+
+def test_plane_hypothesis_extrapolates_a_plane_exactly(plane_scene):
+    views, _, depths = plane_scene
+    w = (1.0 / depths["ref"]).astype(np.float32)  # inverse depth is linear in the image on a plane
+    w[100:140, 150:200] = 0  # no depth here
+    for dx, dy in ((16, 0), (0, -16), (-4, 0)):
+        pred = dp.plane_hypothesis(w, dx, dy)
+        truth = 1.0 / depths["ref"]
+        ok = pred > 0
+        assert ok.mean() > 0.8
+        assert np.max(np.abs(pred[ok] - truth[ok]) / truth[ok]) < 1e-3
+    # a hole is reached from its border: the pixels 16 px inside it get the plane's value
+    pred = dp.plane_hypothesis(w, 16, 0)
+    assert np.all(pred[110:130, 190:199] > 0)
+
+
+def test_propagation_fills_a_hole_from_other_views_and_nearby_planes(plane_scene):
+    views, imgs, depths = plane_scene
+    ref = views[0]
+    own = depths["ref"].copy()
+    own[60:180, 40:120] = np.nan  # the sweep missed this part
+    own[200:230, 200:300] = np.nan
+    sources = [(v, imgs[v.name]) for v in views[1:]]
+    conf = dp.StereoConf()
+    # from planes alone
+    D, won = dp.propagate(ref, imgs["ref"], sources, own, [], conf)
+    hole = ~np.isfinite(own)
+    filled = hole & np.isfinite(D)
+    assert filled.sum() > 0.9 * hole.sum() and won["planes"] > 0 and won["views"] == 0
+    rel = np.abs(D[filled] - depths["ref"][filled]) / depths["ref"][filled]
+    assert np.median(rel) < 0.003 and np.mean(rel < 0.01) > 0.95
+    # from another view's map alone (a wrong map elsewhere is not taken where the image disagrees)
+    D, won = dp.propagate(ref, imgs["ref"], sources, own, [(views[1], depths["a"]), (views[2], depths["b"] * 1.3)],
+                          dp.StereoConf(propagation_iterations=0))
+    filled = hole & np.isfinite(D)
+    assert filled.sum() > 0.85 * hole.sum() and won["views"] > 0
+    rel = np.abs(D[filled] - depths["ref"][filled]) / depths["ref"][filled]
+    assert np.mean(rel < 0.01) > 0.95
+    kept = ~hole
+    changed = ~(np.abs(D[kept] - own[kept]) / own[kept] < 0.01)
+    assert changed.mean() < 0.01  # the right depths stay (measured: 0.1 % changed, on the image border)
+
+
 def test_fusion_drops_inconsistent_depths(plane_scene):
     views, imgs, depths = plane_scene
     vs = views[:4]

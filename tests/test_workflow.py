@@ -117,7 +117,7 @@ def test_tiny_preset_end_to_end(checkout):
     assert mesh_stats["faces"] > 10_000 and (res / "mesh" / "fused.ply").stat().st_size > 100_000
     depth_report = json.loads((res / "mesh" / "depth_report.json").read_text())
     assert depth_report["backend"] in ("cpu", "colmap") and len(depth_report["seconds_per_view"]) >= 15
-    assert "[mvs] 1/" in (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()  # progress per view
+    assert "[mvs] photometric 1/" in (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()  # progress per view
     gt_mesh = json.loads((res / "gt" / "mesh.json").read_text())
     assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
     assert set(gt_mesh["completeness_10cm_by_class"]) <= {"ground", "facade", "facade_weak", "other"}

@@ -46,10 +46,18 @@ class StereoConf:
     p2: float = 1.0
     paths: int = 4
     max_cost: float = 0.3       # reject pixels whose best-k cost is higher
+    # second pass, once every view has a depth map (:func:`propagate`)
+    propagation: bool = True
+    propagation_iterations: int = 2
+    propagation_offsets: tuple = (4, 16, 64)   # pixels: plane hypotheses from the depths this far away
+    propagation_max_cost: float = 0.45         # a propagated depth is kept at or below this cost
 
     @classmethod
     def from_conf(cls, conf: dict) -> "StereoConf":
-        return cls(**{k: conf[k] for k in cls.__dataclass_fields__ if k in conf})
+        kw = {k: conf[k] for k in cls.__dataclass_fields__ if k in conf}
+        if "propagation_offsets" in kw:
+            kw["propagation_offsets"] = tuple(int(o) for o in kw["propagation_offsets"])
+        return cls(**kw)
 
 
 def scaled(v: View, gray: np.ndarray, scale: float) -> tuple[View, np.ndarray]:
@@ -179,3 +187,86 @@ def depth_map(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndar
     ok = (raw <= conf.max_cost) & (sub2 > 0.5) & (sub2 < len(offs) - 1.5) & (w > 0)
     depth[~ok] = np.nan
     return depth, raw
+
+
+def splat_inverse_depth(ref: View, src: View, depth: np.ndarray) -> np.ndarray:
+    """Inverse depth (H×W of ``ref``, 0 where none) of the surface of ``src``'s depth map seen from
+    ``ref``: every valid pixel projected forward, the nearest surface kept per pixel (z-buffer), and the
+    one-pixel gaps that forward projection leaves filled from the nearest neighbour."""
+    H, W = depth.shape
+    v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
+    rays = np.stack([u + 0.5, v + 0.5, np.ones(len(u))], 1) @ np.linalg.inv(src.K).T
+    Xw = (rays * depth[v, u][:, None] - src.t) @ src.R
+    Xc = Xw @ ref.R.T + ref.t
+    inv = np.zeros((ref.height, ref.width), np.float32)
+    front = Xc[:, 2] > 1e-6
+    p = Xc[front] @ ref.K.T
+    x, y = np.floor(p[:, 0] / p[:, 2]).astype(int), np.floor(p[:, 1] / p[:, 2]).astype(int)
+    ok = (x >= 0) & (y >= 0) & (x < ref.width) & (y < ref.height)
+    np.maximum.at(inv, (y[ok], x[ok]), (1.0 / Xc[front][ok, 2]).astype(np.float32))
+    hole = inv == 0
+    inv[hole] = cv2.dilate(inv, np.ones((3, 3), np.uint8))[hole]
+    return inv
+
+
+def plane_hypothesis(w: np.ndarray, dx: int, dy: int, window: int = 9, min_support: int = 20) -> np.ndarray:
+    """For each pixel, the inverse depth that the local plane of the pixel (dx, dy) away predicts (0 where
+    there is none). Inverse depth is linear in the image on a plane, so the prediction is that pixel's
+    value minus (dx, dy) · its gradient (the mean of central differences over a ``window``² neighbourhood)."""
+    H, W = w.shape
+    m = (w > 0).astype(np.float32)
+    gx = np.zeros_like(w)
+    gy = np.zeros_like(w)
+    gx[:, 1:-1] = (w[:, 2:] - w[:, :-2]) / 2
+    gy[1:-1] = (w[2:] - w[:-2]) / 2
+    mg = m.copy()
+    mg[:, 1:-1] *= m[:, 2:] * m[:, :-2]
+    mg[1:-1] *= m[2:] * m[:-2]
+    mg[[0, -1]] = 0
+    mg[:, [0, -1]] = 0
+    k = (window, window)
+    n = cv2.boxFilter(mg, -1, k, normalize=False)
+    gx = cv2.boxFilter(gx * mg, -1, k, normalize=False) / np.maximum(n, 1)
+    gy = cv2.boxFilter(gy * mg, -1, k, normalize=False) / np.maximum(n, 1)
+    pred = np.where((n >= min_support) & (w > 0), w - dx * gx - dy * gy, 0).astype(np.float32)
+    out = np.zeros_like(w)
+    # out[y, x] = pred[y + dy, x + dx]
+    out[max(0, -dy):H - max(0, dy), max(0, -dx):W - max(0, dx)] = pred[max(0, dy):H - max(0, -dy), max(0, dx):W - max(0, -dx)]
+    return np.maximum(out, 0)
+
+
+def propagate(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndarray]], depth: np.ndarray,
+              neighbours: list[tuple[View, np.ndarray]], conf: StereoConf = StereoConf()) -> tuple[np.ndarray, dict]:
+    """The second pass over ``ref``'s depth map ``depth`` (NaN where none), once its neighbours
+    (``neighbours``: (View, depth map)) have theirs: each pixel keeps the hypothesis of lowest matching
+    cost among its own depth, the depths the neighbours see there (their maps projected into ``ref``) and,
+    ``conf.propagation_iterations`` times, the local planes of the pixels ``conf.propagation_offsets``
+    away left, right, up and down. A new depth needs a cost of at most ``conf.propagation_max_cost``.
+
+    This is what PatchMatch stereo's propagation does (Bleyer et al. 2011; Schönberger et al. 2016),
+    for whole maps at once: a correct depth found in one view, or at one place of a surface, spreads to
+    the views and places whose own sweep missed it, weak walls and grazing streets above all, and is kept
+    only where the image agrees. Returns (depth, counts of the pixels each kind of hypothesis won)."""
+    sw = Sweep(ref, ref_gray, sources, conf)
+    own = np.isfinite(depth) & (depth > 0)
+    best_w = np.where(own, 1.0 / np.where(own, depth, 1.0), 0).astype(np.float32)
+    # the first pass accepted these at its own (integer-step) cost: they stay unless beaten
+    best_c = np.where(own, np.minimum(sw.cost(best_w), conf.max_cost), np.inf).astype(np.float32)
+    won = {"own": int(own.sum()), "views": 0, "planes": 0}
+
+    def offer(w, kind):
+        c = sw.cost(w)
+        better = (w > 0) & (c < best_c) & (c <= conf.propagation_max_cost)
+        best_w[better], best_c[better] = w[better], c[better]
+        won[kind] += int(better.sum())
+
+    for s, D in neighbours:
+        offer(splat_inverse_depth(ref, s, D), "views")
+    for _ in range(conf.propagation_iterations):
+        current = best_w.copy()
+        for d in conf.propagation_offsets:
+            for dx, dy in ((d, 0), (-d, 0), (0, d), (0, -d)):
+                offer(plane_hypothesis(current, dx, dy), "planes")
+    with np.errstate(divide="ignore"):
+        out = np.where(best_w > 0, 1.0 / best_w, np.nan).astype(np.float32)
+    return out, won

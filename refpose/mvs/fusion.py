@@ -19,6 +19,7 @@ class FusionConf:
     neighbours: int = 12           # views that may confirm a view's depths (best covisibility first)
     free_space_margin: float = 0.02  # a view whose depth is this much (relative) behind a point sees through it
     max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
+    max_grazing_gain: float = 1.0  # tolerances × 1/cos(incidence on the source's surface), at most this (1: COLMAP's fixed ones)
 
     @classmethod
     def from_conf(cls, conf: dict) -> "FusionConf":
@@ -90,10 +91,14 @@ def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     return n @ v.R  # camera → world (Rᵀ n)
 
 
-def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tuple[View, np.ndarray]], conf: FusionConf):
+def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict, conf: FusionConf, normals: dict | None = None):
     """Points of ``v``'s depth map that ``conf.min_consistent`` of its source views confirm (depth and
     reprojection agree), each averaged with its confirmations: (points (N, 3), colours (N, 3) in 0..1,
-    normals (N, 3)), world frame."""
+    normals (N, 3)), world frame. ``others``: {name: (View, depth map)}; ``normals``: {name: world-frame
+    normal map (:func:`normals_from_depth`)} of the others, needed when ``conf.max_grazing_gain`` > 1:
+    on a surface a view sees at incidence θ, a depth error δ along the normal is a depth error δ / cos θ,
+    so a street seen from eye height at 10 m changes depth by more than 1 % from one pixel to the next;
+    there both tolerances grow by 1 / cos θ, up to that gain."""
     uv, Xc = backproject(v, depth, conf.stride)
     if len(uv) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
@@ -106,6 +111,7 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
             continue
         s, Ds = others[name]
         p, z = _project(s, Xw)
+        Ns = None if normals is None else normals.get(name)
         pix = np.concatenate([np.nan_to_num(p), np.ones((len(p), 1))], 1) @ np.linalg.inv(s.K).T
         ok = np.zeros(len(Xw), bool)
         conf_X = np.zeros_like(Xw)
@@ -117,7 +123,16 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
             Xs_w = (pix * np.nan_to_num(ds)[:, None] - s.t) @ s.R
             back, _ = _project(v, Xs_w)
             err = np.linalg.norm(back - uv, axis=1)
-            new = ~ok & np.isfinite(ds) & (z > 0) & (rel < conf.max_rel_depth) & (err < conf.max_reproj_px)
+            tol_d, tol_px = conf.max_rel_depth, conf.max_reproj_px
+            if Ns is not None and conf.max_grazing_gain > 1:  # grazing surfaces: tolerances × 1/cos(incidence)
+                x_ = np.clip(np.round(np.nan_to_num(p[:, 0]) - 0.5).astype(int), 0, s.width - 1)
+                y_ = np.clip(np.round(np.nan_to_num(p[:, 1]) - 0.5).astype(int), 0, s.height - 1)
+                ray = Xs_w - s.center
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    cos = np.abs(np.sum(ray * Ns[y_, x_], axis=1)) / np.linalg.norm(ray, axis=1)
+                    g = np.clip(np.nan_to_num(1 / cos, nan=1.0), 1.0, conf.max_grazing_gain)
+                tol_d, tol_px = tol_d * g, tol_px * g
+            new = ~ok & np.isfinite(ds) & (z > 0) & (rel < tol_d) & (err < tol_px)
             conf_X[new] = Xs_w[new]
             ok |= new
         count += ok

@@ -67,25 +67,35 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
             print(f"[mvs] {name}: skipped ({why})", flush=True)
         else:
             todo.append(name)
-    jobs = [(views[n], [views[s] for s in views[n].sources], out, sconf) for n in todo]
-    workers = max(1, int(conf.get("num_threads", 2)))
-    if workers == 1:
-        results = map(_depth_job, jobs)
-    else:  # one view per process: NumPy's element-wise work is single-threaded
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
-
-        pool = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_single_threaded)
-        results = pool.map(_depth_job, jobs)
-    for i, (name, frac, dt) in enumerate(results, 1):
-        report["seconds_per_view"][name] = round(dt, 2)
-        print(f"[mvs] {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s", flush=True)
-    if workers > 1:
-        pool.shutdown()
+    passes = [("photometric", _depth_job)]
+    if sconf.propagation:
+        passes.append(("propagated", _propagate_job))
+    (out / "depth" / "photometric").mkdir(parents=True, exist_ok=True)
+    for label, fn in passes:
+        print(f"[mvs] {label} depth maps of {len(todo)} views", flush=True)
+        jobs = [(views[n], [views[s] for s in views[n].sources], out, sconf) for n in todo]
+        for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, int(conf.get("num_threads", 2))), 1):
+            report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)
+            if extra:
+                report.setdefault("propagation", {})[name] = extra
+            print(f"[mvs] {label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
+                  + (f" ({extra['views']} px from other views, {extra['planes']} from planes)" if extra else ""), flush=True)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     if len(report["skipped"]) == len(views):
         raise RefposeError(f"no view has a depth map: {next(iter(report['skipped'].values()))}")
     return report
+
+
+def _map(fn, jobs, workers: int):
+    """``fn`` over ``jobs``, in ``workers`` processes (NumPy's element-wise work is single-threaded)."""
+    if workers == 1:
+        yield from map(fn, jobs)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=_single_threaded) as pool:
+        yield from pool.map(fn, jobs)
 
 
 def _single_threaded():
@@ -94,15 +104,38 @@ def _single_threaded():
     cv2.setNumThreads(1)
 
 
+def _photometric_file(out: Path, name: str) -> Path:
+    return out / "depth" / "photometric" / (to_wildcard(name) + ".npz")
+
+
+def _save_depth(path: Path, v, D: np.ndarray) -> None:
+    with io.atomic_path(path) as tmp:
+        np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t, families=len(v.families),
+                            sources=np.array(v.sources), depth_range=np.array(v.depth_range))
+
+
 def _depth_job(job):
-    """Depth map of one view, written to the workspace: (name, valid fraction, seconds)."""
+    """The plane-sweep depth map of one view (``depth/photometric/``, and ``depth/`` when it is final):
+    (name, valid fraction, seconds, None)."""
     v, sources, out, sconf = job
     t = time.perf_counter()
     D, _ = dp.depth_map(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], sconf)
-    with io.atomic_path(_depth_file(out, v.name)) as tmp:
-        np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t, families=len(v.families),
-                            sources=np.array(v.sources), depth_range=np.array(v.depth_range))
-    return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t
+    _save_depth(_photometric_file(out, v.name), v, D)
+    if not sconf.propagation:
+        _save_depth(_depth_file(out, v.name), v, D)
+    return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, None
+
+
+def _propagate_job(job):
+    """The second pass of one view (:func:`refpose.mvs.depth.propagate`) from the photometric maps of it
+    and its sources: (name, valid fraction, seconds, pixels each kind of hypothesis won)."""
+    v, sources, out, sconf = job
+    t = time.perf_counter()
+    own = np.load(_photometric_file(out, v.name))["depth"]
+    nb = [(s, np.load(_photometric_file(out, s.name))["depth"]) for s in sources if _photometric_file(out, s.name).exists()]
+    D, won = dp.propagate(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], own, nb, sconf)
+    _save_depth(_depth_file(out, v.name), v, D)
+    return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, won
 
 
 def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
@@ -159,9 +192,10 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
 
     pts, cols, nrms = [], [], []
     others = {n: (views[n], d) for n, d in depth.items()}
+    normals = {n: fu.normals_from_depth(views[n], d).astype(np.float32) for n, d in depth.items()} if fconf.max_grazing_gain > 1 else None
     per_view = {}
     for i, (name, D) in enumerate(sorted(depth.items()), 1):
-        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf)
+        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf, normals)
         ok = np.isfinite(n).all(axis=1)
         pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
         per_view[name] = int(ok.sum())

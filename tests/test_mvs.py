@@ -335,3 +335,35 @@ def test_fusion_drops_a_surface_that_other_views_see_through(plane_scene):
     assert len(lenient) > 0.5 * false["ref"].size  # only the free-space test removed them
     true_pts, _, _ = fu.fuse_view(vs[0], depths["ref"], rgb, {k: (vs[i + 1], depths[k]) for i, k in enumerate("abc")}, fu.FusionConf())
     assert len(true_pts) > 0.9 * depths["ref"].size and np.abs(true_pts @ n - 8.0).max() < 0.05
+
+
+def test_grazing_gain_confirms_a_street_within_its_normal_tolerance():
+    """A street seen from eye height and a wall seen head-on, each depth map 2 % too deep along the rays,
+    against the true map of a second view: COLMAP's fixed 1 % rejects both; with the grazing gain the
+    tolerances grow by 1/cos(incidence), so the street's points (2 % along rays that meet it at a few
+    degrees, a few millimetres along its normal) are confirmed, the wall's are not."""
+
+    def plane_depth(v, n, d):
+        u, w = np.meshgrid(np.arange(v.width) + 0.5, np.arange(v.height) + 0.5)
+        rays_w = (np.stack([u, w, np.ones_like(u)], -1) @ np.linalg.inv(v.K).T) @ v.R
+        with np.errstate(divide="ignore"):
+            s = (d - n @ v.center) / (rays_w @ n)
+        s[~(s > 0) | (s > 40)] = np.nan
+        return s.astype(np.float32)
+
+    cases = {"street": (np.array([0.0, 1.0, 0.0]), 1.6, [0, 1.6, 20]),   # y is down: the ground 1.6 m below
+             "wall": (np.array([0.0, 0.0, 1.0]), 10.0, [0, 0, 10])}
+    kept = {}
+    for case, (n, d, target) in cases.items():
+        ref, src = _view("ref", [0, 0, 0], target), _view("src", [0.8, 0, 0.5], target)
+        ref.sources = ["src"]
+        true_ref, true_src = plane_depth(ref, n, d), plane_depth(src, n, d)
+        D = true_ref * 1.02
+        rgb = np.zeros((ref.height, ref.width, 3), np.uint8)
+        far = np.isfinite(D) & (true_ref > 8)
+        for gain in (1.0, 4.0):
+            pts, _, _ = fu.fuse_view(ref, np.where(far, D, np.nan), rgb, {"src": (src, true_src)},
+                                     fu.FusionConf(max_grazing_gain=gain, free_space_margin=1.0))
+            kept[case, gain] = len(pts) / far.sum()
+    assert kept["street", 1.0] < 0.2 and kept["street", 4.0] > 0.9  # measured: 0.11, 0.94
+    assert kept["wall", 1.0] < 0.01 and kept["wall", 4.0] < 0.01  # measured: 0, 0

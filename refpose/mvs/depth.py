@@ -246,27 +246,28 @@ def propagate(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndar
     This is what PatchMatch stereo's propagation does (Bleyer et al. 2011; Schönberger et al. 2016),
     for whole maps at once: a correct depth found in one view, or at one place of a surface, spreads to
     the views and places whose own sweep missed it, weak walls and grazing streets above all, and is kept
-    only where the image agrees. Returns (depth, counts of the pixels each kind of hypothesis won)."""
+    only where the image agrees. Returns (depth, {"own" | "views" | "planes": pixels whose final depth
+    is of that kind}).""" 
     sw = Sweep(ref, ref_gray, sources, conf)
     own = np.isfinite(depth) & (depth > 0)
     best_w = np.where(own, 1.0 / np.where(own, depth, 1.0), 0).astype(np.float32)
     # the first pass accepted these at its own (integer-step) cost: they stay unless beaten
     best_c = np.where(own, np.minimum(sw.cost(best_w), conf.max_cost), np.inf).astype(np.float32)
-    won = {"own": int(own.sum()), "views": 0, "planes": 0}
+    kind = np.where(own, 0, -1).astype(np.int8)  # where each pixel's depth comes from: own, views, planes
 
-    def offer(w, kind):
+    def offer(w, k):
         c = sw.cost(w)
         better = (w > 0) & (c < best_c) & (c <= conf.propagation_max_cost)
-        best_w[better], best_c[better] = w[better], c[better]
-        won[kind] += int(better.sum())
+        best_w[better], best_c[better], kind[better] = w[better], c[better], k
 
     for s, D in neighbours:
-        offer(splat_inverse_depth(ref, s, D), "views")
+        offer(splat_inverse_depth(ref, s, D), 1)
     for _ in range(conf.propagation_iterations):
         current = best_w.copy()
         for d in conf.propagation_offsets:
             for dx, dy in ((d, 0), (-d, 0), (0, d), (0, -d)):
-                offer(plane_hypothesis(current, dx, dy), "planes")
+                offer(plane_hypothesis(current, dx, dy), 2)
     with np.errstate(divide="ignore"):
         out = np.where(best_w > 0, 1.0 / best_w, np.nan).astype(np.float32)
+    won = {k: int(np.sum(kind == i)) for i, k in enumerate(("own", "views", "planes"))}
     return out, won

@@ -91,18 +91,19 @@ def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     return n @ v.R  # camera → world (Rᵀ n)
 
 
-def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict, conf: FusionConf, normals: dict | None = None):
+def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tuple[View, np.ndarray]], conf: FusionConf):
     """Points of ``v``'s depth map that ``conf.min_consistent`` of its source views confirm (depth and
     reprojection agree), each averaged with its confirmations: (points (N, 3), colours (N, 3) in 0..1,
-    normals (N, 3)), world frame. ``others``: {name: (View, depth map)}; ``normals``: {name: world-frame
-    normal map (:func:`normals_from_depth`)} of the others, needed when ``conf.max_grazing_gain`` > 1:
-    on a surface a view sees at incidence θ, a depth error δ along the normal is a depth error δ / cos θ,
-    so a street seen from eye height at 10 m changes depth by more than 1 % from one pixel to the next;
-    there both tolerances grow by 1 / cos θ, up to that gain."""
+    normals (N, 3)), world frame. With ``conf.max_grazing_gain`` > 1 the tolerances grow by 1 / cos θ, up
+    to that gain, where θ is the incidence of the confirming view's ray on the surface (the normal from
+    ``v``'s depth map): there a depth error δ along the normal is a depth error δ / cos θ, and a street
+    seen from eye height at 10 m changes depth by more than 1 % from one pixel to the next."""
     uv, Xc = backproject(v, depth, conf.stride)
     if len(uv) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
     Xw = (Xc - v.t) @ v.R  # camera → world
+    px = (uv - 0.5).astype(int)
+    normal = normals_from_depth(v, depth)[px[:, 1], px[:, 0]]
     count = np.zeros(len(Xw), int)
     violations = np.zeros(len(Xw), int)
     acc = Xw.copy()
@@ -111,7 +112,13 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict, conf: F
             continue
         s, Ds = others[name]
         p, z = _project(s, Xw)
-        Ns = None if normals is None else normals.get(name)
+        tol_d, tol_px = conf.max_rel_depth, conf.max_reproj_px
+        if conf.max_grazing_gain > 1:
+            ray = Xw - s.center
+            with np.errstate(invalid="ignore", divide="ignore"):
+                g = 1.0 / (np.abs(np.sum(ray * normal, axis=1)) / np.linalg.norm(ray, axis=1))
+            g = np.clip(np.nan_to_num(g, nan=1.0), 1.0, conf.max_grazing_gain)
+            tol_d, tol_px = tol_d * g, tol_px * g
         pix = np.concatenate([np.nan_to_num(p), np.ones((len(p), 1))], 1) @ np.linalg.inv(s.K).T
         ok = np.zeros(len(Xw), bool)
         conf_X = np.zeros_like(Xw)
@@ -123,15 +130,6 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict, conf: F
             Xs_w = (pix * np.nan_to_num(ds)[:, None] - s.t) @ s.R
             back, _ = _project(v, Xs_w)
             err = np.linalg.norm(back - uv, axis=1)
-            tol_d, tol_px = conf.max_rel_depth, conf.max_reproj_px
-            if Ns is not None and conf.max_grazing_gain > 1:  # grazing surfaces: tolerances × 1/cos(incidence)
-                x_ = np.clip(np.round(np.nan_to_num(p[:, 0]) - 0.5).astype(int), 0, s.width - 1)
-                y_ = np.clip(np.round(np.nan_to_num(p[:, 1]) - 0.5).astype(int), 0, s.height - 1)
-                ray = Xs_w - s.center
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    cos = np.abs(np.sum(ray * Ns[y_, x_], axis=1)) / np.linalg.norm(ray, axis=1)
-                    g = np.clip(np.nan_to_num(1 / cos, nan=1.0), 1.0, conf.max_grazing_gain)
-                tol_d, tol_px = tol_d * g, tol_px * g
             new = ~ok & np.isfinite(ds) & (z > 0) & (rel < tol_d) & (err < tol_px)
             conf_X[new] = Xs_w[new]
             ok |= new
@@ -142,7 +140,6 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict, conf: F
             violations += ~ok & (z > 0) & (nearest > z * (1 + conf.free_space_margin))
     keep = (count >= conf.min_consistent) & (violations <= conf.max_violations_ratio * count)
     pts = acc[keep] / (count[keep] + 1)[:, None]
-    px = (uv[keep] - 0.5).astype(int)
+    px = px[keep]
     cols = rgb[px[:, 1], px[:, 0]].astype(np.float64) / 255.0
-    nrm = normals_from_depth(v, depth)[px[:, 1], px[:, 0]]
-    return pts, cols, nrm
+    return pts, cols, normal[keep]

@@ -79,7 +79,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
             if extra:
                 report.setdefault("propagation", {})[name] = extra
             print(f"[mvs] {label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
-                  + (f" ({extra['views']} px from other views, {extra['planes']} from planes)" if extra else ""), flush=True)
+                  + (f" (own {extra['own']} px, from other views {extra['views']}, from planes {extra['planes']})" if extra else ""), flush=True)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     if len(report["skipped"]) == len(views):
         raise RefposeError(f"no view has a depth map: {next(iter(report['skipped'].values()))}")
@@ -192,10 +192,9 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
 
     pts, cols, nrms = [], [], []
     others = {n: (views[n], d) for n, d in depth.items()}
-    normals = {n: fu.normals_from_depth(views[n], d).astype(np.float32) for n, d in depth.items()} if fconf.max_grazing_gain > 1 else None
     per_view = {}
     for i, (name, D) in enumerate(sorted(depth.items()), 1):
-        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf, normals)
+        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf)
         ok = np.isfinite(n).all(axis=1)
         pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
         per_view[name] = int(ok.sum())

@@ -67,7 +67,7 @@ def has_pairs(ds):
 
 
 MVS_KEYS = {
-    "depth": ["backend", "max_image_size", "num_sources", "coarse_planes", "coarse_scale", "plane_families",
+    "depth": ["backend", "max_image_size", "num_sources", "near_sources", "coarse_planes", "coarse_scale", "plane_families",
               "family_planes", "min_plane_distance", "fine_steps", "cost", "ncc_window", "ncc_eps", "census_radius",
               "best_k", "max_cost", "propagation", "propagation_iterations", "propagation_offsets",
               "propagation_max_cost", "num_threads"],

@@ -367,3 +367,29 @@ def test_grazing_gain_confirms_a_street_within_its_normal_tolerance():
             kept[case, gain] = len(pts) / far.sum()
     assert kept["street", 1.0] < 0.2 and kept["street", 4.0] > 0.9  # measured: 0.11, 0.94
     assert kept["wall", 1.0] < 0.01 and kept["wall", 4.0] < 0.01  # measured: 0, 0
+
+
+def test_near_sources_include_the_view_beside_the_camera():
+    """Views in a street whose sparse points all lie on a far facade (60 m): the covisibility score picks
+    the views 8–12 m to the side (good triangulation angles there) and passes over the one a metre
+    beside the camera, which is the one that sees the blank wall next to it; ``near`` adds it."""
+    from types import SimpleNamespace as NS
+
+    from refpose.mvs.workspace import select_sources
+
+    centres = {"ref": [0, 0, 0], "beside": [1.0, 0, 0.2], "left": [-8.0, 0, 5.0], "right": [9.0, 0, 4.0],
+               "far": [12.0, 0, 2.0], "back": [0.5, 0, 2.0]}
+    views = {n: _view(n, c, [c[0], 0, 60]) for n, c in centres.items()}
+    views["back"] = _view("back", centres["back"], [0.5, 0, -60])  # looks the other way
+    ids = {n: i for i, n in enumerate(views, 1)}
+    rng = np.random.default_rng(0)
+    pts = {}
+    for k in range(300):
+        X = np.array([rng.uniform(-20, 20), rng.uniform(-10, 0), 60.0])
+        pts[k] = NS(xyz=X, track=NS(elements=[NS(image_id=ids[n]) for n in views if n != "back"]))
+    rec = NS(images={i: NS(image_id=i, name=n) for n, i in ids.items()}, points3D=pts)
+    select_sources(rec, views, n=3)
+    assert "beside" not in views["ref"].sources
+    select_sources(rec, views, n=3, near=1)
+    assert views["ref"].sources[0] == "beside" and len(views["ref"].sources) == 3
+    assert "back" not in views["ref"].sources  # near, but looking the other way

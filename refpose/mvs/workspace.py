@@ -56,10 +56,16 @@ def load_views(workspace: Path) -> tuple[dict[str, View], "pycolmap.Reconstructi
 
 
 def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float = 3.0, max_angle_deg: float = 45.0,
-                   min_shared: int = 20) -> None:
+                   min_shared: int = 20, near: int = 0, max_axis_angle_deg: float = 45.0, min_baseline: float = 0.3) -> None:
     """Source views of every view: the ``n`` views with the highest score Σ over shared sparse points of
     a weight that favours triangulation angles between ``min_angle_deg`` and ``max_angle_deg`` (COLMAP's
-    and MVSNet's heuristic); fewer than ``min_shared`` shared points do not count."""
+    and MVSNet's heuristic); fewer than ``min_shared`` shared points do not count.
+
+    With ``near`` > 0, that many of the ``n`` are instead the nearest views (at least ``min_baseline``
+    away) that look the same way (optical axes less than ``max_axis_angle_deg`` apart). The score
+    counts sparse points, and a street view's sparse points lie mostly on the textured far scene, where a
+    view a metre away triangulates at under 3°: the score passes over exactly the views that see the
+    weakly textured wall beside the camera."""
     name_of = {im.image_id: im.name for im in rec.images.values() if im.name in views}
     centers = {i: views[n_].center for i, n_ in name_of.items()}
     score: dict[tuple[int, int], float] = {}
@@ -82,7 +88,17 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
         for (a, b), s in score.items():
             if i in (a, b) and count[(a, b)] >= min_shared:
                 cands.append((s, name_of[b if a == i else a]))
-        views[name].sources = [nm for _, nm in sorted(cands, reverse=True)[:n]]
+        ranked = [nm for _, nm in sorted(cands, reverse=True)]
+        if near <= 0:
+            views[name].sources = ranked[:n]
+            continue
+        v = views[name]
+        close = sorted((float(np.linalg.norm(o.center - v.center)), m) for m, o in views.items()
+                       if m != name and o.R[2] @ v.R[2] > np.cos(np.radians(max_axis_angle_deg))
+                       and np.linalg.norm(o.center - v.center) >= min_baseline)
+        chosen = [m for _, m in close[:min(near, n)]]
+        chosen += [m for m in ranked if m not in chosen][: n - len(chosen)]
+        v.sources = chosen
 
 
 def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.5, min_depth: float = 1.0,

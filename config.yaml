@@ -46,7 +46,7 @@ mvs:
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
   propagation: true      # second pass: depths from the source views' maps and from local planes nearby
-  propagation_iterations: 2
+  propagation_iterations: 1
   propagation_offsets: [4, 16, 64]   # pixels
   propagation_max_cost: 0.45
   min_consistent: 1      # views (of the `neighbours` most covisible) that must confirm a depth ...

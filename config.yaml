@@ -37,7 +37,7 @@ mvs:
   backend: auto          # auto | cpu | colmap
   max_image_size: 512    # long side of the views used for stereo
   num_sources: 6         # source views per view (the best 2 count at each pixel) ...
-  near_sources: 3        # ... of which this many are the nearest views looking the same way
+  near_sources: 0        # ... of which this many are the nearest views looking the same way (3: more complete, slower)
   coarse_planes: 96      # fronto-parallel planes of the coarse sweep ...
   coarse_scale: 0.5      # ... which runs at half resolution
   plane_families: true   # also sweep planes along the ground and the main facade directions
@@ -46,7 +46,7 @@ mvs:
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
   propagation: true      # second pass: depths from the source views' maps and from local planes nearby
-  propagation_iterations: 1
+  propagation_iterations: 2
   propagation_offsets: [4, 16, 64]   # pixels
   propagation_max_cost: 0.45
   min_consistent: 1      # views (of the `neighbours` most covisible) that must confirm a depth ...

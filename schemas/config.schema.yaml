@@ -31,7 +31,7 @@ properties:
       backend: {type: string, enum: [auto, cpu, colmap], default: auto, description: "auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep"}
       max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
       num_sources: {type: integer, minimum: 1, default: 6, description: source views per reference view}
-      near_sources: {type: integer, minimum: 0, default: 3, description: "how many of the source views are the nearest ones looking the same way (at least 0.3 m away, optical axes within 45°) instead of the best by covisibility: sparse points lie mostly on the far textured scene, so covisibility passes over the views that see a blank wall beside the camera"}
+      near_sources: {type: integer, minimum: 0, default: 0, description: "how many of the source views are the nearest ones looking the same way (at least 0.3 m away, optical axes within 45°) instead of the best by covisibility: sparse points lie mostly on the far textured scene, so covisibility passes over the views that see a blank wall beside the camera"}
       coarse_planes: {type: integer, minimum: 8, default: 96, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
       coarse_scale: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: resolution of the coarse sweeps as a fraction of the views'}
       plane_families: {type: boolean, default: true, description: "also sweep planes parallel to the scene's dominant directions (the ground, the main facade orientations), found in the sparse model"}
@@ -45,7 +45,7 @@ properties:
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
       propagation: {type: boolean, default: true, description: "a second pass once every view has a depth map: each pixel also tries the depths its source views see there and the local planes of pixels propagation_offsets away, and keeps the one the images agree with best (PatchMatch-style propagation)"}
-      propagation_iterations: {type: integer, minimum: 0, default: 1, description: rounds of the in-image plane propagation}
+      propagation_iterations: {type: integer, minimum: 0, default: 2, description: rounds of the in-image plane propagation}
       propagation_offsets: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [4, 16, 64], description: "pixels; the distances (left, right, up, down) from which local planes are propagated"}
       propagation_max_cost: {type: number, minimum: 0, default: 0.45, description: a propagated depth is kept at or below this matching cost}
       min_consistent: {type: integer, minimum: 1, default: 1, description: views that must confirm a depth for fusion}

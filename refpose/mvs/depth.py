@@ -48,7 +48,7 @@ class StereoConf:
     max_cost: float = 0.3       # reject pixels whose best-k cost is higher
     # second pass, once every view has a depth map (:func:`propagate`)
     propagation: bool = True
-    propagation_iterations: int = 1
+    propagation_iterations: int = 2
     propagation_offsets: tuple = (4, 16, 64)   # pixels: plane hypotheses from the depths this far away
     propagation_max_cost: float = 0.45         # a propagated depth is kept at or below this cost
 

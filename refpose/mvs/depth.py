@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from . import stereo
+from .fusion import _project, backproject
 from .workspace import View
 
 
@@ -193,17 +194,14 @@ def splat_inverse_depth(ref: View, src: View, depth: np.ndarray) -> np.ndarray:
     """Inverse depth (H×W of ``ref``, 0 where none) of the surface of ``src``'s depth map seen from
     ``ref``: every valid pixel projected forward, the nearest surface kept per pixel (z-buffer), and the
     one-pixel gaps that forward projection leaves filled from the nearest neighbour."""
-    H, W = depth.shape
-    v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
-    rays = np.stack([u + 0.5, v + 0.5, np.ones(len(u))], 1) @ np.linalg.inv(src.K).T
-    Xw = (rays * depth[v, u][:, None] - src.t) @ src.R
-    Xc = Xw @ ref.R.T + ref.t
+    _, Xc = backproject(src, depth)
+    p, z = _project(ref, (Xc - src.t) @ src.R)
     inv = np.zeros((ref.height, ref.width), np.float32)
-    front = Xc[:, 2] > 1e-6
-    p = Xc[front] @ ref.K.T
-    x, y = np.floor(p[:, 0] / p[:, 2]).astype(int), np.floor(p[:, 1] / p[:, 2]).astype(int)
+    with np.errstate(invalid="ignore"):
+        front = z > 1e-6
+    x, y = np.floor(p[front, 0]).astype(int), np.floor(p[front, 1]).astype(int)
     ok = (x >= 0) & (y >= 0) & (x < ref.width) & (y < ref.height)
-    np.maximum.at(inv, (y[ok], x[ok]), (1.0 / Xc[front][ok, 2]).astype(np.float32))
+    np.maximum.at(inv, (y[ok], x[ok]), (1.0 / z[front][ok]).astype(np.float32))
     hole = inv == 0
     inv[hole] = cv2.dilate(inv, np.ones((3, 3), np.uint8))[hole]
     return inv

@@ -71,9 +71,9 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
     if sconf.propagation:
         passes.append(("propagated", _propagate_job))
     (out / "depth" / "photometric").mkdir(parents=True, exist_ok=True)
+    jobs = [(views[n], [views[s] for s in views[n].sources], out, sconf) for n in todo]
     for label, fn in passes:
         print(f"[mvs] {label} depth maps of {len(todo)} views", flush=True)
-        jobs = [(views[n], [views[s] for s in views[n].sources], out, sconf) for n in todo]
         for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, int(conf.get("num_threads", 2))), 1):
             report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)
             if extra:

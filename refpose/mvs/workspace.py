@@ -93,10 +93,9 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
             views[name].sources = ranked[:n]
             continue
         v = views[name]
-        close = sorted((float(np.linalg.norm(o.center - v.center)), m) for m, o in views.items()
-                       if m != name and o.R[2] @ v.R[2] > np.cos(np.radians(max_axis_angle_deg))
-                       and np.linalg.norm(o.center - v.center) >= min_baseline)
-        chosen = [m for _, m in close[:min(near, n)]]
+        dist = {m: float(np.linalg.norm(o.center - v.center)) for m, o in views.items()
+                if m != name and o.R[2] @ v.R[2] > np.cos(np.radians(max_axis_angle_deg))}
+        chosen = sorted((m for m, d in dist.items() if d >= min_baseline), key=lambda m: (dist[m], m))[:min(near, n)]
         chosen += [m for m in ranked if m not in chosen][: n - len(chosen)]
         v.sources = chosen
 

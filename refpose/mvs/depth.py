@@ -90,7 +90,7 @@ class Sweep:
         for sv, g in sources:
             R = sv.R @ ref.R.T
             t = sv.t - R @ ref.t
-            a = (sv.K @ R @ np.linalg.inv(ref.K) @ pix).astype(np.float32)  # x_s ∝ a + w·b, w = 1/depth
+            a = (sv.K @ R @ np.linalg.inv(ref.K) @ pix).astype(np.float32).reshape(3, self.H, self.W)  # x_s ∝ a + w·b, w = 1/depth
             b = (sv.K @ t).astype(np.float32)
             code = (stereo.census_code(g, conf.census_radius).view(np.uint16).reshape(g.shape[0], g.shape[1], 4)
                     if self.use_census else None)
@@ -101,18 +101,34 @@ class Sweep:
         """Best-k matching cost of the inverse depth ``w`` (scalar, or H×W per pixel; w ≤ 0 is no
         hypothesis and costs 1)."""
         H, W = self.H, self.W
-        w = np.broadcast_to(np.asarray(w, np.float32), (H, W))
+        w = np.ascontiguousarray(np.broadcast_to(np.asarray(w, np.float32), (H, W)))
         none = ~(w > 0)
-        w = w.reshape(-1)
-        per = np.empty((len(self.src), H, W), np.float32)
         use_census, use_ncc = self.use_census, self.use_ncc
+        k, n = self.k, len(self.src)
+        # the best k of the n sources, kept as running minima (k = 1, 2) instead of a partition of all n
+        best = [np.full((H, W), np.inf, np.float32) for _ in range(k)] if k < n and k <= 2 else None
+        total = np.zeros((H, W), np.float32) if k == n else None
+        per = np.empty((n, H, W), np.float32) if best is None and total is None else None
+        mx, my, den, tmp = (np.empty((H, W), np.float32) for _ in range(4))
         for s, (a, b, code, gray, (h, wd)) in enumerate(self.src):
-            den = a[2] + w * b[2]
+            # x_s = (a + w·b) / (a_z + w·b_z), in place (this runs for every plane and source)
+            np.multiply(w, b[2], out=den)
+            den += a[2]
+            bad = ~(den > 0)
+            bad |= none
             with np.errstate(divide="ignore", invalid="ignore"):
-                mx = ((a[0] + w * b[0]) / den - 0.5).reshape(H, W)
-                my = ((a[1] + w * b[1]) / den - 0.5).reshape(H, W)
-            bad = ~(den.reshape(H, W) > 0) | ~(mx > -0.5) | ~(mx < wd - 0.5) | ~(my > -0.5) | ~(my < h - 0.5) | none
-            mx[bad], my[bad] = -10, -10
+                np.divide(1.0, den, out=den)
+                for m, i in ((mx, 0), (my, 1)):
+                    np.multiply(w, b[i], out=m)
+                    m += a[i]
+                    m *= den
+                    m -= 0.5
+            bad |= ~(mx > -0.5)
+            bad |= ~(mx < wd - 0.5)
+            bad |= ~(my > -0.5)
+            bad |= ~(my < h - 0.5)
+            np.copyto(mx, -10, where=bad)
+            np.copyto(my, -10, where=bad)
             c = np.zeros((H, W), np.float32)
             if use_census:
                 warped = cv2.remap(code, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
@@ -122,11 +138,21 @@ class Sweep:
                 c += 0.5 * self.ncc.cost(warped, ~bad)
             if use_census and use_ncc:
                 c *= 0.5
-            c[bad] = 1.0  # outside that source: worse than any match, so the best k skip it
-            per[s] = c
-        if self.k < len(self.src):
-            return np.partition(per, self.k - 1, axis=0)[: self.k].mean(axis=0)
-        return per.mean(axis=0)
+            np.copyto(c, 1.0, where=bad)  # outside that source: worse than any match, so the best k skip it
+            if best is not None:
+                if k == 2:
+                    np.maximum(best[0], c, out=tmp)
+                    np.minimum(best[1], tmp, out=best[1])
+                np.minimum(best[0], c, out=best[0])
+            elif total is not None:
+                total += c
+            else:
+                per[s] = c
+        if best is not None:
+            return best[0] if k == 1 else (best[0] + best[1]) * 0.5
+        if total is not None:
+            return total / n
+        return np.partition(per, k - 1, axis=0)[:k].mean(axis=0)
 
     def family_inverse_depth(self, n: np.ndarray, q: np.ndarray | float) -> np.ndarray:
         """Per-pixel inverse depth of the plane n·X = 1/q (camera frame): w = q · (n·ray)."""

@@ -22,20 +22,31 @@ class NCC:
         self.eps = eps
         self.mu = cv2.boxFilter(self.ref, -1, self.k)
         self.var = np.maximum(cv2.boxFilter(self.ref * self.ref, -1, self.k) - self.mu * self.mu, 0)
+        self._box = np.ones(self.k, np.uint8)
 
     def cost(self, src: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
         """1 − NCC per pixel of the source image ``src`` warped into the reference; pixels whose window
         is flat, or whose source sample is invalid, get INVALID_COST."""
-        s = src.astype(np.float32)
+        s = src if src.dtype == np.float32 else src.astype(np.float32)
         mu_s = cv2.boxFilter(s, -1, self.k)
-        var_s = np.maximum(cv2.boxFilter(s * s, -1, self.k) - mu_s * mu_s, 0)
-        cov = cv2.boxFilter(self.ref * s, -1, self.k) - self.mu * mu_s
-        den = np.sqrt(self.var * var_s)
-        c = np.where(den > self.eps, 1.0 - cov / np.maximum(den, self.eps), INVALID_COST).astype(np.float32)
+        var_s = cv2.boxFilter(s * s, -1, self.k)
+        cov = cv2.boxFilter(self.ref * s, -1, self.k)
+        # in place from here: this runs for every hypothesis and source
+        cov -= self.mu * mu_s
+        mu_s *= mu_s
+        var_s -= mu_s
+        np.maximum(var_s, 0, out=var_s)
+        var_s *= self.var
+        den = np.sqrt(var_s, out=var_s)
+        flat = den <= self.eps
+        np.maximum(den, self.eps, out=den)
+        cov /= den
+        c = np.subtract(np.float32(1.0), cov, out=cov)
+        np.copyto(c, INVALID_COST, where=flat)
         if valid is not None:
             # a window that reaches outside the source image is not trusted
-            v = cv2.boxFilter(valid.astype(np.float32), -1, self.k) > 0.999
-            c[~v] = INVALID_COST
+            inside = cv2.erode(np.ascontiguousarray(valid, np.uint8), self._box)
+            np.copyto(c, INVALID_COST, where=inside == 0)
         return np.clip(c, 0.0, 2.0, out=c)
 
 

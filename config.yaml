@@ -37,7 +37,7 @@ mvs:
   backend: auto          # auto | cpu | colmap
   max_image_size: 512    # long side of the views used for stereo
   num_sources: 6         # source views per view (the best 2 count at each pixel) ...
-  near_sources: 0        # ... of which this many are the nearest views looking the same way (3: more complete, slower)
+  near_sources: 3        # ... of which this many are the nearest views looking the same way (0: covisibility only)
   coarse_planes: 96      # fronto-parallel planes of the coarse sweep ...
   coarse_scale: 0.5      # ... which runs at half resolution
   plane_families: true   # also sweep planes along the ground and the main facade directions

@@ -31,7 +31,7 @@ properties:
       backend: {type: string, enum: [auto, cpu, colmap], default: auto, description: "auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep"}
       max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
       num_sources: {type: integer, minimum: 1, default: 6, description: source views per reference view}
-      near_sources: {type: integer, minimum: 0, default: 0, description: "how many of the source views are the nearest ones looking the same way (at least 0.3 m away, optical axes within 45°) instead of the best by covisibility: sparse points lie mostly on the far textured scene, so covisibility passes over the views that see a blank wall beside the camera"}
+      near_sources: {type: integer, minimum: 0, default: 3, description: "how many of the source views are the nearest ones looking the same way (at least 0.3 m away, optical axes within 45°) instead of the best by covisibility: sparse points lie mostly on the far textured scene, so covisibility passes over the views that see a blank wall beside the camera"}
       coarse_planes: {type: integer, minimum: 8, default: 96, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
       coarse_scale: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: resolution of the coarse sweeps as a fraction of the views'}
       plane_families: {type: boolean, default: true, description: "also sweep planes parallel to the scene's dominant directions (the ground, the main facade orientations), found in the sparse model"}

@@ -51,7 +51,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
         report["seconds"] = round(time.perf_counter() - t0, 1)
         return report
     views, urec = ws.load_views(out)
-    ws.select_sources(urec, views, n=conf.get("num_sources", 6), near=conf.get("near_sources", 0))
+    ws.select_sources(urec, views, n=conf.get("num_sources", 6), near=conf.get("near_sources", 3))
     dirs = ws.dominant_directions(urec, views) if conf.get("plane_families", True) else None
     if dirs is not None:
         print(f"[mvs] plane directions (world): {np.round(dirs, 3).tolist()}", flush=True)

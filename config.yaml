@@ -46,6 +46,7 @@ mvs:
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
   propagation: true      # second pass: depths from the source views' maps and from local planes nearby
+  propagation_passes: 1  # over all views, each from the previous pass's maps (2: a little more complete, much slower)
   propagation_iterations: 2
   propagation_offsets: [4, 16, 64]   # pixels
   propagation_max_cost: 0.45

@@ -45,6 +45,7 @@ properties:
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
       propagation: {type: boolean, default: true, description: "a second pass once every view has a depth map: each pixel also tries the depths its source views see there and the local planes of pixels propagation_offsets away, and keeps the one the images agree with best (PatchMatch-style propagation)"}
+      propagation_passes: {type: integer, minimum: 1, default: 1, description: "passes of the propagation over all views, each from the previous pass's maps: a depth that reached a view in one pass can reach that view's sources in the next"}
       propagation_iterations: {type: integer, minimum: 0, default: 2, description: rounds of the in-image plane propagation}
       propagation_offsets: {type: array, items: {type: integer, minimum: 1}, minItems: 1, default: [4, 16, 64], description: "pixels; the distances (left, right, up, down) from which local planes are propagated"}
       propagation_max_cost: {type: number, minimum: 0, default: 0.45, description: a propagated depth is kept at or below this matching cost}

@@ -393,3 +393,20 @@ def test_near_sources_include_the_view_beside_the_camera():
     select_sources(rec, views, n=3, near=1)
     assert views["ref"].sources[0] == "beside" and len(views["ref"].sources) == 3
     assert "back" not in views["ref"].sources  # near, but looking the other way
+
+
+def test_matching_cost_in_strips_equals_one_block_and_is_lowest_at_the_true_depth(plane_scene, monkeypatch):
+    views, imgs, depths = plane_scene
+    ref, srcs = views[0], [(v, imgs[v.name]) for v in views[1:]]
+    true_w = 1.0 / depths["ref"]
+    sw = dp.Sweep(ref, imgs["ref"], srcs, dp.StereoConf())
+    assert sw.H > 2 * dp.Sweep.STRIP  # so the cost runs in strips
+    strips = [sw.cost(true_w * f) for f in (1.0, 1.05, 0.95)]
+    monkeypatch.setattr(dp.Sweep, "STRIP", 10**6)
+    whole = [sw.cost(true_w * f) for f in (1.0, 1.05, 0.95)]
+    for a, b in zip(strips, whole):
+        assert np.abs(a - b).max() < 1e-4  # box filters summed over other rows: float rounding only
+    # independent of the tiling: at the true depth the windows match (1 − NCC ≈ 0), 5 % off they do not
+    inner = np.s_[20:-20, 20:-20]
+    assert np.median(strips[0][inner]) < 0.02
+    assert np.median(strips[1][inner]) > 5 * np.median(strips[0][inner]) and np.median(strips[2][inner]) > 5 * np.median(strips[0][inner])

@@ -64,6 +64,11 @@ def test_missing_dataset_folder_is_named(checkout, tmp_path):
 
 
 def test_tiny_preset_end_to_end(checkout):
+    # two propagation passes instead of the default one, so that the tiny run covers the passes' plumbing
+    cfg = checkout / "config.yaml"
+    text = cfg.read_text()
+    assert "  propagation_passes: 1 " in text
+    cfg.write_text(text.replace("  propagation_passes: 1 ", "  propagation_passes: 2 "))
     r = snakemake(checkout, "--config", "dataset=synthtown_tiny")
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = checkout / "results" / "synthtown_tiny"
@@ -117,7 +122,11 @@ def test_tiny_preset_end_to_end(checkout):
     assert mesh_stats["faces"] > 10_000 and (res / "mesh" / "fused.ply").stat().st_size > 100_000
     depth_report = json.loads((res / "mesh" / "depth_report.json").read_text())
     assert depth_report["backend"] in ("cpu", "colmap") and len(depth_report["seconds_per_view"]) >= 15
-    assert "[mvs] photometric 1/" in (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()  # progress per view
+    depth_log = (checkout / "logs" / "synthtown_tiny" / "mvs_depth.log").read_text()
+    assert "[mvs] photometric 1/" in depth_log and "[mvs] propagated (pass 2/2) 1/" in depth_log  # progress per view and pass
+    # two propagation passes: the first pass's maps are kept, both passes are reported
+    assert len(list((res / "mvs" / "depth" / "propagated_1").glob("*.npz"))) == len(depth_report["seconds_per_view"])
+    assert set(depth_report["propagation"]) == set(depth_report["propagation_pass_2"]) == set(depth_report["seconds_per_view"])
     gt_mesh = json.loads((res / "gt" / "mesh.json").read_text())
     assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
     assert set(gt_mesh["completeness_10cm_by_class"]) <= {"ground", "facade", "facade_weak", "other"}

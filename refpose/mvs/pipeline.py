@@ -67,17 +67,23 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
             print(f"[mvs] {name}: skipped ({why})", flush=True)
         else:
             todo.append(name)
-    passes = [("photometric", _depth_job)]
-    if sconf.propagation:
-        passes.append(("propagated", _propagate_job))
-    (out / "depth" / "photometric").mkdir(parents=True, exist_ok=True)
-    jobs = [(views[n], [views[s] for s in views[n].sources], out, sconf) for n in todo]
-    for label, fn in passes:
+    # pass 0 (the plane sweep) writes depth/photometric/; propagation pass p reads pass p − 1's maps and
+    # writes depth/propagated_<p>/, the last pass depth/ (the maps fusion reads)
+    n_prop = sconf.propagation_passes if sconf.propagation else 0
+    dirs = [out / "depth" / "photometric"] + [out / "depth" / f"propagated_{p}" for p in range(1, n_prop)] + [out / "depth"]
+    for d in dirs:
+        d.mkdir(parents=True, exist_ok=True)
+    for p in range(n_prop + 1):
+        label = "photometric" if p == 0 else ("propagated" if n_prop == 1 else f"propagated (pass {p}/{n_prop})")
+        key = "propagation" if p <= 1 else f"propagation_pass_{p}"
+        into = [dirs[0]] + ([dirs[-1]] if n_prop == 0 else []) if p == 0 else [dirs[p]]
+        fn = _depth_job if p == 0 else _propagate_job
+        jobs = [(views[n], [views[s] for s in views[n].sources], out, dirs[p - 1] if p else None, into, sconf) for n in todo]
         print(f"[mvs] {label} depth maps of {len(todo)} views", flush=True)
         for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, int(conf.get("num_threads", 2))), 1):
             report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)
             if extra:
-                report.setdefault("propagation", {})[name] = extra
+                report.setdefault(key, {})[name] = extra
             print(f"[mvs] {label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
                   + (f" (own {extra['own']} px, from other views {extra['views']}, from planes {extra['planes']})" if extra else ""), flush=True)
     report["seconds"] = round(time.perf_counter() - t0, 1)
@@ -104,8 +110,8 @@ def _single_threaded():
     cv2.setNumThreads(1)
 
 
-def _photometric_file(out: Path, name: str) -> Path:
-    return out / "depth" / "photometric" / (to_wildcard(name) + ".npz")
+def _in(d: Path, name: str) -> Path:
+    return d / (to_wildcard(name) + ".npz")
 
 
 def _save_depth(path: Path, v, D: np.ndarray) -> None:
@@ -115,26 +121,27 @@ def _save_depth(path: Path, v, D: np.ndarray) -> None:
 
 
 def _depth_job(job):
-    """The plane-sweep depth map of one view (``depth/photometric/``, and ``depth/`` when it is final):
-    (name, valid fraction, seconds, None)."""
-    v, sources, out, sconf = job
+    """The plane-sweep depth map of one view, saved into each folder of ``into``: (name, valid
+    fraction, seconds, None)."""
+    v, sources, out, _, into, sconf = job
     t = time.perf_counter()
     D, _ = dp.depth_map(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], sconf)
-    _save_depth(_photometric_file(out, v.name), v, D)
-    if not sconf.propagation:
-        _save_depth(_depth_file(out, v.name), v, D)
+    for d in into:
+        _save_depth(_in(d, v.name), v, D)
     return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, None
 
 
 def _propagate_job(job):
-    """The second pass of one view (:func:`refpose.mvs.depth.propagate`) from the photometric maps of it
-    and its sources: (name, valid fraction, seconds, pixels each kind of hypothesis won)."""
-    v, sources, out, sconf = job
+    """One propagation pass over one view (:func:`refpose.mvs.depth.propagate`) from the previous
+    pass's maps (folder ``prev``) of it and its sources, saved into ``into``: (name, valid fraction,
+    seconds, pixels each kind of hypothesis won)."""
+    v, sources, out, prev, into, sconf = job
     t = time.perf_counter()
-    own = np.load(_photometric_file(out, v.name))["depth"]
-    nb = [(s, np.load(_photometric_file(out, s.name))["depth"]) for s in sources if _photometric_file(out, s.name).exists()]
+    own = np.load(_in(prev, v.name))["depth"]
+    nb = [(s, np.load(_in(prev, s.name))["depth"]) for s in sources if _in(prev, s.name).exists()]
     D, won = dp.propagate(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], own, nb, sconf)
-    _save_depth(_depth_file(out, v.name), v, D)
+    for d in into:
+        _save_depth(_in(d, v.name), v, D)
     return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, won
 
 

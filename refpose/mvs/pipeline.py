@@ -70,15 +70,18 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
     # pass 0 (the plane sweep) writes depth/photometric/; propagation pass p reads pass p − 1's maps and
     # writes depth/propagated_<p>/, the last pass depth/ (the maps fusion reads)
     n_prop = sconf.propagation_passes if sconf.propagation else 0
-    dirs = [out / "depth" / "photometric"] + [out / "depth" / f"propagated_{p}" for p in range(1, n_prop)] + [out / "depth"]
-    for d in dirs:
+    folders = [out / "depth" / "photometric"] + [out / "depth" / f"propagated_{p}" for p in range(1, n_prop)] + [out / "depth"]
+    for d in folders:
         d.mkdir(parents=True, exist_ok=True)
     for p in range(n_prop + 1):
         label = "photometric" if p == 0 else ("propagated" if n_prop == 1 else f"propagated (pass {p}/{n_prop})")
         key = "propagation" if p <= 1 else f"propagation_pass_{p}"
-        into = [dirs[0]] + ([dirs[-1]] if n_prop == 0 else []) if p == 0 else [dirs[p]]
+        if p == 0:  # the sweep's maps are final too when no propagation follows
+            into = [folders[0]] if n_prop else [folders[0], folders[-1]]
+        else:
+            into = [folders[p]]
         fn = _depth_job if p == 0 else _propagate_job
-        jobs = [(views[n], [views[s] for s in views[n].sources], out, dirs[p - 1] if p else None, into, sconf) for n in todo]
+        jobs = [(views[n], [views[s] for s in views[n].sources], out, folders[p - 1] if p else None, into, sconf) for n in todo]
         print(f"[mvs] {label} depth maps of {len(todo)} views", flush=True)
         for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, int(conf.get("num_threads", 2))), 1):
             report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)

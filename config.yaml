@@ -54,6 +54,7 @@ mvs:
   neighbours: 12
   max_rel_depth: 0.01    # ... within this relative depth difference
   max_grazing_gain: 1.0  # ... times 1/cos(incidence) on grazing surfaces, up to this (1: COLMAP's fixed tolerances)
+  grazing_max_normal_deg: 15.0   # ... where the confirming view's surface normal is within this of the point's
   voxel: 0.03            # metres
   poisson_depth: 11
   trim_distance: 0.10    # metres

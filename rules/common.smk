@@ -71,7 +71,7 @@ MVS_KEYS = {
               "family_planes", "min_plane_distance", "fine_steps", "cost", "ncc_window", "ncc_eps", "census_radius",
               "best_k", "max_cost", "propagation", "propagation_passes", "propagation_iterations", "propagation_offsets",
               "propagation_max_cost", "num_threads"],
-    "fuse": ["backend", "min_consistent", "neighbours", "max_rel_depth", "max_reproj_px", "max_grazing_gain",
+    "fuse": ["backend", "min_consistent", "neighbours", "max_rel_depth", "max_reproj_px", "max_grazing_gain", "grazing_max_normal_deg",
              "free_space_margin", "max_violations_ratio", "voxel"],
     "mesh": ["poisson_depth", "density_quantile", "trim_distance", "max_faces"],
 }

@@ -53,6 +53,7 @@ properties:
       neighbours: {type: integer, minimum: 1, default: 12, description: "views that may confirm a view's depths in fusion (best covisibility first; more than the stereo sources)"}
       max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01, description: relative depth difference within which a view confirms a depth (COLMAP's default)}
       max_grazing_gain: {type: number, minimum: 1, default: 1.0, description: "fusion tolerances (max_rel_depth, max_reproj_px) grow by 1/cos of the incidence on the confirming view's surface, up to this factor (1: COLMAP's fixed tolerances)"}
+      grazing_max_normal_deg: {type: number, minimum: 0, maximum: 180, default: 15.0, description: "the grazing gain applies only where the confirming view's surface normal (from its depth map) is within this angle of the point's"}
       free_space_margin: {type: number, minimum: 0, default: 0.02, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
       max_violations_ratio: {type: number, minimum: 0, default: 1.0, description: "a fused point is dropped when more views than this times its confirming views see through it"}
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}

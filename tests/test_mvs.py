@@ -367,6 +367,24 @@ def test_grazing_gain_confirms_a_street_within_its_normal_tolerance():
             kept[case, gain] = len(pts) / far.sum()
     assert kept["street", 1.0] < 0.2 and kept["street", 4.0] > 0.9  # measured: 0.11, 0.94
     assert kept["wall", 1.0] < 0.01 and kept["wall", 4.0] < 0.01  # measured: 0, 0
+    # the gain applies only where the confirming view's surface normal agrees with the point's: a source
+    # normal map tilted 30° from the street's (as a wrong depth's noisy normals are) gets the fixed tolerances
+    n, d, target = cases["street"]
+    ref, src = _view("ref", [0, 0, 0], target), _view("src", [0.8, 0, 0.5], target)
+    ref.sources = ["src"]
+    true_ref, true_src = plane_depth(ref, n, d), plane_depth(src, n, d)
+    D = true_ref * 1.02
+    far = np.isfinite(D) & (true_ref > 8)
+    rgb = np.zeros((ref.height, ref.width, 3), np.uint8)
+    up = -n  # the normals face the cameras, which are above the street (y is down)
+    tilted = np.array([0.0, -np.cos(np.radians(30)), np.sin(np.radians(30))])
+    by_normal = {}
+    for label, ns in (("true", up), ("tilted", tilted)):
+        normals = {"src": np.broadcast_to(ns, (src.height, src.width, 3)).astype(np.float32)}
+        pts, _, _ = fu.fuse_view(ref, np.where(far, D, np.nan), rgb, {"src": (src, true_src)},
+                                 fu.FusionConf(max_grazing_gain=4.0, free_space_margin=1.0), normals)
+        by_normal[label] = len(pts) / far.sum()
+    assert by_normal["true"] > 0.9 and by_normal["tilted"] < 0.2, by_normal  # measured: 0.94, 0.11
 
 
 def test_near_sources_include_the_view_beside_the_camera():
@@ -395,18 +413,13 @@ def test_near_sources_include_the_view_beside_the_camera():
     assert "back" not in views["ref"].sources  # near, but looking the other way
 
 
-def test_matching_cost_in_strips_equals_one_block_and_is_lowest_at_the_true_depth(plane_scene, monkeypatch):
+def test_matching_cost_is_lowest_at_the_true_depth(plane_scene):
     views, imgs, depths = plane_scene
     ref, srcs = views[0], [(v, imgs[v.name]) for v in views[1:]]
     true_w = 1.0 / depths["ref"]
     sw = dp.Sweep(ref, imgs["ref"], srcs, dp.StereoConf())
-    assert sw.H > 2 * dp.Sweep.STRIP  # so the cost runs in strips
-    strips = [sw.cost(true_w * f) for f in (1.0, 1.05, 0.95)]
-    monkeypatch.setattr(dp.Sweep, "STRIP", 10**6)
-    whole = [sw.cost(true_w * f) for f in (1.0, 1.05, 0.95)]
-    for a, b in zip(strips, whole):
-        assert np.abs(a - b).max() < 1e-4  # box filters summed over other rows: float rounding only
-    # independent of the tiling: at the true depth the windows match (1 − NCC ≈ 0), 5 % off they do not
+    costs = [sw.cost(true_w * f) for f in (1.0, 1.05, 0.95)]
+    # at the true depth the windows match (1 − NCC ≈ 0), 5 % off they do not
     inner = np.s_[20:-20, 20:-20]
-    assert np.median(strips[0][inner]) < 0.02
-    assert np.median(strips[1][inner]) > 5 * np.median(strips[0][inner]) and np.median(strips[2][inner]) > 5 * np.median(strips[0][inner])
+    assert np.median(costs[0][inner]) < 0.02
+    assert np.median(costs[1][inner]) > 5 * np.median(costs[0][inner]) and np.median(costs[2][inner]) > 5 * np.median(costs[0][inner])

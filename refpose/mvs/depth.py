@@ -98,28 +98,11 @@ class Sweep:
             self.src.append((a, b, code, g.astype(np.float32), g.shape))
         self.k = min(conf.best_k, len(self.src))
 
-    STRIP = 48  # rows per strip: the cost's dozens of temporaries then stay in the CPU's caches
-
     def cost(self, w: np.ndarray) -> np.ndarray:
         """Best-k matching cost of the inverse depth ``w`` (scalar, or H×W per pixel; w ≤ 0 is no
-        hypothesis and costs 1). Computed in strips of rows (each with the window's margin): the same
-        values, but memory-bound work on arrays that fit the caches."""
+        hypothesis and costs 1)."""
         H, W = self.H, self.W
         w = np.ascontiguousarray(np.broadcast_to(np.asarray(w, np.float32), (H, W)))
-        m = self.conf.ncc_window // 2 if self.use_ncc else 0
-        if H <= 2 * self.STRIP:
-            return self._cost_rows(w, 0, H)
-        out = np.empty((H, W), np.float32)
-        for y0 in range(0, H, self.STRIP):
-            y1 = min(H, y0 + self.STRIP)
-            r0, r1 = max(0, y0 - m), min(H, y1 + m)
-            out[y0:y1] = self._cost_rows(w, r0, r1)[y0 - r0:y1 - r0]
-        return out
-
-    def _cost_rows(self, w: np.ndarray, r0: int, r1: int) -> np.ndarray:
-        """:meth:`cost` of the rows r0:r1 (windows clipped to them)."""
-        H, W = r1 - r0, self.W
-        w = w[r0:r1]
         none = ~(w > 0)
         use_census, use_ncc = self.use_census, self.use_ncc
         k, n = self.k, len(self.src)
@@ -130,7 +113,6 @@ class Sweep:
         mx, my, den, tmp = (np.empty((H, W), np.float32) for _ in range(4))
         for s, (a, b, code, gray, (h, wd)) in enumerate(self.src):
             # x_s = (a + w·b) / (a_z + w·b_z), in place (this runs for every plane and source)
-            a = a[:, r0:r1]
             np.multiply(w, b[2], out=den)
             den += a[2]
             bad = ~(den > 0)
@@ -151,10 +133,10 @@ class Sweep:
             c = np.zeros((H, W), np.float32)
             if use_census:
                 warped = cv2.remap(code, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                c += self.census.cost(np.ascontiguousarray(warped).view(np.uint32).reshape(H, W, 2), rows=(r0, r1))
+                c += self.census.cost(np.ascontiguousarray(warped).view(np.uint32).reshape(H, W, 2))
             if use_ncc:
                 warped = cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-                c += 0.5 * self.ncc.cost(warped, ~bad, rows=(r0, r1))
+                c += 0.5 * self.ncc.cost(warped, ~bad)
             if use_census and use_ncc:
                 c *= 0.5
             np.copyto(c, 1.0, where=bad)  # outside that source: worse than any match, so the best k skip it

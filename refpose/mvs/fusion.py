@@ -20,6 +20,7 @@ class FusionConf:
     free_space_margin: float = 0.02  # a view whose depth is this much (relative) behind a point sees through it
     max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
     max_grazing_gain: float = 1.0  # tolerances × 1/cos(incidence on the source's surface), at most this (1: COLMAP's fixed ones)
+    grazing_max_normal_deg: float = 15.0  # ... only where the confirming view's surface normal is within this of the point's
 
     @classmethod
     def from_conf(cls, conf: dict) -> "FusionConf":
@@ -91,19 +92,32 @@ def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     return n @ v.R  # camera → world (Rᵀ n)
 
 
-def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tuple[View, np.ndarray]], conf: FusionConf):
+def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tuple[View, np.ndarray]], conf: FusionConf,
+              normals: dict[str, np.ndarray] | None = None):
     """Points of ``v``'s depth map that ``conf.min_consistent`` of its source views confirm (depth and
     reprojection agree), each averaged with its confirmations: (points (N, 3), colours (N, 3) in 0..1,
     normals (N, 3)), world frame. With ``conf.max_grazing_gain`` > 1 the tolerances grow by 1 / cos θ, up
     to that gain, where θ is the incidence of the confirming view's ray on the surface (the normal from
     ``v``'s depth map): there a depth error δ along the normal is a depth error δ / cos θ, and a street
-    seen from eye height at 10 m changes depth by more than 1 % from one pixel to the next."""
+    seen from eye height at 10 m changes depth by more than 1 % from one pixel to the next. The gain
+    applies only where the confirming view's own map has a surface normal within
+    ``conf.grazing_max_normal_deg`` of the point's there (COLMAP's fusion compares normals too): a wrong
+    depth has a noisy normal, often a grazing one, and two views rarely agree on it. ``normals``
+    ({name: H×W×3 world normals}) are the views' normal maps when the caller has them (else computed)."""
+    normals = {} if normals is None else normals
     uv, Xc = backproject(v, depth, conf.stride)
     if len(uv) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
     Xw = (Xc - v.t) @ v.R  # camera → world
     px = (uv - 0.5).astype(int)
-    normal = normals_from_depth(v, depth)[px[:, 1], px[:, 0]]
+    gain = conf.max_grazing_gain > 1
+    if v.name in normals:
+        normal = normals[v.name][px[:, 1], px[:, 0]].astype(np.float64)
+    else:
+        nmap = normals_from_depth(v, depth)
+        if gain:  # other views' points will need it as a confirming view's normal map
+            normals[v.name] = nmap.astype(np.float32)
+        normal = nmap[px[:, 1], px[:, 0]]
     count = np.zeros(len(Xw), int)
     violations = np.zeros(len(Xw), int)
     acc = Xw.copy()
@@ -113,11 +127,19 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
         s, Ds = others[name]
         p, z = _project(s, Xw)
         tol_d, tol_px = conf.max_rel_depth, conf.max_reproj_px
-        if conf.max_grazing_gain > 1:
+        if gain:
             ray = Xw - s.center
             with np.errstate(invalid="ignore", divide="ignore"):
                 g = 1.0 / (np.abs(np.sum(ray * normal, axis=1)) / np.linalg.norm(ray, axis=1))
             g = np.clip(np.nan_to_num(g, nan=1.0), 1.0, conf.max_grazing_gain)
+            if name not in normals:
+                normals[name] = normals_from_depth(s, Ds).astype(np.float32)
+            h, w = Ds.shape
+            q = np.nan_to_num(p, nan=-1.0, posinf=-1.0, neginf=-1.0)
+            ns = normals[name][np.clip(q[:, 1].astype(int), 0, h - 1), np.clip(q[:, 0].astype(int), 0, w - 1)]
+            with np.errstate(invalid="ignore"):
+                agree = np.sum(ns * normal, axis=1) > np.cos(np.radians(conf.grazing_max_normal_deg))
+            g = np.where(agree, g, 1.0)
             tol_d, tol_px = tol_d * g, tol_px * g
         pix = np.concatenate([np.nan_to_num(p), np.ones((len(p), 1))], 1) @ np.linalg.inv(s.K).T
         ok = np.zeros(len(Xw), bool)

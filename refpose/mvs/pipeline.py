@@ -202,9 +202,10 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
 
     pts, cols, nrms = [], [], []
     others = {n: (views[n], d) for n, d in depth.items()}
+    normals = {}  # each view's normal map, computed once (float32: 2.4 MB per 512 × 384 view)
     per_view = {}
     for i, (name, D) in enumerate(sorted(depth.items()), 1):
-        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf)
+        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf, normals)
         ok = np.isfinite(n).all(axis=1)
         pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
         per_view[name] = int(ok.sum())

@@ -24,22 +24,19 @@ class NCC:
         self.var = np.maximum(cv2.boxFilter(self.ref * self.ref, -1, self.k) - self.mu * self.mu, 0)
         self._box = np.ones(self.k, np.uint8)
 
-    def cost(self, src: np.ndarray, valid: np.ndarray | None = None, rows: tuple[int, int] | None = None) -> np.ndarray:
-        """1 − NCC per pixel of the source image ``src`` warped into the reference (or into its rows
-        ``rows``, windows clipped to them); pixels whose window is flat, or whose source sample is
-        invalid, get INVALID_COST."""
-        r = slice(*rows) if rows is not None else slice(None)
-        ref, mu, var = self.ref[r], self.mu[r], self.var[r]
+    def cost(self, src: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+        """1 − NCC per pixel of the source image ``src`` warped into the reference; pixels whose window
+        is flat, or whose source sample is invalid, get INVALID_COST."""
         s = src if src.dtype == np.float32 else src.astype(np.float32)
         mu_s = cv2.boxFilter(s, -1, self.k)
         var_s = cv2.boxFilter(s * s, -1, self.k)
-        cov = cv2.boxFilter(ref * s, -1, self.k)
+        cov = cv2.boxFilter(self.ref * s, -1, self.k)
         # in place from here: this runs for every hypothesis and source
-        cov -= mu * mu_s
+        cov -= self.mu * mu_s
         mu_s *= mu_s
         var_s -= mu_s
         np.maximum(var_s, 0, out=var_s)
-        var_s *= var
+        var_s *= self.var
         den = np.sqrt(var_s, out=var_s)
         flat = den <= self.eps
         np.maximum(den, self.eps, out=den)
@@ -64,9 +61,8 @@ class Census:
         self.code = census_code(ref.astype(np.float32), radius)
         self.nbits = (2 * radius + 1) ** 2 - 1
 
-    def cost(self, src_code: np.ndarray, valid: np.ndarray | None = None, rows: tuple[int, int] | None = None) -> np.ndarray:
-        code = self.code[slice(*rows)] if rows is not None else self.code
-        c = np.bitwise_count(code ^ src_code).sum(axis=-1, dtype=np.uint16).astype(np.float32) / self.nbits
+    def cost(self, src_code: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+        c = np.bitwise_count(self.code ^ src_code).sum(axis=-1, dtype=np.uint16).astype(np.float32) / self.nbits
         if valid is not None:
             c[~valid] = 0.5
         return c

@@ -28,8 +28,9 @@ def backend(conf: dict) -> str:
     return b
 
 
-def _depth_file(out: Path, name: str) -> Path:
-    return out / "depth" / (to_wildcard(name) + ".npz")
+def _map_file(folder: Path, name: str) -> Path:
+    """The depth map of view ``name`` in ``folder`` (``depth/``, ``depth/photometric/``, ...)."""
+    return folder / (to_wildcard(name) + ".npz")
 
 
 def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
@@ -113,10 +114,6 @@ def _single_threaded():
     cv2.setNumThreads(1)
 
 
-def _in(d: Path, name: str) -> Path:
-    return d / (to_wildcard(name) + ".npz")
-
-
 def _save_depth(path: Path, v, D: np.ndarray) -> None:
     with io.atomic_path(path) as tmp:
         np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t, families=len(v.families),
@@ -130,7 +127,7 @@ def _depth_job(job):
     t = time.perf_counter()
     D, _ = dp.depth_map(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], sconf)
     for d in into:
-        _save_depth(_in(d, v.name), v, D)
+        _save_depth(_map_file(d, v.name), v, D)
     return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, None
 
 
@@ -140,11 +137,11 @@ def _propagate_job(job):
     seconds, pixels each kind of hypothesis won)."""
     v, sources, out, prev, into, sconf = job
     t = time.perf_counter()
-    own = np.load(_in(prev, v.name))["depth"]
-    nb = [(s, np.load(_in(prev, s.name))["depth"]) for s in sources if _in(prev, s.name).exists()]
+    own = np.load(_map_file(prev, v.name))["depth"]
+    nb = [(s, np.load(_map_file(prev, s.name))["depth"]) for s in sources if _map_file(prev, s.name).exists()]
     D, won = dp.propagate(v, ws.read_gray(out, v.name), [(s, ws.read_gray(out, s.name)) for s in sources], own, nb, sconf)
     for d in into:
-        _save_depth(_in(d, v.name), v, D)
+        _save_depth(_map_file(d, v.name), v, D)
     return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, won
 
 
@@ -163,7 +160,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
     ws.select_sources(sparse_rec, views, n=fconf.neighbours)
     depth = {}
     for name, v in views.items():
-        f = _depth_file(work, name)
+        f = _map_file(work / "depth", name)
         if f.exists():
             depth[name] = np.load(f)["depth"]
     if not depth:
@@ -202,7 +199,7 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
 
     pts, cols, nrms = [], [], []
     others = {n: (views[n], d) for n, d in depth.items()}
-    normals = {}  # each view's normal map, computed once (float32: 2.4 MB per 512 × 384 view)
+    normals = {}  # the views' normal maps, computed once when the grazing gain needs them (float32: 2.4 MB per 512 × 384 view)
     per_view = {}
     for i, (name, D) in enumerate(sorted(depth.items()), 1):
         p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf, normals)

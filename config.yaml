@@ -38,11 +38,13 @@ mvs:
   max_image_size: 512    # long side of the views used for stereo
   num_sources: 6         # source views per view (the best 2 count at each pixel) ...
   near_sources: 3        # ... of which this many are the nearest views looking the same way (0: covisibility only)
+  source_coverage: true  # ... and the others chosen for what they add to the coverage of the view (not by score alone)
   coarse_planes: 96      # fronto-parallel planes of the coarse sweep ...
   coarse_scale: 0.5      # ... which runs at half resolution
   plane_families: true   # also sweep planes along the ground and the main facade directions
   family_planes: 64      # per family, from min_plane_distance (1 m) on
   fine_steps: 8
+  single_source_penalty: 0.1  # where one source alone sees a pixel: its cost plus this (< 0: no depth there)
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
   propagation: true      # second pass: depths from the source views' maps and from local planes nearby

@@ -67,9 +67,9 @@ def has_pairs(ds):
 
 
 MVS_KEYS = {
-    "depth": ["backend", "max_image_size", "num_sources", "near_sources", "coarse_planes", "coarse_scale", "plane_families",
+    "depth": ["backend", "max_image_size", "num_sources", "near_sources", "source_coverage", "coarse_planes", "coarse_scale", "plane_families",
               "family_planes", "min_plane_distance", "fine_steps", "cost", "ncc_window", "ncc_eps", "census_radius",
-              "best_k", "max_cost", "propagation", "propagation_passes", "propagation_iterations", "propagation_offsets",
+              "best_k", "single_source_penalty", "max_cost", "propagation", "propagation_passes", "propagation_iterations", "propagation_offsets",
               "propagation_max_cost", "num_threads"],
     "fuse": ["backend", "min_consistent", "neighbours", "max_rel_depth", "max_reproj_px", "max_grazing_gain", "grazing_max_normal_deg",
              "free_space_margin", "max_violations_ratio", "voxel"],

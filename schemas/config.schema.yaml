@@ -32,6 +32,7 @@ properties:
       max_image_size: {type: integer, minimum: 64, default: 512, description: long side of the undistorted views used for stereo}
       num_sources: {type: integer, minimum: 1, default: 6, description: source views per reference view}
       near_sources: {type: integer, minimum: 0, default: 3, description: "how many of the source views are the nearest ones looking the same way (at least 0.3 m away, optical axes within 45°) instead of the best by covisibility: sparse points lie mostly on the far textured scene, so covisibility passes over the views that see a blank wall beside the camera"}
+      source_coverage: {type: boolean, default: true, description: "choose the source views after the nearest ones for what each adds to the coverage of the view's sparse points (a point counts for its first two views), not by score alone: a score ranking picks views that all see the middle of the image, and the periphery, which one or two views see, gets no pair of sources"}
       coarse_planes: {type: integer, minimum: 8, default: 96, description: fronto-parallel planes of the coarse sweep (uniform in inverse depth)}
       coarse_scale: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.5, description: resolution of the coarse sweeps as a fraction of the views'}
       plane_families: {type: boolean, default: true, description: "also sweep planes parallel to the scene's dominant directions (the ground, the main facade orientations), found in the sparse model"}
@@ -43,6 +44,7 @@ properties:
       ncc_eps: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "a window pair whose product of standard deviations (intensities 0..1) is below this is flat and has no NCC; 1e-6 is about 0.25 grey levels, so weakly textured walls still match"}
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
+      single_source_penalty: {type: number, default: 0.1, description: "with best_k 2: where only one source view sees a pixel (at a depth hypothesis), that source's cost plus this counts, instead of its mean with a miss (cost 1), which no depth passes; negative: the mean with the miss"}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
       propagation: {type: boolean, default: true, description: "a second pass once every view has a depth map: each pixel also tries the depths its source views see there and the local planes of pixels propagation_offsets away, and keeps the one the images agree with best (PatchMatch-style propagation)"}
       propagation_passes: {type: integer, minimum: 1, default: 1, description: "passes of the propagation over all views, each from the previous pass's maps: a depth that reached a view in one pass can reach that view's sources in the next"}

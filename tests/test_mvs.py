@@ -34,8 +34,8 @@ def _render_plane(v: View, texture, n, d, origin, ex, ey, scale):
     return img, s.astype(np.float32)
 
 
-@pytest.fixture(scope="module")
-def plane_scene():
+def _render_slanted_plane(v: View):
+    """(image, true z-depth) of the plane scene's textured slanted plane, about 8 m in front, seen by ``v``."""
     import cv2
     from skimage import data
 
@@ -43,14 +43,19 @@ def plane_scene():
     tex = np.tile(tex, (2, 2))
     n = np.array([0.0, -0.2, 1.0])
     n /= np.linalg.norm(n)
-    d = 8.0  # a slanted plane about 8 m in front of the cameras
+    d = 8.0
     ex, ey = np.array([1.0, 0, 0]), np.cross(n, [1.0, 0, 0])
     origin = n * d - 6 * ex - 6 * ey
+    return _render_plane(v, tex, n, d, origin, ex, ey, 0.005)
+
+
+@pytest.fixture(scope="module")
+def plane_scene():
     views = [_view("ref", [0, 0, 0], [0, 0, 8]), _view("a", [0.6, 0, 0], [0, 0, 8]), _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
              _view("c", [0, -0.5, 0.2], [0, 0, 8]), _view("e", [0.4, 0.4, -0.2], [0, 0, 8])]
     imgs, depths = {}, {}
     for v in views:
-        imgs[v.name], depths[v.name] = _render_plane(v, tex, n, d, origin, ex, ey, 0.005)
+        imgs[v.name], depths[v.name] = _render_slanted_plane(v)
     return views, imgs, depths
 
 
@@ -423,3 +428,68 @@ def test_matching_cost_is_lowest_at_the_true_depth(plane_scene):
     inner = np.s_[20:-20, 20:-20]
     assert np.median(costs[0][inner]) < 0.02
     assert np.median(costs[1][inner]) > 5 * np.median(costs[0][inner]) and np.median(costs[2][inner]) > 5 * np.median(costs[0][inner])
+
+
+def test_a_pixel_that_only_one_source_sees_gets_that_source_s_cost(plane_scene):
+    """Sources "a" (0.6 m to the right) and "left" (looking 20° to the left): the right part of the
+    reference's image is in "a" only. There the best-2 cost used to be the mean of "a"'s cost and a miss
+    (1), so no depth passed; now it is "a"'s cost alone plus ``single_source_penalty``, and the sweep
+    recovers the plane there as well as where both sources see it."""
+    import dataclasses
+
+    from refpose.mvs.fusion import _project
+
+    views, imgs, depths = plane_scene
+    ref = dataclasses.replace(views[0], depth_range=(3.0, 30.0))
+    a = views[1]
+    left = _view("left", [-0.6, 0.1, 0], [-3.0, 0, 8])
+    left_img, _ = _render_slanted_plane(left)
+    truth = depths["ref"]
+    # the pixels whose true surface point is outside the image of "left" (an independent projection)
+    u, w = np.meshgrid(np.arange(ref.width) + 0.5, np.arange(ref.height) + 0.5)
+    X = (np.stack([u, w, np.ones_like(u)], -1).reshape(-1, 3) @ np.linalg.inv(ref.K).T) * truth.reshape(-1, 1)
+    p, z = _project(left, (X - ref.t) @ ref.R)
+    only_a = ~((z > 0) & (p[:, 0] > -4) & (p[:, 0] < left.width + 4) & (p[:, 1] > -4) & (p[:, 1] < left.height + 4))
+    only_a = only_a.reshape(truth.shape)  # (4 px clear of the border of "left")
+    only_a[:, :12] = only_a[:, -12:] = False
+    only_a[:12] = only_a[-12:] = False
+    assert 0.2 < only_a.mean() < 0.6
+    srcs = [(a, imgs["a"]), (left, left_img)]
+    conf = dp.StereoConf(plane_families=False)
+    alone = dp.Sweep(ref, imgs["ref"], [(a, imgs["a"])], conf).cost(1.0 / truth)
+    both = dp.Sweep(ref, imgs["ref"], srcs, conf).cost(1.0 / truth)
+    old = dp.Sweep(ref, imgs["ref"], srcs, dataclasses.replace(conf, single_source_penalty=-1.0)).cost(1.0 / truth)
+    assert np.allclose(both[only_a], np.minimum(alone[only_a] + conf.single_source_penalty, 1.0), atol=1e-6)
+    assert np.median(old[only_a]) > 0.5 and np.median(both[only_a]) < 0.15
+    for penalty, least, most in ((0.1, 0.8, 1.0), (-1.0, 0.0, 0.05)):
+        D, _ = dp.depth_map(ref, imgs["ref"], srcs, dataclasses.replace(conf, single_source_penalty=penalty))
+        good = np.isfinite(D) & (np.abs(D - truth) < 0.01 * truth)
+        print(f"single_source_penalty {penalty}: {good[only_a].mean():.3f} of the pixels only \"a\" sees within 1 %")
+        assert least <= good[only_a].mean() <= most, (penalty, good[only_a].mean())
+        assert good[~only_a & (u > 12) & (u < ref.width - 12) & (w > 12) & (w < ref.height - 12)].mean() > 0.8
+
+
+def test_coverage_picks_the_sources_that_see_the_edge_of_the_image():
+    """The reference's sparse points: 200 in the middle of its image, which views a–d see too, and 60 at
+    its edge that only e and f see. Ranked by score the four sources are a–d, and no two of them see the
+    edge; chosen for coverage they are two of a–d (the middle seen twice) and e and f."""
+    from types import SimpleNamespace as NS
+
+    from refpose.mvs.workspace import select_sources
+
+    centres = {"ref": [0, 0, 0], "a": [2, 0, 0], "b": [-2, 0, 0], "c": [0, 2, 0], "d": [0, -2, 0], "e": [3, 1, 0], "f": [-3, 1, 0]}
+    views = {n: _view(n, c, [c[0], c[1], 20]) for n, c in centres.items()}
+    ids = {n: i for i, n in enumerate(views, 1)}
+    rng = np.random.default_rng(0)
+    pts = {}
+    for k in range(260):
+        middle = k < 200
+        X = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), 20.0]) if middle else np.array([rng.uniform(8, 10), rng.uniform(-3, 3), 20.0])
+        seen = ["ref"] + (["a", "b", "c", "d"] if middle else ["e", "f"])
+        pts[k] = NS(xyz=X, track=NS(elements=[NS(image_id=ids[n]) for n in seen]))
+    rec = NS(images={i: NS(image_id=i, name=n) for n, i in ids.items()}, points3D=pts)
+    select_sources(rec, views, n=4)
+    assert sorted(views["ref"].sources) == ["a", "b", "c", "d"]
+    select_sources(rec, views, n=4, coverage=True)
+    chosen = views["ref"].sources
+    assert sorted(chosen[2:]) == ["e", "f"] and set(chosen[:2]) <= {"a", "b", "c", "d"}, chosen

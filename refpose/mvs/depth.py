@@ -43,6 +43,7 @@ class StereoConf:
     ncc_window: int = 7
     ncc_eps: float = 1e-6       # windows whose std product is below this are flat (no cost); 1e-6 ≈ 0.25 grey levels
     best_k: int = 2             # sources that count at each pixel and hypothesis (the best ones)
+    single_source_penalty: float = 0.1  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
     p1: float = 0.1             # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
     p2: float = 1.0
     paths: int = 4
@@ -107,10 +108,13 @@ class Sweep:
         use_census, use_ncc = self.use_census, self.use_ncc
         k, n = self.k, len(self.src)
         # the best k of the n sources, kept as running minima (k = 1, 2) instead of a partition of all n
-        best = [np.full((H, W), np.inf, np.float32) for _ in range(k)] if k < n and k <= 2 else None
-        total = np.zeros((H, W), np.float32) if k == n else None
+        best = [np.full((H, W), np.inf, np.float32) for _ in range(k)] if k <= 2 else None
+        total = np.zeros((H, W), np.float32) if k == n and best is None else None
         per = np.empty((n, H, W), np.float32) if best is None and total is None else None
         mx, my, den, tmp = (np.empty((H, W), np.float32) for _ in range(4))
+        # sources that see each pixel at this hypothesis, when a single one may count on its own
+        single = k == 2 and self.conf.single_source_penalty >= 0
+        seeing = np.zeros((H, W), np.uint8) if single else None
         for s, (a, b, code, gray, (h, wd)) in enumerate(self.src):
             # x_s = (a + w·b) / (a_z + w·b_z), in place (this runs for every plane and source)
             np.multiply(w, b[2], out=den)
@@ -140,6 +144,8 @@ class Sweep:
             if use_census and use_ncc:
                 c *= 0.5
             np.copyto(c, 1.0, where=bad)  # outside that source: worse than any match, so the best k skip it
+            if single:
+                seeing += ~bad
             if best is not None:
                 if k == 2:
                     np.maximum(best[0], c, out=tmp)
@@ -150,7 +156,14 @@ class Sweep:
             else:
                 per[s] = c
         if best is not None:
-            return best[0] if k == 1 else (best[0] + best[1]) * 0.5
+            if k == 1:
+                return best[0]
+            out = (best[0] + best[1]) * 0.5
+            if single:
+                # the periphery of the view that only one source sees: that source's cost, penalised
+                # (a single source gives no protection against occlusion, and a lower cost than the mean of two)
+                np.copyto(out, np.minimum(best[0] + np.float32(self.conf.single_source_penalty), 1.0), where=seeing == 1)
+            return out
         if total is not None:
             return total / n
         return np.partition(per, k - 1, axis=0)[:k].mean(axis=0)

@@ -52,7 +52,8 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
         report["seconds"] = round(time.perf_counter() - t0, 1)
         return report
     views, urec = ws.load_views(out)
-    ws.select_sources(urec, views, n=conf.get("num_sources", 6), near=conf.get("near_sources", 3))
+    ws.select_sources(urec, views, n=conf.get("num_sources", 6), near=conf.get("near_sources", 3),
+                      coverage=conf.get("source_coverage", True))
     dirs = ws.dominant_directions(urec, views) if conf.get("plane_families", True) else None
     if dirs is not None:
         print(f"[mvs] plane directions (world): {np.round(dirs, 3).tolist()}", flush=True)
@@ -162,7 +163,12 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
     for name, v in views.items():
         f = _map_file(work / "depth", name)
         if f.exists():
-            depth[name] = np.load(f)["depth"]
+            with np.load(f) as z:
+                depth[name] = z["depth"]
+                # the stereo sources confirm too: the nearest views, which the covisibility ranking can pass over,
+                # are often the only other view of the edge of the image
+                stereo = [str(x) for x in z["sources"]] if "sources" in z else []
+            v.sources = list(dict.fromkeys(v.sources + stereo))
     if not depth:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
     pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)

@@ -56,7 +56,8 @@ def load_views(workspace: Path) -> tuple[dict[str, View], "pycolmap.Reconstructi
 
 
 def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float = 3.0, max_angle_deg: float = 45.0,
-                   min_shared: int = 20, near: int = 0, max_axis_angle_deg: float = 45.0, min_baseline: float = 0.3) -> None:
+                   min_shared: int = 20, near: int = 0, max_axis_angle_deg: float = 45.0, min_baseline: float = 0.3,
+                   coverage: bool = False) -> None:
     """Source views of every view: the ``n`` views with the highest score Σ over shared sparse points of
     a weight that favours triangulation angles between ``min_angle_deg`` and ``max_angle_deg`` (COLMAP's
     and MVSNet's heuristic); fewer than ``min_shared`` shared points do not count.
@@ -65,13 +66,20 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
     away) that look the same way (optical axes less than ``max_axis_angle_deg`` apart). The score
     counts sparse points, and a street view's sparse points lie mostly on the textured far scene, where a
     view a metre away triangulates at under 3°: the score passes over exactly the views that see the
-    weakly textured wall beside the camera."""
+    weakly textured wall beside the camera.
+
+    With ``coverage``, the views after the nearest ones are chosen greedily for what they add: each
+    shared point counts with its angle weight for the first two chosen views that see it, and a tenth
+    of that for every further one. A top-``n`` ranking by score picks views that all see the middle
+    of the image; the periphery (the street at the image's bottom corners, a facade at its edge), which
+    only a view or two see, then has no pair of sources, and the best-2 matching cost never accepts it."""
     name_of = {im.image_id: im.name for im in rec.images.values() if im.name in views}
     centers = {i: views[n_].center for i, n_ in name_of.items()}
     score: dict[tuple[int, int], float] = {}
     count: dict[tuple[int, int], int] = {}
+    shared: dict[tuple[int, int], list] = {}  # with coverage: (point, weight) of each pair, both ways
     lo, hi = np.radians(min_angle_deg), np.radians(max_angle_deg)
-    for p in rec.points3D.values():
+    for pid, p in rec.points3D.items():
         ids = sorted({e.image_id for e in p.track.elements if e.image_id in name_of})
         if len(ids) < 2:
             continue
@@ -83,21 +91,47 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
                 w = 1.0 if lo <= ang <= hi else (ang / lo) ** 2 if ang < lo else np.exp(-((ang - hi) / lo) ** 2)
                 score[(i, j)] = score.get((i, j), 0.0) + w
                 count[(i, j)] = count.get((i, j), 0) + 1
+                if coverage:
+                    shared.setdefault((i, j), []).append((pid, w))
+                    shared.setdefault((j, i), []).append((pid, w))
+    id_of = {nm: i for i, nm in name_of.items()}
     for i, name in name_of.items():
         cands = []
         for (a, b), s in score.items():
             if i in (a, b) and count[(a, b)] >= min_shared:
                 cands.append((s, name_of[b if a == i else a]))
         ranked = [nm for _, nm in sorted(cands, reverse=True)]
-        if near <= 0:
+        if near <= 0 and not coverage:
             views[name].sources = ranked[:n]
             continue
         v = views[name]
         dist = {m: float(np.linalg.norm(o.center - v.center)) for m, o in views.items()
                 if m != name and o.R[2] @ v.R[2] > np.cos(np.radians(max_axis_angle_deg))}
         chosen = sorted((m for m, d in dist.items() if d >= min_baseline), key=lambda m: (dist[m], m))[:min(near, n)]
-        chosen += [m for m in ranked if m not in chosen][: n - len(chosen)]
+        if coverage:
+            chosen += _greedy_cover(i, [id_of[m] for m in chosen], [id_of[m] for m in ranked if m not in chosen],
+                                    shared, n - len(chosen), name_of)
+        else:
+            chosen += [m for m in ranked if m not in chosen][: n - len(chosen)]
         v.sources = chosen
+
+
+def _greedy_cover(i: int, chosen: list[int], cands: list[int], shared: dict, k: int, name_of: dict) -> list[str]:
+    """Up to ``k`` of ``cands`` (image ids, best score first), each the one that adds most to the
+    coverage of ``i``'s shared points: a point's weight counts for its first two views, a tenth of it
+    for each further one (see :func:`select_sources`)."""
+    cover: dict[int, int] = {}
+    for c in chosen:
+        for pid, _ in shared.get((i, c), ()):
+            cover[pid] = cover.get(pid, 0) + 1
+    out, left = [], list(cands)
+    for _ in range(min(k, len(left))):
+        gains = [sum(w * (1.0 if cover.get(pid, 0) < 2 else 0.1) for pid, w in shared.get((i, c), ())) for c in left]
+        c = left.pop(int(np.argmax(gains)))  # ties: the better-ranked candidate
+        out.append(name_of[c])
+        for pid, _ in shared.get((i, c), ()):
+            cover[pid] = cover.get(pid, 0) + 1
+    return out
 
 
 def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.5, min_depth: float = 1.0,

@@ -493,3 +493,23 @@ def test_coverage_picks_the_sources_that_see_the_edge_of_the_image():
     select_sources(rec, views, n=4, coverage=True)
     chosen = views["ref"].sources
     assert sorted(chosen[2:]) == ["e", "f"] and set(chosen[:2]) <= {"a", "b", "c", "d"}, chosen
+
+
+def test_fusion_confirms_with_the_stereo_sources_of_each_map(tmp_path, plane_scene):
+    """The confirming views of a view are the covisibility neighbours plus the sources its depth map was
+    computed with (stored in the map file), without duplicates, the view itself or unknown views."""
+    import dataclasses
+
+    from refpose.mvs.pipeline import _map_file, _save_depth, load_depth_maps
+
+    views, imgs, depths = plane_scene
+    vs = {v.name: dataclasses.replace(v, depth_range=(1.0, 20.0), sources=[]) for v in views}
+    vs["ref"].sources = ["a", "c", "gone", "ref"]  # as the depth step stored them ("gone" has no view now)
+    _save_depth(_map_file(tmp_path, "ref"), vs["ref"], depths["ref"])
+    vs["a"].sources = ["b"]
+    _save_depth(_map_file(tmp_path, "a"), vs["a"], depths["a"])
+    vs["ref"].sources, vs["a"].sources = ["e", "a"], ["ref"]  # the covisibility neighbours fusion chose
+    got = load_depth_maps(tmp_path, vs)
+    assert set(got) == {"ref", "a"} and np.array_equal(got["ref"], depths["ref"], equal_nan=True)
+    assert vs["ref"].sources == ["e", "a", "c"] and vs["a"].sources == ["ref", "b"]
+    assert vs["b"].sources == []  # no map: unchanged

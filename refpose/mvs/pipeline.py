@@ -159,16 +159,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
     views, sparse_rec = ws.load_views(work)
     # the views that may confirm a depth: more than the stereo sources (any view that sees the surface can)
     ws.select_sources(sparse_rec, views, n=fconf.neighbours)
-    depth = {}
-    for name, v in views.items():
-        f = _map_file(work / "depth", name)
-        if f.exists():
-            with np.load(f) as z:
-                depth[name] = z["depth"]
-                # the stereo sources confirm too: the nearest views, which the covisibility ranking can pass over,
-                # are often the only other view of the edge of the image
-                stereo = [str(x) for x in z["sources"]] if "sources" in z else []
-            v.sources = list(dict.fromkeys(v.sources + stereo))
+    depth = load_depth_maps(work / "depth", views)
     if not depth:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
     pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)
@@ -187,6 +178,22 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
               "points_per_view": per_view, "seconds": round(time.perf_counter() - t0, 1)}
     print(f"[mvs] fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels", flush=True)
     return report
+
+
+def load_depth_maps(folder: Path, views: dict) -> dict:
+    """{name: depth map} of the views that have one in ``folder``; each view's confirming views
+    (``sources``, set by the caller) gain the stereo sources its map was computed with: the nearest
+    views and those chosen for coverage, which a covisibility ranking can pass over, are often the only
+    other views of the edge of the image."""
+    depth = {}
+    for name, v in views.items():
+        f = _map_file(folder, name)
+        if f.exists():
+            with np.load(f) as z:
+                depth[name] = z["depth"]
+                stereo = [str(x) for x in z["sources"]] if "sources" in z.files else []
+            v.sources = list(dict.fromkeys(list(v.sources) + [x for x in stereo if x in views and x != name]))
+    return depth
 
 
 def skip_reason(v) -> str | None:

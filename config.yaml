@@ -44,7 +44,7 @@ mvs:
   plane_families: true   # also sweep planes along the ground and the main facade directions
   family_planes: 64      # per family, from min_plane_distance (1 m) on
   fine_steps: 8
-  single_source_penalty: 0.1  # where one source alone sees a pixel: its cost plus this (< 0: no depth there)
+  single_source_penalty: 0.05 # where one source alone sees a pixel: its cost plus this (< 0: no depth there)
   cost: ncc              # ncc | census | both
   ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
   propagation: true      # second pass: depths from the source views' maps and from local planes nearby

@@ -44,7 +44,7 @@ properties:
       ncc_eps: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "a window pair whose product of standard deviations (intensities 0..1) is below this is flat and has no NCC; 1e-6 is about 0.25 grey levels, so weakly textured walls still match"}
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
-      single_source_penalty: {type: number, default: 0.1, description: "with best_k 2: where only one source view sees a pixel (at a depth hypothesis), that source's cost plus this counts, instead of its mean with a miss (cost 1), which no depth passes; negative: the mean with the miss"}
+      single_source_penalty: {type: number, default: 0.05, description: "with best_k 2: where only one source view sees a pixel (at a depth hypothesis), that source's cost plus this counts, instead of its mean with a miss (cost 1), which no depth passes; negative: the mean with the miss"}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
       propagation: {type: boolean, default: true, description: "a second pass once every view has a depth map: each pixel also tries the depths its source views see there and the local planes of pixels propagation_offsets away, and keeps the one the images agree with best (PatchMatch-style propagation)"}
       propagation_passes: {type: integer, minimum: 1, default: 1, description: "passes of the propagation over all views, each from the previous pass's maps: a depth that reached a view in one pass can reach that view's sources in the next"}

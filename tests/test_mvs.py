@@ -460,8 +460,8 @@ def test_a_pixel_that_only_one_source_sees_gets_that_source_s_cost(plane_scene):
     both = dp.Sweep(ref, imgs["ref"], srcs, conf).cost(1.0 / truth)
     old = dp.Sweep(ref, imgs["ref"], srcs, dataclasses.replace(conf, single_source_penalty=-1.0)).cost(1.0 / truth)
     assert np.allclose(both[only_a], np.minimum(alone[only_a] + conf.single_source_penalty, 1.0), atol=1e-6)
-    assert np.median(old[only_a]) > 0.5 and np.median(both[only_a]) < 0.15
-    for penalty, least, most in ((0.1, 0.8, 1.0), (-1.0, 0.0, 0.05)):
+    assert np.median(old[only_a]) > 0.5 and np.median(both[only_a]) < 0.1
+    for penalty, least, most in ((conf.single_source_penalty, 0.8, 1.0), (-1.0, 0.0, 0.05)):
         D, _ = dp.depth_map(ref, imgs["ref"], srcs, dataclasses.replace(conf, single_source_penalty=penalty))
         good = np.isfinite(D) & (np.abs(D - truth) < 0.01 * truth)
         print(f"single_source_penalty {penalty}: {good[only_a].mean():.3f} of the pixels only \"a\" sees within 1 %")

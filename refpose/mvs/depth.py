@@ -43,7 +43,7 @@ class StereoConf:
     ncc_window: int = 7
     ncc_eps: float = 1e-6       # windows whose std product is below this are flat (no cost); 1e-6 ≈ 0.25 grey levels
     best_k: int = 2             # sources that count at each pixel and hypothesis (the best ones)
-    single_source_penalty: float = 0.1  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
+    single_source_penalty: float = 0.05  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
     p1: float = 0.1             # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
     p2: float = 1.0
     paths: int = 4

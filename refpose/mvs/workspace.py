@@ -77,7 +77,7 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
     centers = {i: views[n_].center for i, n_ in name_of.items()}
     score: dict[tuple[int, int], float] = {}
     count: dict[tuple[int, int], int] = {}
-    shared: dict[tuple[int, int], list] = {}  # with coverage: (point, weight) of each pair, both ways
+    shared: dict[tuple[int, int], list] = {}  # with coverage: (point, weight) of each pair, keyed as score
     lo, hi = np.radians(min_angle_deg), np.radians(max_angle_deg)
     for pid, p in rec.points3D.items():
         ids = sorted({e.image_id for e in p.track.elements if e.image_id in name_of})
@@ -93,7 +93,6 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
                 count[(i, j)] = count.get((i, j), 0) + 1
                 if coverage:
                     shared.setdefault((i, j), []).append((pid, w))
-                    shared.setdefault((j, i), []).append((pid, w))
     id_of = {nm: i for i, nm in name_of.items()}
     for i, name in name_of.items():
         cands = []
@@ -119,18 +118,24 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
 def _greedy_cover(i: int, chosen: list[int], cands: list[int], shared: dict, k: int, name_of: dict) -> list[str]:
     """Up to ``k`` of ``cands`` (image ids, best score first), each the one that adds most to the
     coverage of ``i``'s shared points: a point's weight counts for its first two views, a tenth of it
-    for each further one (see :func:`select_sources`)."""
+    for each further one (see :func:`select_sources`; ``shared`` is keyed by ordered id pairs)."""
+    def points(c):
+        return shared.get((min(i, c), max(i, c)), ())
+
     cover: dict[int, int] = {}
-    for c in chosen:
-        for pid, _ in shared.get((i, c), ()):
+
+    def add(c):
+        for pid, _ in points(c):
             cover[pid] = cover.get(pid, 0) + 1
+
+    for c in chosen:
+        add(c)
     out, left = [], list(cands)
     for _ in range(min(k, len(left))):
-        gains = [sum(w * (1.0 if cover.get(pid, 0) < 2 else 0.1) for pid, w in shared.get((i, c), ())) for c in left]
+        gains = [sum(w * (1.0 if cover.get(pid, 0) < 2 else 0.1) for pid, w in points(c)) for c in left]
         c = left.pop(int(np.argmax(gains)))  # ties: the better-ranked candidate
         out.append(name_of[c])
-        for pid, _ in shared.get((i, c), ()):
-            cover[pid] = cover.get(pid, 0) + 1
+        add(c)
     return out
 
 

@@ -1,4 +1,8 @@
-"""The dataset input layout of DESIGN.md: locate, read and check ``data/<ds>/``."""
+"""The dataset input layout of DESIGN.md: the files of ``data/<ds>/``, read and cross-checked.
+
+The workflow's jobs hand :func:`read_dataset` the files they declare (``snakemake.input``), never the
+dataset's folder, so that a job reads exactly what its rule names; :func:`load_dataset` is the
+convenience for a library user who has the whole folder."""
 
 from __future__ import annotations
 
@@ -8,13 +12,18 @@ from pathlib import Path
 from . import io
 from .errors import InputError
 
-LISTS = ("db_images.txt", "db_intrinsics.txt", "extra_day_images.txt", "sequences.txt",
-         "queries_with_intrinsics.txt", "day_night_pairs.txt", "initial_poses.txt", "scale_reference.txt")
+# key -> file name in data/<ds>/ (the one home of these names; rules/common.smk uses it too)
+LIST_FILES = {"db": "db_images.txt", "db_intrinsics": "db_intrinsics.txt", "extra": "extra_day_images.txt",
+              "sequences": "sequences.txt", "queries": "queries_with_intrinsics.txt", "pairs": "day_night_pairs.txt",
+              "initial": "initial_poses.txt", "scale_reference": "scale_reference.txt"}
+IMAGES = "images"
+BASE_MODEL = "base_model"
 
 
 @dataclass
 class Dataset:
-    root: Path
+    images: Path
+    files: dict = field(default_factory=dict)  # key of LIST_FILES (and 'base_model') -> path, for those present
     db: list = field(default_factory=list)
     db_cameras: dict = field(default_factory=dict)
     extra: list = field(default_factory=list)
@@ -23,15 +32,14 @@ class Dataset:
     pairs: list = field(default_factory=list)
     initial: dict = field(default_factory=dict)
     scale_reference: dict = field(default_factory=dict)
-    has_base_model: bool = False
 
     @property
-    def images(self) -> Path:
-        return self.root / "images"
+    def has_base_model(self) -> bool:
+        return BASE_MODEL in self.files
 
     def summary(self) -> dict:
         return {
-            "root": str(self.root),
+            "images": str(self.images),
             "db_images": len(self.db),
             "db_intrinsics": len(self.db_cameras),
             "extra_day_images": len(self.extra),
@@ -45,61 +53,89 @@ class Dataset:
         }
 
 
+def dataset_paths(root: str | Path) -> dict[str, Path]:
+    """The input files present in the dataset folder ``root``: {key of LIST_FILES or 'base_model': path}."""
+    root = Path(root)
+    files = {k: root / name for k, name in LIST_FILES.items() if (root / name).exists()}
+    if (root / BASE_MODEL).is_dir():
+        files[BASE_MODEL] = root / BASE_MODEL
+    return files
+
+
 def load_dataset(root: str | Path, check_images: bool = True) -> Dataset:
-    """Read every input file that is present; raise InputError (file, line, problem) on the first
-    problem: malformed lines, unknown camera models, duplicates, names that refer to nothing,
-    and (with ``check_images``) listed images missing under ``images/``."""
+    """:func:`read_dataset` of every input file present in the dataset folder ``root``."""
     root = Path(root)
     if not root.is_dir():
         raise InputError("dataset folder not found", root)
-    ds = Dataset(root)
+    return read_dataset(root / IMAGES, dataset_paths(root), check_images=check_images)
+
+
+def read_image_names(path) -> list[str]:
+    """The names of an image list; an empty list is an error (COLMAP reads "no names" as "every image
+    in the folder", which would let query images into the model)."""
+    names = io.read_image_list(path)
+    if not names:
+        raise InputError("lists no image (blank and comment lines only)", path)
+    return names
+
+
+def read_dataset(images: str | Path, files: dict, check_images: bool = True, require_queries: bool = True) -> Dataset:
+    """Read the given input files ({key of LIST_FILES or 'base_model': path}, absent keys: files not
+    present); raise InputError (file, line, problem) on the first problem: malformed lines, unknown
+    camera models, duplicates, empty lists, names that refer to nothing, and (with ``check_images``)
+    listed images missing under ``images``."""
+    files = {k: Path(v) for k, v in files.items() if v}
+    unknown = set(files) - set(LIST_FILES) - {BASE_MODEL}
+    if unknown:
+        raise ValueError(f"unknown dataset file keys: {', '.join(sorted(unknown))}")
+    ds = Dataset(Path(images), files)
     if not ds.images.is_dir():
-        raise InputError("required folder images/ is missing", root)
-    ds.has_base_model = (root / "base_model").is_dir()
-    p = root / "db_images.txt"
-    if p.exists():
-        ds.db = io.read_image_list(p)
+        raise InputError("required folder images/ is missing", ds.images.parent)
+    if "db" in files:
+        ds.db = read_image_names(files["db"])
     elif not ds.has_base_model:
-        raise InputError("neither db_images.txt nor base_model/ is present; one of them is required", root)
-    opt = lambda name, reader, default: reader(root / name) if (root / name).exists() else default  # noqa: E731
-    ds.db_cameras = opt("db_intrinsics.txt", io.read_cameras, {})
-    ds.extra = opt("extra_day_images.txt", io.read_image_list, [])
-    ds.sequences = opt("sequences.txt", io.read_image_list, [])
-    q = root / "queries_with_intrinsics.txt"
-    if not q.exists():
-        raise InputError("required file queries_with_intrinsics.txt is missing", root)
-    ds.queries = io.read_cameras(q)
-    ds.pairs = opt("day_night_pairs.txt", io.read_pairs, [])
-    ds.initial = opt("initial_poses.txt", io.read_poses, {})
-    ds.scale_reference = opt("scale_reference.txt", io.read_scale_reference, {})
+        raise InputError("neither db_images.txt nor base_model/ is present; one of them is required", ds.images.parent)
+
+    def opt(key, reader, default):
+        return reader(files[key]) if key in files else default
+
+    ds.db_cameras = opt("db_intrinsics", io.read_cameras, {})
+    ds.extra = opt("extra", io.read_image_list, [])
+    ds.sequences = opt("sequences", io.read_image_list, [])
+    if "queries" in files:
+        ds.queries = io.read_cameras(files["queries"])
+    elif require_queries:
+        raise InputError(f"required file {LIST_FILES['queries']} is missing", ds.images.parent)
+    ds.pairs = opt("pairs", io.read_pairs, [])
+    ds.initial = opt("initial", io.read_poses, {})
+    ds.scale_reference = opt("scale_reference", io.read_scale_reference, {})
 
     day = set(ds.db) | set(ds.extra) | set(ds.sequences)
-    _refs(root / "day_night_pairs.txt", [(a, b) for a, b in ds.pairs], ds.queries, day)
-    for lineno, f in (io.records(root / "initial_poses.txt") if ds.initial else []):
+    if ds.pairs:
+        for lineno, f in io.records(files["pairs"]):
+            if ds.queries and f[0] not in ds.queries:
+                raise InputError(f"night query {f[0]!r} is not in {LIST_FILES['queries']}", files["pairs"], lineno)
+            if f[1] in ds.queries:
+                raise InputError(f"day image {f[1]!r} is a night query", files["pairs"], lineno)
+    for lineno, f in (io.records(files["initial"]) if ds.initial and ds.queries else []):
         if f[0] not in ds.queries:
-            raise InputError(f"initial pose for {f[0]!r}, which is not in queries_with_intrinsics.txt", root / "initial_poses.txt", lineno)
-    for lineno, f in (io.records(root / "scale_reference.txt") if ds.scale_reference else []):
+            raise InputError(f"initial pose for {f[0]!r}, which is not in {LIST_FILES['queries']}", files["initial"], lineno)
+    for lineno, f in (io.records(files["scale_reference"]) if ds.scale_reference else []):
         if ds.db and f[0] not in day:
-            raise InputError(f"scale reference for {f[0]!r}, which is not a database, extra or sequence image", root / "scale_reference.txt", lineno)
-    for lineno, f in (io.records(root / "db_intrinsics.txt") if ds.db_cameras else []):
-        if day and f[0] not in day:
-            raise InputError(f"intrinsics for {f[0]!r}, which is not a database, extra or sequence image", root / "db_intrinsics.txt", lineno)
+            raise InputError(f"scale reference for {f[0]!r}, which is not a database, extra or sequence image",
+                             files["scale_reference"], lineno)
+    paired_days = {d for _, d in ds.pairs}
+    for lineno, f in (io.records(files["db_intrinsics"]) if ds.db_cameras else []):
+        if day and f[0] not in day | paired_days:
+            raise InputError(f"intrinsics for {f[0]!r}, which is not a database, extra, sequence or paired day image",
+                             files["db_intrinsics"], lineno)
     overlap = set(ds.queries) & day
     if overlap:
-        raise InputError(f"{len(overlap)} image(s) are both queries and day images, e.g. {sorted(overlap)[0]!r}", q)
+        raise InputError(f"{len(overlap)} image(s) are both queries and day images, e.g. {sorted(overlap)[0]!r}", files["queries"])
     if check_images:
-        for name in ("db_images.txt", "extra_day_images.txt", "sequences.txt", "queries_with_intrinsics.txt"):
-            if (root / name).exists():
-                io.check_images_exist(ds.images, root / name)
+        for key in ("db", "extra", "sequences", "queries"):
+            if key in files:
+                io.check_images_exist(ds.images, files[key])
+        if ds.pairs:
+            io.check_images_exist(ds.images, files["pairs"], column=1)
     return ds
-
-
-def _refs(path, pairs, queries, day):
-    if not pairs:
-        return
-    for (lineno, f) in io.records(path):
-        a, b = f[0], f[1]
-        if a not in queries:
-            raise InputError(f"night query {a!r} is not in queries_with_intrinsics.txt", path, lineno)
-        if b not in day:
-            raise InputError(f"day image {b!r} is not a database, extra day or sequence image", path, lineno)

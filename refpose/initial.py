@@ -1,50 +1,69 @@
-"""Initial poses of the night queries (DESIGN.md, rules/initial.smk): a given pose from
-``initial_poses.txt``, or the registered pose of the query's day photo from ``day_night_pairs.txt``
-(taken beside it, so its camera stands where the night camera stood). Which wins when a query has both
-is configurable; a query with neither is reported and skipped."""
+"""Initial poses of the night queries (DESIGN.md, rules/initial.smk), one query at a time: a given pose
+from ``initial_poses.txt``, or the pose of the query's day photo from ``day_night_pairs.txt`` (taken
+beside it, so its camera stands where the night camera stood): registered in the extended model when the
+photo is in ``extra_day_images.txt`` (or a database/sequence image), else localized on its own against
+the fixed model (refpose.sfm.localize). Which wins when a query has both is configurable; a query with
+neither is recorded as skipped, with the reason."""
 
 from __future__ import annotations
 
-from .dataset import Dataset
 from .poses import Pose, image_pose
 
 SOURCES = ("given", "day_photo")
 
 
-def initial_poses(ds: Dataset, extended, prefer: str = "given") -> tuple[dict[str, Pose], dict]:
-    """Return ({query: pose}, report). ``extended`` is the extended SfM model (pycolmap), in which the
-    day photos are registered; ``prefer`` is the source used when a query has both."""
+def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
+    """One query's spec (what :func:`initial_pose` takes) from the dataset's lists: its camera record
+    (io.read_camera_records), its given pose (Pose) and its day photo. The workflow builds the same spec
+    from refpose.plan while it builds the DAG; a synthetic dataset's job builds it here from the lists."""
+    day = dict(pairs).get(name)
+    cam = {k: v for k, v in cameras[name].items() if k != "line"}
+    return {"name": name, "camera": cam, "given": given[name].to_record(center=False) if name in given else None, "day": day}
+
+
+def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefer: str = "given") -> dict:
+    """The initial-pose record of one query: ``spec`` from :func:`query_spec` (or refpose.plan), the
+    extended model (pycolmap, where its day photo may be registered) and/or the day photo's localization
+    record. Returns {query, camera, status ('ok' | 'skipped'), source, pose (record or None), reason}."""
     if prefer not in SOURCES:
         raise ValueError(f"prefer must be one of {SOURCES}, not {prefer!r}")
-    day_of: dict[str, list[str]] = {}
-    for q, d in ds.pairs:
-        day_of.setdefault(q, []).append(d)
+    name, day = spec["name"], spec.get("day")
     order = (prefer,) + tuple(s for s in SOURCES if s != prefer)
-    poses, sources, skipped = {}, {}, {}
-    for q in ds.queries:
-        reasons = []
-        for src in order:
-            if src == "given":
-                if q in ds.initial:
-                    poses[q], sources[q] = ds.initial[q], "given"
-                    break
-            else:
-                photos = day_of.get(q, [])
-                reg = [d for d in photos if (im := extended.find_image_with_name(d)) is not None and im.has_pose]
-                if reg:
-                    poses[q], sources[q] = image_pose(extended.find_image_with_name(reg[0])), f"day_photo:{reg[0]}"
-                    break
-                if photos:
-                    reasons.append(f"its day photo{'s' if len(photos) > 1 else ''} {', '.join(photos)} did not register in the extended model")
-        else:
-            skipped[q] = "; ".join(reasons) or "no initial pose in initial_poses.txt and no day photo in day_night_pairs.txt"
+    reasons = []
+    for src in order:
+        if src == "given":
+            if spec.get("given"):
+                return _record(spec, "given", Pose.from_record(spec["given"]), "given in initial_poses.txt")
+        elif day:
+            im = extended.find_image_with_name(day) if extended is not None else None
+            if im is not None and im.has_pose:
+                return _record(spec, f"day_photo:{day}", image_pose(im), f"day photo {day} registered in the extended model")
+            if localized is not None and localized.get("status") == "localized":
+                return _record(spec, f"day_photo:{day}", Pose.from_record(localized["pose"]),
+                               f"day photo {day} localized against the extended model ({localized.get('reason', '')})")
+            why = localized.get("reason") if localized else "not registered in the extended model"
+            reasons.append(f"its day photo {day}: {why}")
+    reason = "; ".join(reasons) or "no initial pose in initial_poses.txt and no day photo in day_night_pairs.txt"
+    return {"query": name, "camera": spec.get("camera"), "status": "skipped", "source": None, "pose": None, "reason": reason}
+
+
+def _record(spec, source, pose: Pose, reason) -> dict:
+    return {"query": spec["name"], "camera": spec.get("camera"), "status": "ok", "source": source,
+            "pose": pose.to_record(center=False), "reason": reason}
+
+
+def collect(records: list[dict], prefer: str) -> tuple[dict[str, Pose], dict]:
+    """({query: pose}, report) of the per-query records, in their order."""
+    poses = {r["query"]: Pose.from_record(r["pose"]) for r in records if r["status"] == "ok"}
+    sources = {r["query"]: r["source"] for r in records if r["status"] == "ok"}
     report = {
-        "queries": len(ds.queries),
+        "queries": len(records),
         "with_initial_pose": len(poses),
         "prefer": prefer,
         "from_given": sum(s == "given" for s in sources.values()),
         "from_day_photo": sum(s.startswith("day_photo") for s in sources.values()),
+        "from_localized_day_photo": sum("localized" in r["reason"] for r in records if r["status"] == "ok"),
         "source": sources,
-        "skipped": skipped,
+        "skipped": {r["query"]: r["reason"] for r in records if r["status"] != "ok"},
     }
     return poses, report

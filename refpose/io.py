@@ -22,7 +22,6 @@ from typing import Iterator
 
 import numpy as np
 
-from .cameras import camera_to_line, make_camera
 from .errors import InputError
 from .poses import Pose
 
@@ -157,20 +156,39 @@ def write_poses(path: str | Path, poses: dict[str, Pose], header: str | None = N
 # --- cameras / queries with intrinsics -----------------------------------------------------
 
 
-def read_cameras(path: str | Path) -> dict:
-    """``name MODEL width height params…`` -> {name: pycolmap.Camera}, in file order."""
-    cams = {}
+def read_camera_records(path: str | Path) -> dict[str, dict]:
+    """``name MODEL width height params…`` -> {name: {"model", "width", "height", "params"}}, in file
+    order, checked for form (field count, integer size, finite numbers) but not against pycolmap's
+    camera models: what the workflow reads while it builds its DAG (no pycolmap import there)."""
+    out = {}
     for lineno, name, f in named_records(path, 5, "name MODEL width height params…", at_least=True):
-        model = f[0]
         try:
             w, h = int(f[1]), int(f[2])
         except ValueError:
             raise InputError(f"image size {f[1]!r} x {f[2]!r} is not two integers", path, lineno) from None
-        params = _floats(f[3:], path, lineno, "camera parameters")
+        out[name] = {"model": f[0], "width": w, "height": h, "params": _floats(f[3:], path, lineno, "camera parameters"),
+                     "line": lineno}
+    return out
+
+
+def camera_from_record(rec: dict, path=None):
+    """The pycolmap camera of a :func:`read_camera_records` record; InputError naming file and line."""
+    from .cameras import make_camera
+
+    try:
+        return make_camera(rec["model"], rec["width"], rec["height"], rec["params"])
+    except ValueError as e:
+        raise InputError(str(e), path, rec.get("line")) from None
+
+
+def read_cameras(path: str | Path) -> dict:
+    """``name MODEL width height params…`` -> {name: pycolmap.Camera}, in file order."""
+    cams = {}
+    for name, rec in read_camera_records(path).items():
         try:
-            cams[name] = make_camera(model, w, h, params)
-        except ValueError as e:
-            raise InputError(f"image {name!r}: {e}", path, lineno) from None
+            cams[name] = camera_from_record(rec)
+        except InputError as e:
+            raise InputError(f"image {name!r}: {e.problem}", path, rec["line"]) from None
     return cams
 
 
@@ -178,6 +196,8 @@ read_queries_with_intrinsics = read_cameras
 
 
 def write_cameras(path: str | Path, cams: dict, header: str | None = None) -> None:
+    from .cameras import camera_to_line
+
     lines = ["# " + h for h in header.splitlines()] if header else []
     lines += [f"{n} {camera_to_line(c)}" for n, c in cams.items()]
     write_text(path, "\n".join(lines) + "\n")

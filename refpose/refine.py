@@ -281,17 +281,11 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
     base = {"query": name, "features": conf.features, "renderer": conf.renderer, "settings": conf_dict(conf)}
 
     def failed(reason, pose=None, real=None):
-        log(f"[refine] {name}: failed: {reason}")
-        out = {**base, "status": "failed", "reason": reason, "iterations": [], "num_iterations": 0}
-        if pose is not None:
-            out["initial_pose"] = out["pose"] = pose.to_record()
-        fig = refinement_figure(real if real is not None else np.zeros((camera.height, camera.width, 3), np.uint8),
-                                None, None, None, None, f"{name} FAILED: {reason}"[:90])
-        return out, empty, fig
+        return not_refined(name, (camera.width, camera.height), conf, "failed", reason, pose, real, log)
 
     if initial_pose is None:
-        return failed("no initial pose (neither given in initial_poses.txt nor from a registered day photo; "
-                      "see initial_report.json)")
+        return not_refined(name, (camera.width, camera.height), conf, "skipped",
+                           "no initial pose (neither given in initial_poses.txt nor from a day photo; see initial_report.json)", log=log)
     try:
         real = read_image(image_path)
     except Exception as e:  # missing or unreadable: this query only
@@ -329,6 +323,25 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
     return out, table, fig
 
 
+def not_refined(name: str, size, conf: RefineConf, status: str, reason: str, pose: Pose | None = None, real=None, log=print):
+    """The record, empty inlier table and figure of a query that was not refined: ``status`` 'skipped'
+    (no initial pose) or 'failed' (bad input of this query); ``size`` (width, height) of its figure when
+    its image could not be read. A failed query with an initial pose keeps it."""
+    import pandas as pd
+
+    from .figures import refinement_figure
+
+    log(f"[refine] {name}: {status}: {reason}")
+    out = {"query": name, "features": conf.features, "renderer": conf.renderer, "settings": conf_dict(conf),
+           "status": status, "reason": reason, "iterations": [], "num_iterations": 0}
+    if pose is not None:
+        out["initial_pose"] = out["pose"] = pose.to_record()
+    w, h = size if size else (640, 480)
+    fig = refinement_figure(real if real is not None else np.zeros((h, w, 3), np.uint8), None, None, None, None,
+                            f"{name} {status.upper()}: {reason}"[:90])
+    return out, pd.DataFrame({c: np.zeros(0) for c in INLIER_COLUMNS}), fig
+
+
 def _features(name: str, conf: RefineConf):
     from . import features
 
@@ -362,7 +375,8 @@ def collect(json_paths) -> tuple[dict, dict]:
                       "effective_inliers": its[sel - 1 if sel else -1].get("effective_inliers") if its else None,
                       "seconds_per_iteration": float(np.median(totals)) if totals else None}
     n_acc = sum(s["status"] == "accepted" for s in queries.values())
-    summary = {"n_queries": len(queries), "accepted": n_acc, "failed": len(queries) - n_acc,
+    n_skip = sum(s["status"] == "skipped" for s in queries.values())
+    summary = {"n_queries": len(queries), "accepted": n_acc, "failed": len(queries) - n_acc - n_skip, "skipped": n_skip,
                "kept_initial": sum(s["status"] != "accepted" and s["pose"] is not None for s in queries.values()),
                "without_pose": sum(s["pose"] is None for s in queries.values()), "queries": queries}
     return poses, summary

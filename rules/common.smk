@@ -1,4 +1,7 @@
-# Configuration checks and input functions shared by all rules.
+# Configuration checks, the dataset's plan and the input functions shared by all rules.
+# Every file a job reads is an input of its rule (tests/test_workflow.py runs the tiny workflow with every
+# job in a shadow directory that holds only its declared inputs: REFPOSE_SHADOW=minimal).
+import os
 import sys
 from pathlib import Path
 
@@ -8,8 +11,10 @@ from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
 from refpose.config import check_config
-from refpose.errors import ConfigError
-from refpose.names import from_wildcard
+from refpose.dataset import BASE_MODEL, IMAGES, LIST_FILES
+from refpose.errors import ConfigError, RefposeError
+from refpose.names import from_wildcard, to_wildcard
+from refpose.plan import plan_dataset, plan_names
 
 _SCHEMA = Path(workflow.basedir) / "schemas" / "config.schema.yaml"
 try:
@@ -20,6 +25,8 @@ validate(config, str(_SCHEMA))  # fills in defaults
 
 DS = config["dataset"]
 SYNTHETIC = [name for name, d in config["datasets"].items() if d and "synthetic" in d]
+# "minimal" in the tests: each job runs in a shadow directory holding only its declared inputs
+SHADOW = os.environ.get("REFPOSE_SHADOW") or None
 
 
 wildcard_constraints:
@@ -38,32 +45,79 @@ def synthetic_params(ds):
     return config["datasets"][ds]["synthetic"]
 
 
-LIST_FILES = {"queries": "queries_with_intrinsics.txt", "db": "db_images.txt", "db_intrinsics": "db_intrinsics.txt",
-              "extra": "extra_day_images.txt", "sequences": "sequences.txt", "pairs": "day_night_pairs.txt",
-              "initial": "initial_poses.txt", "scale_reference": "scale_reference.txt"}
+_PLANS = {}
 
 
-def dataset_files(ds, *keys):
-    """The input files of a dataset that a rule depends on: ``images/`` and the list files named by
-    ``keys`` (LIST_FILES; all of them when none is named), plus ``base_model/`` where it is asked for and
-    present. Each rule names only the lists it reads, so that adding a query to the query lists does not
-    re-run the SfM or the mesh. Synthetic datasets: made by synthesize_scene; others: expected on disk."""
+def plan(ds):
+    """What the DAG knows of ``ds`` (refpose.plan): from its lists, or for a synthetic dataset the query
+    names of its preset (its jobs read the generated lists, which they declare)."""
+    if ds not in _PLANS:
+        if is_synthetic(ds):
+            from refpose.synthetic.town import query_names
+
+            p = synthetic_params(ds)
+            _PLANS[ds] = plan_names(query_names(p.get("preset", "default"), p.get("overrides") or None))
+        else:
+            root = dataset_dir(ds)
+            if not Path(root).is_dir():
+                raise WorkflowError(f"dataset '{ds}': folder {root}/ not found (see the input layout in DESIGN.md / README.md)")
+            try:
+                _PLANS[ds] = plan_dataset(root)
+            except RefposeError as e:
+                raise WorkflowError(f"dataset '{ds}': {e}")
+    return _PLANS[ds]
+
+
+def list_files(ds, *keys):
+    """{key: path} of the list files ``keys`` (refpose.dataset.LIST_FILES) that the dataset has
+    (a synthetic dataset: all of them, made by synthesize_scene)."""
     root = dataset_dir(ds)
-    lists = [k for k in (keys or LIST_FILES) if k in LIST_FILES]
+    return {k: f"{root}/{LIST_FILES[k]}" for k in keys if is_synthetic(ds) or Path(root, LIST_FILES[k]).exists()}
+
+
+def base_model(ds):
+    p = f"{dataset_dir(ds)}/{BASE_MODEL}"
+    return {"base_model": p} if not is_synthetic(ds) and Path(p).is_dir() else {}
+
+
+def image_root(ds):
+    return f"{dataset_dir(ds)}/{IMAGES}"
+
+
+def image_files(ds, names):
+    """The image files ``names`` as a job's inputs, those that exist (a missing one is the job's own
+    error, with its list's line, or one query's failure; once it appears the job re-runs: its input set
+    changed). A synthetic dataset's images are one folder, the generator's output."""
     if is_synthetic(ds):
-        return {"images": f"{root}/images", "scene": f"{root}/scene.json",
-                **{k: f"{root}/{LIST_FILES[k]}" for k in lists}}
-    if not Path(root).is_dir():
-        raise WorkflowError(f"dataset '{ds}': folder {root}/ not found (see the input layout in DESIGN.md / README.md)")
-    files = {"images": f"{root}/images"}
-    files.update({k: f"{root}/{LIST_FILES[k]}" for k in lists if Path(root, LIST_FILES[k]).exists()})
-    if ("base_model" in keys or not keys) and Path(root, "base_model").is_dir():
-        files["base_model"] = f"{root}/base_model"
-    return files
+        return {"images": image_root(ds)}
+    return {"images": [f for f in (f"{image_root(ds)}/{n}" for n in sorted(set(names))) if Path(f).is_file()]}
+
+
+def model_images(ds):
+    """The image inputs of the jobs that read the model's images: the database, extra day and sequence
+    images (a given base_model/ without db_images.txt: the images folder, whose model is read by the job)."""
+    p = plan(ds)
+    if not is_synthetic(ds) and base_model(ds) and not p.db:
+        return {"images": image_root(ds)}
+    return image_files(ds, p.model_images)
+
+
+def query_image(w):
+    return image_files(w.ds, [from_wildcard(w.query)])
 
 
 def has_pairs(ds):
-    return is_synthetic(ds) or Path(dataset_dir(ds), "day_night_pairs.txt").exists()
+    return is_synthetic(ds) or Path(dataset_dir(ds), LIST_FILES["pairs"]).exists()
+
+
+def has_ground_truth(ds):
+    return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
+
+
+def ground_truth_extra(ds):
+    """The optional ground-truth files a dataset may have besides poses.txt and mesh.ply."""
+    gt = f"{dataset_dir(ds)}/ground_truth"
+    return {k: f"{gt}/{k}.json" for k in ("images", "surface_classes") if is_synthetic(ds) or Path(gt, f"{k}.json").exists()}
 
 
 MVS_KEYS = {
@@ -82,56 +136,50 @@ def mvs_params(step):
     return {k: v for k, v in config["mvs"].items() if k in MVS_KEYS[step]}
 
 
-def has_ground_truth(ds):
-    return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
-
-
 REFINE_FIGURE_CATEGORY = "Refinement"
 
 
-def _read_cached(path, reader, _cache={}):
-    """``reader(path)``, re-read only when the file's modification time changes (input functions run per job)."""
-    p = Path(path)
-    key = (str(p), reader.__name__)
-    mtime = p.stat().st_mtime_ns
-    hit = _cache.get(key)
-    if hit is None or hit[0] != mtime:
-        _cache[key] = hit = (mtime, reader(p))
-    return hit[1]
+# --- per query: the static DAG ------------------------------------------------------------------
 
 
-def refine_queries(ds):
-    """All night queries of ``ds`` (queries_with_intrinsics.txt), once checkpoint initial_poses is done."""
-    from refpose import io
-
-    checkpoints.initial_poses.get(ds=ds)
-    return list(_read_cached(f"{dataset_dir(ds)}/queries_with_intrinsics.txt", io.read_cameras))
+def query_wildcards(ds):
+    return [to_wildcard(q) for q in plan(ds).queries]
 
 
-def refine_outputs(ds):
-    """The per-query records (refine/<query>.json) of all night queries."""
-    from refpose.names import to_wildcard
-
-    return [f"results/{ds}/refine/{to_wildcard(q)}.json" for q in refine_queries(ds)]
+def per_query(ds, pattern):
+    """``pattern`` (with ``{ds}`` and ``{query}``) for every night query of the dataset."""
+    return [pattern.format(ds=ds, query=q) for q in query_wildcards(ds)]
 
 
-def query_spec(w):
-    """What one query's job needs, passed as params (not input files), so that adding a query to the
-    lists re-runs only that query's job: its camera, its initial pose (or None) and the pose's source."""
-    import json
+def query_plan(w):
+    return plan(w.ds).queries[from_wildcard(w.query)]
 
-    from refpose import io
 
-    name = from_wildcard(w.query)
-    out = checkpoints.initial_poses.get(ds=w.ds).output
-    cam = _read_cached(f"{dataset_dir(w.ds)}/queries_with_intrinsics.txt", io.read_cameras)[name]
-    pose = _read_cached(out.poses, io.read_poses).get(name)
-    rep = _read_cached(out.report, lambda p: json.loads(Path(p).read_text()))
-    source = rep["source"].get(name) or "none: " + rep.get("skipped", {}).get(name, "not in the query list")
-    return {"camera": {"model": cam.model.name, "width": cam.width, "height": cam.height,
-                       "params": [float(v) for v in cam.params]},
-            "initial": None if pose is None else pose.to_record(center=False),
-            "source": source}
+def initial_spec(w):
+    """One query's own lines (camera, given pose, day photo) as params: editing them re-runs that query
+    only. None for a synthetic dataset, whose job reads the lists (inputs)."""
+    p = plan(w.ds)
+    return query_plan(w).spec() if p.from_lists else None
+
+
+def initial_inputs(w):
+    """The extended model (where its day photo may be registered), or the day photo's own localization
+    when the photo is not in the model's lists (and is needed: no given pose, or the day photo is preferred);
+    a synthetic dataset's lists."""
+    p = plan(w.ds)
+    out = {"extended": f"results/{w.ds}/sfm/extended"}
+    if not p.from_lists:
+        return {**out, **list_files(w.ds, "queries", "pairs", "initial")}
+    q = query_plan(w)
+    needed = q.day and (q.given is None or config["initial"]["prefer"] == "day_photo")
+    if needed and q.day not in p.model_images:
+        out["localized"] = f"results/{w.ds}/localize/{to_wildcard(q.day)}.json"
+    return out
+
+
+def day_camera(w):
+    """The day photo's line of db_intrinsics.txt (None: guessed from the image)."""
+    return plan(w.ds).day_cameras.get(from_wildcard(w.image))
 
 
 def all_targets(ds):

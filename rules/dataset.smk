@@ -3,12 +3,18 @@
 
 rule check_dataset:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: list_files(w.ds, *LIST_FILES)),
+        unpack(lambda w: base_model(w.ds)),
+        # the listed images that exist (the job names a missing one with its list's line)
+        unpack(lambda w: image_files(w.ds, [*plan(w.ds).model_images, *plan(w.ds).queries, *plan(w.ds).localized_day_photos()])),
     output:
         "results/{ds}/dataset_check.json",
+    params:
+        images=lambda w: image_root(w.ds),
     log:
         "logs/{ds}/check_dataset.log",
     threads: 1
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -17,7 +23,8 @@ rule check_dataset:
 
 rule scene_difficulty:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'queries', 'pairs')),
+        unpack(lambda w: list_files(w.ds, "pairs")),
+        unpack(lambda w: image_files(w.ds, [n for q in plan(w.ds).queries.values() if q.day for n in (q.name, q.day)])),
         check="results/{ds}/dataset_check.json",
     output:
         report(
@@ -26,11 +33,14 @@ rule scene_difficulty:
             category="Dataset",
             labels={"dataset": "{ds}", "figure": "day-night SIFT inliers"},
         ),
+    params:
+        images=lambda w: image_root(w.ds),
     log:
         "logs/{ds}/scene_difficulty.log",
     benchmark:
         "benchmarks/{ds}/scene_difficulty.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:

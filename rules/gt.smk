@@ -4,7 +4,8 @@
 
 rule gt_sfm:
     input:
-        unpack(lambda w: dataset_files(w.ds)),
+        unpack(lambda w: list_files(w.ds, "db", "extra", "sequences", "queries")),
+        unpack(lambda w: {k: v for k, v in ground_truth_extra(w.ds).items() if k == "images"}),
         gt_poses="data/{ds}/ground_truth/poses.txt",
         extended="results/{ds}/sfm/extended",
         initial="results/{ds}/initial_poses.txt",
@@ -13,6 +14,7 @@ rule gt_sfm:
     log:
         "logs/{ds}/gt_sfm.log",
     threads: 1
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -21,7 +23,8 @@ rule gt_sfm:
 
 rule gt_mesh:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'db')),
+        unpack(lambda w: list_files(w.ds, "db", "db_intrinsics")),
+        unpack(lambda w: {k: v for k, v in ground_truth_extra(w.ds).items() if k == "surface_classes"}),
         gt_mesh="data/{ds}/ground_truth/mesh.ply",
         gt_poses="data/{ds}/ground_truth/poses.txt",
         mesh="results/{ds}/mesh/mesh.ply",
@@ -32,6 +35,7 @@ rule gt_mesh:
     benchmark:
         "benchmarks/{ds}/gt_mesh.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -48,6 +52,7 @@ rule gt_refine:
     log:
         "logs/{ds}/gt_refine.log",
     threads: 1
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:

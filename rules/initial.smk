@@ -1,10 +1,57 @@
-# Initial poses of the night queries: given ones, or those of the day photos taken beside them.
+# Initial poses of the night queries, one job per query: a given pose, or that of the day photo taken
+# beside the query (registered in the extended model, or localized on its own against it). The jobs are
+# known when the DAG is built (refpose.plan): a dry run lists them all.
 
-# A checkpoint: the refinement's per-query jobs are known once the query list and initial poses are.
-checkpoint initial_poses:
+
+rule localize_day_photo:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'queries', 'pairs', 'initial')),
-        extended="results/{ds}/sfm/extended",
+        unpack(lambda w: image_files(w.ds, [from_wildcard(w.image)])),
+        model="results/{ds}/sfm/extended",
+        database="results/{ds}/sfm/work_extended/database.db",
+    output:
+        "results/{ds}/localize/{image}.json",
+    params:
+        # the photo stays a param, so that a missing or broken one fails this photo's job only (with a reason)
+        name=lambda w: from_wildcard(w.image),
+        path=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.image)}",
+        camera=day_camera,
+        conf=lambda w: config["sfm"],
+    log:
+        "logs/{ds}/localize/{image}.log",
+    threads: 1
+    wildcard_constraints:
+        image="[^/]+",
+    shadow: SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/localize_day_photo.py"
+
+
+rule initial_pose:
+    input:
+        unpack(initial_inputs),
+    output:
+        "results/{ds}/initial/{query}.json",
+    params:
+        name=lambda w: from_wildcard(w.query),
+        spec=initial_spec,
+        prefer=lambda w: config["initial"]["prefer"],
+    log:
+        "logs/{ds}/initial/{query}.log",
+    threads: 1
+    wildcard_constraints:
+        query="[^/]+",
+    shadow: SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    script:
+        "../scripts/initial_pose.py"
+
+
+rule initial_poses:
+    input:
+        records=lambda w: per_query(w.ds, "results/{ds}/initial/{query}.json"),
     output:
         poses="results/{ds}/initial_poses.txt",
         report="results/{ds}/initial_report.json",
@@ -13,6 +60,7 @@ checkpoint initial_poses:
     log:
         "logs/{ds}/initial_poses.log",
     threads: 1
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:

@@ -4,18 +4,20 @@
 
 rule mvs_depth:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'db')),
+        unpack(lambda w: model_images(w.ds)),
         extended="results/{ds}/sfm/extended",
     output:
         work=directory("results/{ds}/mvs"),
         report="results/{ds}/mesh/depth_report.json",
     params:
+        images=lambda w: image_root(w.ds),
         conf=lambda w: mvs_params("depth"),
     log:
         "logs/{ds}/mvs_depth.log",
     benchmark:
         "benchmarks/{ds}/mvs_depth.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -36,6 +38,7 @@ rule mvs_fuse:
     benchmark:
         "benchmarks/{ds}/mvs_fuse.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -56,6 +59,7 @@ rule mvs_mesh:
     benchmark:
         "benchmarks/{ds}/mvs_mesh.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:

@@ -1,11 +1,13 @@
-# Per-query iterative refinement by view synthesis (refpose.refine): one job per night query, then
-# the collected refined poses. Each job gets its query's camera and initial pose as params, so adding a
-# query to the lists runs only that query's job.
+# Per-query iterative refinement by view synthesis (refpose.refine): one job per night query, then the
+# collected refined poses. Each job reads the mesh, its query's initial-pose record (camera and pose) and
+# its image: adding a query runs only that query's jobs.
 
 
 rule refine_query:
     input:
+        unpack(query_image),
         mesh="results/{ds}/mesh/mesh.ply",
+        initial="results/{ds}/initial/{query}.json",
     output:
         json="results/{ds}/refine/{query}.json",
         inliers="results/{ds}/refine/{query}_inliers.parquet",
@@ -16,17 +18,18 @@ rule refine_query:
             labels={"dataset": "{ds}", "query": "{query}"},
         ),
     params:
-        query=lambda w: from_wildcard(w.query),
-        image=lambda w: f"{dataset_dir(w.ds)}/images/{from_wildcard(w.query)}",
-        spec=query_spec,
+        # the image is an input where it exists, and its path a param: a missing or broken image fails
+        # this query only (status and reason), and the query re-runs once the image is there
+        image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         refine=lambda w: config["refine"],
     log:
         "logs/{ds}/refine/{query}.log",
     benchmark:
         "benchmarks/{ds}/refine/{query}.tsv"
-    threads: lambda w: config["refine"]["num_threads"]
+    threads: 1
     wildcard_constraints:
         query="[^/]+",
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -35,14 +38,14 @@ rule refine_query:
 
 rule refined_poses:
     input:
-        results=lambda w: refine_outputs(w.ds),
-        initial="results/{ds}/initial_poses.txt",  # re-evaluates the query list when the checkpoint re-runs
+        results=lambda w: per_query(w.ds, "results/{ds}/refine/{query}.json"),
     output:
         poses="results/{ds}/refined_poses.txt",
         summary="results/{ds}/refine_summary.json",
     log:
         "logs/{ds}/refined_poses.log",
     threads: 1
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:

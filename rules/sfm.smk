@@ -1,20 +1,25 @@
-# Structure from motion with pycolmap: the base model (given or built), scaled to metres.
+# Structure from motion with pycolmap: the base model (given or built), scaled to metres, extended with the
+# extra day images and sequences, and the published reference model (database images only).
 
 
 rule sfm_base:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'db', 'db_intrinsics', 'scale_reference', 'base_model')),
+        unpack(lambda w: list_files(w.ds, "db", "db_intrinsics", "scale_reference")),
+        unpack(lambda w: base_model(w.ds)),
+        unpack(lambda w: image_files(w.ds, plan(w.ds).db) if plan(w.ds).db or is_synthetic(w.ds) else {"images": image_root(w.ds)}),
     output:
         model=directory("results/{ds}/sfm/base"),
         report="results/{ds}/sfm/base_report.json",
+        database="results/{ds}/sfm/work_base/database.db",
     params:
-        work=lambda w: f"results/{w.ds}/sfm/work_base",
-        conf=lambda w: config.get("sfm", {}),
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: config["sfm"],
     log:
         "logs/{ds}/sfm_base.log",
     benchmark:
         "benchmarks/{ds}/sfm_base.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -23,21 +28,24 @@ rule sfm_base:
 
 rule sfm_extend:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'db', 'extra', 'sequences')),
+        unpack(lambda w: list_files(w.ds, "extra", "sequences", "db_intrinsics")),
+        unpack(lambda w: image_files(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences])),
         base="results/{ds}/sfm/base",
-        base_report="results/{ds}/sfm/base_report.json",
+        base_db="results/{ds}/sfm/work_base/database.db",
     output:
         model=directory("results/{ds}/sfm/extended"),
         report="results/{ds}/sfm/extended_report.json",
+        # every model image's SIFT features: the day photos outside the model are localized against them
+        database="results/{ds}/sfm/work_extended/database.db",
     params:
-        base_db=lambda w: f"results/{w.ds}/sfm/work_base/database.db",
-        work=lambda w: f"results/{w.ds}/sfm/work_extended",
-        conf=lambda w: config.get("sfm", {}),
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: config["sfm"],
     log:
         "logs/{ds}/sfm_extend.log",
     benchmark:
         "benchmarks/{ds}/sfm_extend.tsv"
     threads: 2
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:
@@ -46,7 +54,7 @@ rule sfm_extend:
 
 rule sfm_reference:
     input:
-        unpack(lambda w: dataset_files(w.ds, 'db')),
+        unpack(lambda w: list_files(w.ds, "db", "extra", "sequences")),
         base="results/{ds}/sfm/base",
         extended="results/{ds}/sfm/extended",
     output:
@@ -55,6 +63,7 @@ rule sfm_reference:
     log:
         "logs/{ds}/sfm_reference.log",
     threads: 1
+    shadow: SHADOW
     conda:
         "../envs/refpose.yaml"
     script:

@@ -18,6 +18,7 @@ rule synthesize_scene:
         ),
         gt_poses="data/{ds}/ground_truth/poses.txt",
         gt_mesh="data/{ds}/ground_truth/mesh.ply",
+        gt_extra=multiext("data/{ds}/ground_truth/", "images.json", "surface_classes.json"),
         preview=report(
             "data/{ds}/preview.jpg",
             caption="../report/preview.rst",

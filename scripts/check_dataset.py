@@ -1,17 +1,16 @@
 """Snakemake entry point of rule check_dataset: parse and cross-check every input file."""
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
-
-from pathlib import Path
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
 
 from refpose import io
-from refpose.dataset import load_dataset
+from refpose.dataset import BASE_MODEL, LIST_FILES, read_dataset
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    root = Path(snakemake.input.images).parent  # noqa: F821
-    ds = load_dataset(root)
+    inp = snakemake.input  # noqa: F821
+    files = {k: inp[k] for k in (*LIST_FILES, BASE_MODEL) if k in inp.keys()}
+    ds = read_dataset(snakemake.params.images, files)  # noqa: F821
     s = ds.summary()
     for k, v in s.items():
         print(f"{k}: {v if not isinstance(v, list) else len(v)}")

@@ -1,18 +1,19 @@
 """Snakemake entry point of rule gt_mesh (see refpose.gt.mesh)."""
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
 
 from pathlib import Path
 
 from refpose import io
-from refpose.dataset import load_dataset
 from refpose.gt.mesh import evaluate
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    ds = load_dataset(Path(snakemake.input.images).parent, check_images=False)  # noqa: F821
-    rep = evaluate(ds.root, Path(snakemake.input.mesh), ds.db)  # noqa: F821
+    inp = snakemake.input  # noqa: F821
+    cams = io.read_cameras(inp.db_intrinsics) if "db_intrinsics" in inp.keys() else {}
+    rep = evaluate(Path(inp.gt_mesh), Path(inp.mesh), cams, io.read_poses(inp.gt_poses), io.read_image_list(inp.db),
+                   surface_classes=Path(inp.surface_classes) if "surface_classes" in inp.keys() else None)
     for k, v in rep.items():
         print(f"[gt] {k}: {v}")
     io.write_json(snakemake.output[0], rep)  # noqa: F821

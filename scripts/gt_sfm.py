@@ -1,20 +1,24 @@
 """Snakemake entry point of rule gt_sfm (see refpose.gt.sfm)."""
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
 
+import json
 from pathlib import Path
 
 import pycolmap
 
 from refpose import io
-from refpose.dataset import load_dataset
 from refpose.gt.sfm import evaluate
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    ds = load_dataset(Path(snakemake.input.images).parent, check_images=False)  # noqa: F821
-    rep = evaluate(ds, pycolmap.Reconstruction(snakemake.input.extended), io.read_poses(snakemake.input.initial))  # noqa: F821
+    inp = snakemake.input  # noqa: F821
+    names = lambda k: io.read_image_list(inp[k]) if k in inp.keys() else []  # noqa: E731
+    info = json.loads(Path(inp.images).read_text()) if "images" in inp.keys() else None
+    rep = evaluate(io.read_poses(inp.gt_poses), pycolmap.Reconstruction(inp.extended), io.read_poses(inp.initial),
+                   db=names("db"), extra=names("extra"), sequences=names("sequences"),
+                   queries=list(io.read_camera_records(inp.queries)), info=info)
     for k, v in rep.items():
         if not isinstance(v, dict):
             print(f"[gt] {k}: {v}")

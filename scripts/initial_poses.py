@@ -1,24 +1,23 @@
-"""Snakemake entry point of rule initial_poses (see refpose.initial)."""
+"""Snakemake entry point of rule initial_poses: the per-query records collected (see refpose.initial)."""
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
 
+import json
 from pathlib import Path
 
-import pycolmap
-
 from refpose import io
-from refpose.dataset import load_dataset
-from refpose.initial import initial_poses
+from refpose.initial import collect
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    ds = load_dataset(Path(snakemake.input.images).parent, check_images=False)  # noqa: F821
-    poses, report = initial_poses(ds, pycolmap.Reconstruction(snakemake.input.extended), snakemake.params.prefer)  # noqa: F821
+    records = [json.loads(Path(f).read_text()) for f in snakemake.input.records]  # noqa: F821
+    poses, report = collect(records, snakemake.params.prefer)  # noqa: F821
     for q, why in report["skipped"].items():
         print(f"[initial] skipped {q}: {why}")
     print(f"[initial] {report['with_initial_pose']}/{report['queries']} queries have an initial pose "
-          f"({report['from_given']} given, {report['from_day_photo']} from day photos)")
+          f"({report['from_given']} given, {report['from_day_photo']} from day photos, "
+          f"{report['from_localized_day_photo']} of them localized one by one)")
     io.write_poses(snakemake.output.poses, poses,  # noqa: F821
                    header="initial poses of the night queries (refpose rule initial_poses): name qw qx qy qz tx ty tz (world to camera)\n"
                           "sources: results/<ds>/initial_report.json")

@@ -1,27 +1,38 @@
 """Snakemake entry point of rule refine_query: one night query (see refpose.refine.run_query)."""
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+
+import json
+from pathlib import Path
 
 import torch
 
 from refpose import io
-from refpose.cameras import make_camera
 from refpose.poses import Pose
-from refpose.refine import RefineConf, run_query
+from refpose.errors import InputError
+from refpose.refine import RefineConf, not_refined, run_query
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
     p = snakemake.params  # noqa: F821
     torch.set_num_threads(snakemake.threads)  # noqa: F821
     conf = RefineConf.from_conf({**p.refine, "num_threads": snakemake.threads})  # noqa: F821
-    cam = p.spec["camera"]
-    camera = make_camera(cam["model"], cam["width"], cam["height"], cam["params"])
-    init = p.spec["initial"]
-    pose = None if init is None else Pose.from_record(init)
-    print(f"[refine] {p.query}: features {conf.features}, renderer {conf.renderer}, initial pose from {p.spec['source']}", flush=True)
-    out, table, fig = run_query(p.query, p.image, camera, pose, snakemake.input.mesh, conf)  # noqa: F821
-    out["initial_source"] = p.spec["source"]
+    init = json.loads(Path(snakemake.input.initial).read_text())  # noqa: F821
+    name, cam = init["query"], init["camera"]
+    size = (cam["width"], cam["height"]) if cam and cam["width"] > 0 and cam["height"] > 0 else None
+    try:
+        camera = io.camera_from_record(cam)
+    except InputError as e:  # bad intrinsics fail this query only
+        camera, why = None, f"its line in queries_with_intrinsics.txt: {e}"
+    if init["pose"] is None:  # no initial pose: this query is skipped, with the reason
+        out, table, fig = not_refined(name, size, conf, "skipped", f"no initial pose: {init['reason']}")
+    elif camera is None:
+        out, table, fig = not_refined(name, size, conf, "failed", why, Pose.from_record(init["pose"]))
+    else:
+        print(f"[refine] {name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}", flush=True)
+        out, table, fig = run_query(name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf)  # noqa: F821
+    out["initial_source"] = init["source"]
     with io.atomic_path(snakemake.output.inliers) as tmp:  # noqa: F821
         table.to_parquet(tmp, index=False)
     io.write_image(snakemake.output.figure, fig, quality=90)  # noqa: F821

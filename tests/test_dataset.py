@@ -35,10 +35,25 @@ def test_malformed_query_line(ds):
         load_dataset(ds)
 
 
-def test_pair_refers_to_unknown_day_image(ds):
+def test_pair_refers_to_missing_day_image(ds):
+    # a day photo need not be in the model's lists (it is then localized on its own), but it must exist
     with open(ds / "day_night_pairs.txt", "a") as f:
         f.write("query/night/0003.jpg extra/day/9999.jpg\n")
-    with pytest.raises(InputError, match=r"day_night_pairs.txt:\d+: day image 'extra/day/9999.jpg' is not a database"):
+    with pytest.raises(InputError, match=r"day_night_pairs.txt:\d+: image 'extra/day/9999.jpg' not found"):
+        load_dataset(ds)
+
+
+def test_pair_whose_day_image_is_a_query(ds):
+    with open(ds / "day_night_pairs.txt", "a") as f:
+        f.write("query/night/0003.jpg query/night/0001.jpg\n")
+    with pytest.raises(InputError, match=r"day_night_pairs.txt:\d+: day image 'query/night/0001.jpg' is a night query"):
+        load_dataset(ds)
+
+
+def test_empty_database_list_is_an_error(ds):
+    # pycolmap reads an empty name list as "every image in the folder": the queries would enter the model
+    (ds / "db_images.txt").write_text("# nothing here\n\n")
+    with pytest.raises(InputError, match=r"db_images.txt: lists no image"):
         load_dataset(ds)
 
 
@@ -63,3 +78,42 @@ def test_missing_required_files(ds):
     shutil.rmtree(ds / "images")
     with pytest.raises(InputError, match="required folder images/ is missing"):
         load_dataset(ds)
+
+
+def test_plan_reads_each_query_s_own_lines(ds):
+    """What the DAG is built from (refpose.plan): every query with its camera line, given pose and day
+    photo, read without pycolmap; a day photo outside the model's lists is localized on its own."""
+    import subprocess
+    import sys
+
+    from refpose import io
+    from refpose.plan import plan_dataset
+
+    p = plan_dataset(ds)
+    cams = io.read_cameras(ds / "queries_with_intrinsics.txt")
+    assert list(p.queries) == list(cams)
+    for name, q in p.queries.items():
+        assert q.camera["model"] == cams[name].model.name and q.camera["params"] == list(cams[name].params)
+    pairs = dict(io.read_pairs(ds / "day_night_pairs.txt"))
+    given = io.read_poses(ds / "initial_poses.txt")
+    assert {n: q.day for n, q in p.queries.items() if q.day} == pairs
+    assert {n for n, q in p.queries.items() if q.given} == set(given)
+    assert p.localized_day_photos() == []  # the tiny preset's day photos are all in extra_day_images.txt
+    day = sorted(pairs.values())[0]
+    extra = ds / "extra_day_images.txt"
+    extra.write_text("".join(line for line in extra.read_text().splitlines(True) if not line.startswith(day)))
+    assert plan_dataset(ds).localized_day_photos() == [day]
+    code = f"import sys; from refpose.plan import plan_dataset; plan_dataset({str(ds)!r}); print('pycolmap' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+def test_plan_refuses_a_query_name_that_cannot_be_a_wildcard(ds):
+    from refpose.plan import plan_dataset
+
+    q = ds / "queries_with_intrinsics.txt"
+    n = sum(1 for line in q.read_text().splitlines() if line.strip())
+    with open(q, "a") as f:
+        f.write("query/night/a__b.jpg SIMPLE_RADIAL 800 600 700 400 300 0\n")
+    with pytest.raises(InputError, match=rf"queries_with_intrinsics.txt:{n + 1}: image name 'query/night/a__b.jpg' contains '__'"):
+        plan_dataset(ds)

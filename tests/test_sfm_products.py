@@ -5,9 +5,8 @@ import pycolmap
 import pytest
 
 from refpose import io
-from refpose.dataset import Dataset
 from refpose.gt import sfm as gt_sfm
-from refpose.initial import initial_poses
+from refpose.initial import collect, initial_pose
 from refpose.poses import Pose, image_pose, perturb
 from refpose.sfm import mapping, reference
 
@@ -47,30 +46,43 @@ def test_reference_subset_keeps_poses_and_cuts_tracks(rec):
     assert reference.max_pose_difference(sub, back, keep) == 0.0
 
 
-def _dataset(rec, tmp_path, pairs, initial):
-    names = sorted(im.name for im in rec.images.values())
-    cam = pycolmap.Camera(model="SIMPLE_PINHOLE", width=640, height=480, params=[500, 320, 240])
-    queries = {f"query/{i}.jpg": cam for i in range(4)}
-    return Dataset(tmp_path, db=names, queries=queries, pairs=pairs, initial=initial), names
+CAMERA = {"model": "SIMPLE_PINHOLE", "width": 640, "height": 480, "params": [500.0, 320.0, 240.0]}
 
 
-def test_initial_pose_precedence_and_skips(rec, tmp_path):
+def _specs(pairs, given):
+    day = dict(pairs)
+    return [{"name": f"query/{i}.jpg", "camera": CAMERA, "day": day.get(f"query/{i}.jpg"),
+             "given": given[f"query/{i}.jpg"].to_record(center=False) if f"query/{i}.jpg" in given else None} for i in range(4)]
+
+
+def test_initial_pose_precedence_and_skips(rec):
     names = sorted(im.name for im in rec.images.values())
     rec.deregister_frame(rec.find_image_with_name(names[3]).frame_id)  # a day photo that did not register
     given = Pose.look_at([1, 2, 3], [0, 0, 0])
     pairs = [("query/0.jpg", names[0]), ("query/1.jpg", names[1]), ("query/2.jpg", names[3])]
-    ds, _ = _dataset(rec, tmp_path, pairs, {"query/1.jpg": given})
-    poses, rep = initial_poses(ds, rec, prefer="given")
+    specs = _specs(pairs, {"query/1.jpg": given})
+    poses, rep = collect([initial_pose(s, rec, prefer="given") for s in specs], "given")
     day0 = image_pose(rec.find_image_with_name(names[0]))
     assert np.array_equal(poses["query/0.jpg"].q, day0.q) and np.array_equal(poses["query/0.jpg"].t, day0.t)
-    assert poses["query/1.jpg"] is given and rep["source"]["query/1.jpg"] == "given"
-    assert "did not register" in rep["skipped"]["query/2.jpg"] and names[3] in rep["skipped"]["query/2.jpg"]
+    assert np.array_equal(poses["query/1.jpg"].q, given.q) and rep["source"]["query/1.jpg"] == "given"
+    assert "not registered" in rep["skipped"]["query/2.jpg"] and names[3] in rep["skipped"]["query/2.jpg"]
     assert "no initial pose" in rep["skipped"]["query/3.jpg"]
     assert rep["with_initial_pose"] == 2 and set(poses) == {"query/0.jpg", "query/1.jpg"}
-    poses, rep = initial_poses(ds, rec, prefer="day_photo")
+    poses, rep = collect([initial_pose(s, rec, prefer="day_photo") for s in specs], "day_photo")
     assert rep["source"]["query/1.jpg"] == f"day_photo:{names[1]}"
     with pytest.raises(ValueError):
-        initial_poses(ds, rec, prefer="best")
+        initial_pose(specs[0], rec, prefer="best")
+
+
+def test_initial_pose_from_a_localized_day_photo(rec):
+    """A day photo outside the model: its localization record gives the pose, or the reason it failed."""
+    pose = Pose.look_at([4, 0, 1], [0, 5, 1])
+    spec = _specs([("query/0.jpg", "extra/new.jpg")], {})[0]
+    r = initial_pose(spec, rec, {"status": "localized", "pose": pose.to_record(), "reason": "120 inliers"})
+    assert r["status"] == "ok" and r["source"] == "day_photo:extra/new.jpg" and "localized" in r["reason"]
+    assert np.allclose(Pose.from_record(r["pose"]).center, pose.center)
+    r = initial_pose(spec, rec, {"status": "failed", "pose": None, "reason": "12 2D-3D matches, needs 20"})
+    assert r["status"] == "skipped" and r["pose"] is None and "12 2D-3D matches" in r["reason"]
 
 
 def test_gt_sfm_errors_match_known_perturbations(rec, tmp_path):
@@ -83,11 +95,9 @@ def test_gt_sfm_errors_match_known_perturbations(rec, tmp_path):
     truth = {n: perturb(est[n], *offs[n], rng) for n in names}
     qtruth = {f"query/{i}.jpg": Pose.look_at([i, 0, 1], [0, 5, 1]) for i in range(4)}
     initial = {q: perturb(p, 0.4, 2.0, rng) for q, p in list(qtruth.items())[:3]}  # one query without
-    (tmp_path / "ground_truth").mkdir()
-    io.write_poses(tmp_path / "ground_truth" / "poses.txt", {**truth, **qtruth})
-    ds, _ = _dataset(rec, tmp_path, [], {})
-    ds.db, ds.extra = names[:6], names[6:]
-    rep = gt_sfm.evaluate(ds, rec, initial)
+    io.write_poses(tmp_path / "poses.txt", {**truth, **qtruth})  # through the file, as the rule reads it
+    rep = gt_sfm.evaluate(io.read_poses(tmp_path / "poses.txt"), rec, initial, db=names[:6], extra=names[6:], sequences=[],
+                          queries=list(qtruth))
     db_pos = [offs[n][0] for n in names[:6]]
     assert rep["db_registered_fraction"] == 1.0
     assert rep["db_position_error_median_m"] == pytest.approx(np.median(db_pos), abs=1e-9)
@@ -97,3 +107,14 @@ def test_gt_sfm_errors_match_known_perturbations(rec, tmp_path):
     assert rep["initial_with_pose"] == 3 and rep["initial_position_error_median_m"] == pytest.approx(0.4, abs=1e-9)
     assert rep["initial_rotation_error_median_deg"] == pytest.approx(2.0, abs=1e-6)
     assert rep["initial_within_0.5m_5deg"] == pytest.approx(3 / 4)  # the query without a pose counts as a failure
+
+
+def test_feature_extraction_refuses_an_empty_name_list(tmp_path):
+    """pycolmap reads no names as "every image in the folder": the night queries would enter the model."""
+    from refpose.errors import InputError
+    from refpose.sfm import features
+
+    (tmp_path / "images").mkdir()
+    with pytest.raises(InputError, match="no image names"):
+        features.extract(tmp_path / "database.db", tmp_path / "images", [])
+    assert not (tmp_path / "database.db").exists()

@@ -33,8 +33,10 @@ def checkout(tmp_path_factory):
     return dst
 
 
-def snakemake(cwd, *args, timeout=900):
-    env = dict(os.environ, PYOPENGL_PLATFORM="egl")
+def snakemake(cwd, *args, timeout=900, shadow=False):
+    """``snakemake --cores 2 args`` in ``cwd``; with ``shadow`` every job runs in a shadow directory that
+    holds only its declared inputs (rules/common.smk: REFPOSE_SHADOW), so an undeclared read fails."""
+    env = dict(os.environ, PYOPENGL_PLATFORM="egl", REFPOSE_SHADOW="minimal" if shadow else "")
     return subprocess.run([sys.executable, "-m", "snakemake", "--cores", "2", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=timeout)
 
@@ -44,9 +46,14 @@ def test_dry_run_lists_jobs(checkout):
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
     for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "sfm_reference",
-                 "initial_poses", "gt_sfm", "mvs_depth", "mvs_fuse", "mvs_mesh", "gt_mesh", "refined_poses", "gt_refine", "all"):
+                 "initial_pose", "initial_poses", "gt_sfm", "mvs_depth", "mvs_fuse", "mvs_mesh", "gt_mesh", "refine_query",
+                 "refined_poses", "gt_refine", "all"):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
+    # the static DAG: on fresh results the dry run lists every query's jobs (no checkpoint)
+    ran = _rules_run(out)
+    assert ran.count("initial_pose") == ran.count("refine_query") == 24, ran
+    assert "results/synthtown/refine/query__night__0024.jpg" in out
 
 
 def test_misspelled_config_key_is_named(checkout):
@@ -69,7 +76,7 @@ def test_tiny_preset_end_to_end(checkout):
     text = cfg.read_text()
     assert "  propagation_passes: 1 " in text
     cfg.write_text(text.replace("  propagation_passes: 1 ", "  propagation_passes: 2 "))
-    r = snakemake(checkout, "--config", "dataset=synthtown_tiny")
+    r = snakemake(checkout, "--config", "dataset=synthtown_tiny", shadow=True)  # every job reads only what it declares
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = checkout / "results" / "synthtown_tiny"
     check = json.loads((res / "dataset_check.json").read_text())
@@ -101,6 +108,10 @@ def test_tiny_preset_end_to_end(checkout):
     for im in ref.images.values():
         assert np.array_equal(np.asarray(im.cam_from_world().params),
                               np.asarray(base.find_image_with_name(im.name).cam_from_world().params)), im.name
+    # no model the workflow writes holds a night query
+    queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
+    for model in (base, extended, ref):
+        assert not {im.name for im in model.images.values()} & set(queries)
     stats = json.loads((res / "sfm" / "stats.json").read_text())
     assert set(stats) == {"base", "extended", "reference"}
     for m in stats.values():
@@ -188,32 +199,60 @@ def _rules_run(output: str) -> list[str]:
 
 def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     """The tiny dataset as a user's own dataset, without ground_truth/: the whole workflow runs (the
-    pipeline never reads the truth) and no evaluation is asked for. Then one query is added to the
-    lists: only that query's job (and the cheap list checks and collection) runs."""
+    pipeline never reads the truth; every job only what it declares) and no evaluation is asked for. Then
+    a night query and the day photo taken beside it are added (the photo in day_night_pairs.txt, not in
+    extra_day_images.txt): the dry run lists only that query's jobs, the photo's localization against the
+    fixed model and the cheap checks and collections; not the SfM, not the mesh, not the other queries."""
     root = checkout / "data" / "tinycopy"
     shutil.copytree(tiny_dataset, root, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg"))
-    added = "query/night/0003.jpg"  # the query with a given initial pose
-    lists = {f: (root / f).read_text() for f in ("queries_with_intrinsics.txt", "initial_poses.txt")}
+    query, day = "query/night/0002.jpg", "extra/day/0002.jpg"
+    lists = {f: (root / f).read_text() for f in ("queries_with_intrinsics.txt", "day_night_pairs.txt", "extra_day_images.txt",
+                                                  "db_intrinsics.txt")}
     for f, text in lists.items():
-        (root / f).write_text("".join(line for line in text.splitlines(True) if not line.startswith(added)))
+        (root / f).write_text("".join(line for line in text.splitlines(True) if not line.startswith((query, day))))
+    hidden = tmp_path / "hidden"
+    for n in (query, day):
+        (hidden / n).parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(root / "images" / n, hidden / n)
     cfg = tmp_path / "c.yaml"
     cfg.write_text("dataset: tinycopy\ndatasets:\n  tinycopy: {}\n")
-    r = snakemake(checkout, "--configfile", str(cfg))
+    r = snakemake(checkout, "--configfile", str(cfg), shadow=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     res = checkout / "results" / "tinycopy"
     assert (res / "sfm" / "reference" / "images.bin").exists() and (res / "initial_poses.txt").exists()
     assert (res / "mesh" / "mesh.ply").exists()
     assert not (res / "gt").exists()
-    assert sorted(io.read_poses(res / "refined_poses.txt")) == ["query/night/0001.jpg", "query/night/0002.jpg"]
-    # add the query back: the SfM, the mesh and the other queries' jobs do not run again
-    for f, text in lists.items():
-        (root / f).write_text(text)
-    r = snakemake(checkout, "--configfile", str(cfg))
+    assert sorted(io.read_poses(res / "refined_poses.txt")) == ["query/night/0001.jpg", "query/night/0003.jpg"]
+    # add the query, its pair and its day photo (with the photo's intrinsics), but not to extra_day_images.txt
+    for f in ("queries_with_intrinsics.txt", "day_night_pairs.txt", "db_intrinsics.txt"):
+        (root / f).write_text(lists[f])
+    for n in (query, day):
+        shutil.move(hidden / n, root / "images" / n)
+    dry = snakemake(checkout, "-n", "--configfile", str(cfg))
+    assert dry.returncode == 0, dry.stdout[-3000:] + dry.stderr[-3000:]
+    planned = _rules_run(dry.stdout + dry.stderr)
+    assert sorted(r for r in planned if r in ("localize_day_photo", "initial_pose", "refine_query")) == [
+        "initial_pose", "localize_day_photo", "refine_query"], planned
+    assert set(planned) <= {"check_dataset", "scene_difficulty", "localize_day_photo", "initial_pose", "initial_poses",
+                            "refine_query", "refined_poses", "all"}, planned
+    assert "results/tinycopy/localize/extra__day__0002.jpg.json" in dry.stdout + dry.stderr
+    r = snakemake(checkout, "--configfile", str(cfg), shadow=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    ran = _rules_run(r.stdout + r.stderr)
-    assert ran.count("refine_query") == 1 and "query__night__0003.jpg" in r.stdout + r.stderr, ran
-    assert set(ran) <= {"check_dataset", "scene_difficulty", "initial_poses", "refine_query", "refined_poses", "all"}, ran
+    assert sorted(_rules_run(r.stdout + r.stderr)) == sorted(planned)
     assert sorted(io.read_poses(res / "refined_poses.txt")) == sorted(io.read_cameras(root / "queries_with_intrinsics.txt"))
+    # the photo localized on its own is where it was taken, and gave the query its initial pose
+    loc = json.loads((res / "localize" / "extra__day__0002.jpg.json").read_text())
+    truth = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")
+    from refpose.poses import Pose, pose_difference
+
+    assert loc["status"] == "localized", loc["reason"]
+    dpos, drot = pose_difference(Pose.from_record(loc["pose"]), truth[day])
+    assert dpos < 0.1 and drot < 1.0, (dpos, drot)
+    report = json.loads((res / "initial_report.json").read_text())
+    assert report["source"][query] == f"day_photo:{day}" and report["from_localized_day_photo"] == 1
+    # and the model was not touched: the extension did not run again
+    ext = json.loads((res / "sfm" / "extended_report.json").read_text())
+    assert ext["extra_day_images"] == 1
 
 
 def test_bad_real_dataset_fails_with_its_reason(checkout, tmp_path):

@@ -2,26 +2,9 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 
-from .. import io
 from ..poses import Pose, pose_difference
-
-
-def gt_dir(root: str | Path) -> Path:
-    return Path(root) / "ground_truth"
-
-
-def true_poses(root: str | Path) -> dict[str, Pose]:
-    return io.read_poses(gt_dir(root) / "poses.txt")
-
-
-def image_info(root: str | Path) -> dict:
-    p = gt_dir(root) / "images.json"
-    return json.loads(p.read_text()) if p.exists() else {}
 
 
 def errors(est: dict[str, Pose], truth: dict[str, Pose], names) -> dict[str, tuple[float, float]]:

@@ -9,8 +9,6 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from .. import io
-from .common import gt_dir, true_poses
 
 
 def _scene(mesh) -> "o3d.t.geometry.RaycastingScene":
@@ -45,8 +43,13 @@ def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_v
     return count >= min_views
 
 
-def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 300_000, seed: int = 0) -> dict:
-    truth = o3d.io.read_triangle_mesh(str(gt_dir(root) / "mesh.ply"))
+def evaluate(truth_path: Path, mesh_path: Path, db_cameras: dict, truth_poses: dict, db_names: list[str],
+             surface_classes: Path | None = None, n_samples: int = 300_000, seed: int = 0) -> dict:
+    """Accuracy (reconstructed samples to the true surface) and completeness (true samples that at
+    least two database images see, to the reconstruction) of the mesh ``mesh_path`` against the true
+    mesh ``truth_path``; the database images' cameras ({name: pycolmap.Camera}) and true poses decide
+    what is seen. ``surface_classes``: ground_truth/surface_classes.json, for completeness per class."""
+    truth = o3d.io.read_triangle_mesh(str(truth_path))
     rec = o3d.io.read_triangle_mesh(str(mesh_path))
     if len(rec.triangles) == 0:
         return {"n_faces": 0, "accuracy_median_m": None, "accuracy_p90_m": None, "completeness_5cm": 0.0, "completeness_10cm": 0.0}
@@ -57,16 +60,14 @@ def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 
     acc = gt_scene.compute_distance(o3d.core.Tensor(s_rec.astype(np.float32))).numpy()
     sample = truth.sample_points_uniformly(n_samples, use_triangle_normal=True)
     P, N = np.asarray(sample.points), np.asarray(sample.normals)
-    poses = true_poses(root)
-    cams = io.read_cameras(root / "db_intrinsics.txt") if (root / "db_intrinsics.txt").exists() else {}
-    cameras = [(cams[n], poses[n]) for n in db_names if n in cams and n in poses]
+    cameras = [(db_cameras[n], truth_poses[n]) for n in db_names if n in db_cameras and n in truth_poses]
     seen = seen_by(P, N, cameras, gt_scene)
     dist = _scene(rec).compute_distance(o3d.core.Tensor(P.astype(np.float32))).numpy()
     comp = dist[seen]
     # the same where two database images resolve the surface: within 30 m, less than 70° incidence
     near = seen_by(P, N, cameras, gt_scene, max_dist=30.0, max_incidence_deg=70.0)
     ground = np.abs(N[:, 2]) > 0.9
-    by_class = _by_class(root, gt_scene, P, seen, dist)
+    by_class = _by_class(surface_classes, gt_scene, P, seen, dist) if surface_classes else {}
     return {
         "n_faces": len(rec.triangles),
         "n_vertices": len(rec.vertices),
@@ -83,14 +84,11 @@ def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 
     }
 
 
-def _by_class(root: Path, scene, P: np.ndarray, seen: np.ndarray, dist: np.ndarray) -> dict:
+def _by_class(path: Path, scene, P: np.ndarray, seen: np.ndarray, dist: np.ndarray) -> dict:
     """Completeness (10 cm) and share of the seen true surface per surface class, where the dataset
     labels the faces of its true mesh (``ground_truth/surface_classes.json``, written by the synthetic
-    generator: ground, textured facades, weakly textured facades, other); else nothing."""
-    f = gt_dir(root) / "surface_classes.json"
-    if not f.exists():
-        return {}
-    lab = json.loads(f.read_text())
+    generator: ground, textured facades, weakly textured facades, other)."""
+    lab = json.loads(Path(path).read_text())
     face_class = np.asarray(lab["face_class"])
     fid = scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))["primitive_ids"].numpy()
     if fid.max() >= len(face_class):

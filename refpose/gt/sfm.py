@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-from ..dataset import Dataset
 from ..poses import Pose, reconstruction_poses
-from .common import errors, fraction, image_info, median, p90, true_poses, within
+from .common import errors, fraction, median, p90, within
 
 
-def evaluate(ds: Dataset, extended, initial: dict[str, Pose], outlier_m: float = 1.0) -> dict:
-    """Errors of the registered database, extra and sequence images of the extended model (in its
-    metric frame, no re-alignment: this is the absolute accuracy a benchmark would publish) and of
-    the night queries' initial poses."""
-    truth = true_poses(ds.root)
+def evaluate(truth: dict[str, Pose], extended, initial: dict[str, Pose], db, extra, sequences, queries,
+             info: dict | None = None, outlier_m: float = 1.0) -> dict:
+    """Errors of the registered database, extra and sequence images (names) of the extended model (in
+    its metric frame, no re-alignment: this is the absolute accuracy a benchmark would publish) and of
+    the night queries' initial poses. ``info``: ground_truth/images.json (regions), where present."""
     est = reconstruction_poses(extended)
-    info = image_info(ds.root)
+    info = info or {}
     out: dict = {}
-    for key, names in (("db", ds.db), ("extra", ds.extra), ("sequence", ds.sequences)):
+    for key, names in (("db", db), ("extra", extra), ("sequence", sequences)):
         e = errors(est, truth, names)
         out[f"{key}_images"] = len(names)
         out[f"{key}_registered_fraction"] = fraction(len(e), len(names))
@@ -23,7 +22,7 @@ def evaluate(ds: Dataset, extended, initial: dict[str, Pose], outlier_m: float =
         out[f"{key}_position_error_p90_m"] = p90(v[0] for v in e.values())
         out[f"{key}_rotation_error_median_deg"] = median(v[1] for v in e.values())
         out[f"{key}_outliers"] = sorted(n for n, v in e.items() if v[0] > outlier_m)
-    q = list(ds.queries)
+    q = list(queries)
     e = errors(initial, truth, q)
     out["initial_queries"] = len(q)
     out["initial_with_pose"] = len(e)
@@ -38,6 +37,6 @@ def evaluate(ds: Dataset, extended, initial: dict[str, Pose], outlier_m: float =
             r: median(v[0] for n, v in e.items() if info.get(n, {}).get("region", "unknown") == r) for r in regions}
     out["outlier_threshold_m"] = outlier_m
     as_dict = lambda errs: {n: {"position_error_m": v[0], "rotation_error_deg": v[1]} for n, v in sorted(errs.items())}  # noqa: E731
-    out["per_image"] = as_dict(errors(est, truth, list(ds.db) + ds.extra + ds.sequences))
+    out["per_image"] = as_dict(errors(est, truth, list(db) + list(extra) + list(sequences)))
     out["per_query_initial"] = as_dict(e)
     return out

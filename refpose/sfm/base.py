@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pycolmap
 
-from ..dataset import load_dataset
+from .. import io
+from ..dataset import read_image_names
 from ..errors import InputError
 from . import align, features, mapping, matching, retrieval
 
@@ -71,7 +72,7 @@ def covisible_pairs(rec, k: int) -> list[tuple[str, str]]:
     return sorted((rec.images[a].name, rec.images[b].name) for a, b in pairs)
 
 
-def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
+def retriangulate(given, images: Path, work: Path, conf: dict):
     """The given model with refpose's own SIFT features: extract them with the model's cameras, match,
     and triangulate with the model's poses held fixed (pycolmap.triangulate_points), so that new
     images can later be matched against it and registered. Poses come out exactly as given."""
@@ -101,31 +102,39 @@ def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
     return tri, {**how, "given_pose_roundoff_max": roundoff, "given_points": int(given.num_points3D())}
 
 
-def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
-    """Write the base model (COLMAP binary) to ``out``; return the report written beside it."""
+def build_base(images: Path, out: Path, work: Path, conf: dict, db_list: Path | None = None, db_intrinsics: Path | None = None,
+               scale_reference: Path | None = None, base_model: Path | None = None) -> dict:
+    """Write the base model (COLMAP binary) to ``out`` and its SIFT features to ``work/database.db``;
+    return the report written beside it. The model is ``base_model`` (a COLMAP model, re-triangulated
+    with refpose's features) where given, else built from the images of ``db_list`` (db_images.txt) with
+    the cameras of ``db_intrinsics`` and scaled onto the camera centres of ``scale_reference``."""
     t0 = time.perf_counter()
-    ds = load_dataset(root)
+    db = read_image_names(db_list) if db_list else []
+    db_cameras = io.read_cameras(db_intrinsics) if db_intrinsics else {}
+    centres = io.read_scale_reference(scale_reference) if scale_reference else {}
     report = {"source": None}
     _fresh(work)
-    if ds.has_base_model:
-        given = load_model(root / "base_model", ds.images)
-        rec, report["retriangulation"] = retriangulate(given, root, ds.images, work, conf)
+    if base_model:
+        given = load_model(Path(base_model), images)
+        rec, report["retriangulation"] = retriangulate(given, images, work, conf)
         report["source"] = "base_model/ (poses as given, points re-triangulated from refpose's SIFT features)"
-        unregistered = sorted(set(ds.db) - mapping.registered_names(rec)) if ds.db else []
+        unregistered = sorted(set(db) - mapping.registered_names(rec)) if db else []
     else:
+        if not db:
+            raise InputError("neither db_images.txt nor base_model/ is given; one of them is required", images.parent)
         sift = features.SiftConf.from_conf(conf)
-        print(f"[sfm] extracting SIFT from {len(ds.db)} database images", flush=True)
-        features.extract(work / "database.db", ds.images, ds.db, ds.db_cameras or None, sift)
-        report["matching"] = match_database_images(work / "database.db", ds.db, work, conf)
+        print(f"[sfm] extracting SIFT from {len(db)} database images", flush=True)
+        features.extract(work / "database.db", images, db, db_cameras or None, sift)
+        report["matching"] = match_database_images(work / "database.db", db, work, conf)
         print("[sfm] incremental mapping", flush=True)
-        rec, sizes = mapping.incremental(work / "database.db", ds.images, work / "models",
-                                         refine_intrinsics=conf.get("refine_intrinsics", False) or not ds.db_cameras,
-                                         num_threads=sift.num_threads)
+        rec, sizes = mapping.incremental(work / "database.db", images, work / "models",
+                                         refine_intrinsics=conf.get("refine_intrinsics", False) or not db_cameras,
+                                         num_threads=sift.num_threads, image_names=db)
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
-        if ds.scale_reference:
-            report["alignment"] = align.align_to_centres(rec, ds.scale_reference, conf.get("align_max_error_m", 0.5),
-                                                         source=str(root / "scale_reference.txt"))
+        if centres:
+            report["alignment"] = align.align_to_centres(rec, centres, conf.get("align_max_error_m", 0.5),
+                                                         source=str(scale_reference))
             removed = report["alignment"]["outliers"] if conf.get("remove_alignment_outliers", True) else []
             for name in removed:
                 # an image registered metres away from where it was taken: wrongly registered (e.g. on
@@ -137,8 +146,8 @@ def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
         else:
             report["alignment"] = None
             print("[sfm] warning: no scale_reference.txt; the model keeps COLMAP's arbitrary scale and gauge", flush=True)
-        unregistered = sorted(set(ds.db) - mapping.registered_names(rec))
-    n_db = len(ds.db) if ds.db else rec.num_images()
+        unregistered = sorted(set(db) - mapping.registered_names(rec))
+    n_db = len(db) if db else rec.num_images()
     report["db_images"] = n_db
     report["registered"] = int(rec.num_reg_images())
     report["registered_fraction"] = rec.num_reg_images() / n_db if n_db else None

@@ -9,37 +9,41 @@ from pathlib import Path
 
 import pycolmap
 
-from ..dataset import load_dataset
+from .. import io
 from ..errors import InputError
 from . import features, mapping, matching, retrieval
 
 
-def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict) -> dict:
-    """Register ``extra_day_images.txt`` and ``sequences.txt`` into the base model (COLMAP binary in
-    ``base_dir``, built from ``base_db``): each new image is matched against every base image, sequence
-    frames also against their ``sequence_overlap`` successors (above ``exhaustive_max_images`` base
-    images: against the most similar images by retrieval); COLMAP's mapper continues the base model
-    with its frames fixed and triangulates the new points. Writes ``out``; returns a report."""
+def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict,
+           extra: Path | None = None, sequences: Path | None = None, db_intrinsics: Path | None = None) -> dict:
+    """Register the images of ``extra`` (extra_day_images.txt) and ``sequences`` (sequences.txt) into
+    the base model (COLMAP binary in ``base_dir``, built from ``base_db``): each new image is matched
+    against every base image, sequence frames also against their ``sequence_overlap`` successors (above
+    ``exhaustive_max_images`` base images: against the most similar images by retrieval); COLMAP's
+    mapper continues the base model with its frames fixed and triangulates the new points. Writes the
+    model to ``out`` and its feature database (every model image's SIFT, for localizing further day
+    photos against it) to ``work/database.db``, also when there is nothing to add; returns a report."""
     t0 = time.perf_counter()
-    ds = load_dataset(root)
-    new = ds.extra + ds.sequences
+    extra_names = io.read_image_list(extra) if extra else []
+    seq = io.read_image_list(sequences) if sequences else []
+    db_cameras = io.read_cameras(db_intrinsics) if db_intrinsics else {}
+    new = extra_names + seq
     if work.exists():
         shutil.rmtree(work)
     work.mkdir(parents=True)
     base = pycolmap.Reconstruction(str(base_dir))
-    report = {"extra_day_images": len(ds.extra), "sequence_frames": len(ds.sequences)}
+    report = {"extra_day_images": len(extra_names), "sequence_frames": len(seq)}
+    if not base_db.is_file():
+        raise InputError("the base step's feature database is missing; run rule sfm_base again", base_db)
+    shutil.copy(base_db, work / "database.db")
     if not new:
         rec = base
     else:
-        if not base_db.is_file():
-            raise InputError("the base step's feature database is missing; run rule sfm_base again", base_db)
-        shutil.copy(base_db, work / "database.db")
         sift = features.SiftConf.from_conf(conf)
         print(f"[sfm] extracting SIFT from {len(new)} new images", flush=True)
-        features.extract(work / "database.db", ds.images, new, ds.db_cameras or None, sift)
+        features.extract(work / "database.db", images, new, db_cameras or None, sift)
         base_names = [im.name for im in base.images.values() if im.has_pose]
         k = int(conf.get("sequence_overlap", 5))
-        seq = ds.sequences
         n_max = conf.get("exhaustive_max_images", 150)
         if len(base_names) <= n_max:
             pairs = [(n, b) for n in new for b in base_names]
@@ -53,7 +57,7 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
         matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", sift.num_threads)
         print("[sfm] registering new images into the base model (base frames fixed)", flush=True)
         try:
-            rec, _ = mapping.incremental(work / "database.db", ds.images, work / "models",
+            rec, _ = mapping.incremental(work / "database.db", images, work / "models",
                                          refine_intrinsics=conf.get("refine_intrinsics", False),
                                          num_threads=sift.num_threads, seed=None, input_path=base_dir,
                                          # not the database images the base step left out (unregistered, or
@@ -64,13 +68,13 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
         # the base frames were held fixed: write back their exact values so they are bit-identical
         report["base_pose_roundoff_max"] = mapping.restore_poses(rec, base)
     reg = mapping.registered_names(rec)
-    report["extra_registered"] = sum(n in reg for n in ds.extra)
-    report["extra_registered_fraction"] = report["extra_registered"] / len(ds.extra) if ds.extra else None
-    report["sequence_registered"] = sum(n in reg for n in ds.sequences)
+    report["extra_registered"] = sum(n in reg for n in extra_names)
+    report["extra_registered_fraction"] = report["extra_registered"] / len(extra_names) if extra_names else None
+    report["sequence_registered"] = sum(n in reg for n in seq)
     report["unregistered"] = sorted(n for n in new if n not in reg)
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     mapping.write_model(rec, out)
-    print(f"[sfm] extended model: {report['extra_registered']}/{len(ds.extra)} extra, "
-          f"{report['sequence_registered']}/{len(ds.sequences)} sequence images registered", flush=True)
+    print(f"[sfm] extended model: {report['extra_registered']}/{len(extra_names)} extra, "
+          f"{report['sequence_registered']}/{len(seq)} sequence images registered", flush=True)
     return report

@@ -26,7 +26,10 @@ class SiftConf:
 def extract(database: Path, images: Path, names: list[str], cameras: dict | None = None, conf: SiftConf = SiftConf()) -> None:
     """Extract SIFT (CPU) for ``names`` into ``database``. With ``cameras`` ({name: pycolmap.Camera},
     e.g. from db_intrinsics.txt) every image gets its known camera (prior focal length); otherwise
-    one camera per image is guessed from EXIF by COLMAP."""
+    one camera per image is guessed from EXIF by COLMAP. ``names`` must not be empty: pycolmap reads no
+    names as "every image in the folder", which would put the night queries into the model."""
+    if not names:
+        raise InputError("no image names to extract features from (an empty list would make COLMAP take every image)", images)
     for n in names:
         if not (images / n).is_file():
             raise InputError(f"image {n!r} not found", images / n)

@@ -43,23 +43,22 @@ def max_pose_difference(a, b, names) -> float:
                default=0.0)
 
 
-def write_reference(root, base_dir, extended_dir, out, stats_path) -> dict:
-    """Write the reference model (COLMAP binary) and ``stats.json`` for the base, extended and
+def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), sequences=()) -> dict:
+    """Write the reference model (COLMAP binary): the extended model restricted to the database images
+    ``db`` (names; all images of the base model when None), and ``stats.json`` for the base, extended and
     reference models; check that the database images kept their poses bit for bit."""
     from .. import io
-    from ..dataset import load_dataset
     from ..errors import RefposeError
 
-    ds = load_dataset(root, check_images=False)
     base = pycolmap.Reconstruction(str(base_dir))
     extended = pycolmap.Reconstruction(str(extended_dir))
-    db = set(ds.db) if ds.db else {im.name for im in base.images.values()}
+    db = set(db) if db else {im.name for im in base.images.values()}
     ref = subset(extended, db)
     kept = mapping.registered_names(ref)
     moved = max_pose_difference(base, ref, kept & mapping.registered_names(base))
     if moved != 0.0:
         raise RefposeError(f"database poses differ between the base and the reference model (by up to {moved:g}); the extension must keep them fixed")
-    groups = (db, set(ds.extra), set(ds.sequences))
+    groups = (db, set(extra), set(sequences))
     stats = {name: {**mapping.model_stats(r), "registered_by_kind": kinds(r, *groups)}
              for name, r in (("base", base), ("extended", extended), ("reference", ref))}
     stats["reference"]["db_pose_max_difference_from_base"] = moved

@@ -24,7 +24,7 @@ from ..cameras import camera_to_line
 from . import sensor
 from .render import TruthRenderer
 from .shots import plan_shots
-from .town import PRESETS, build_town
+from .town import PRESETS, build_town, specs
 
 GENERATOR_VERSION = "2"
 
@@ -40,17 +40,9 @@ def log(msg: str) -> None:
 def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_depth: bool = False,
                overrides: dict | None = None) -> dict:
     """Generate the dataset into ``out``; returns the summary written to ``out/scene.json``."""
-    if preset not in PRESETS:
-        raise ValueError(f"unknown synthetic preset {preset!r}; known: {', '.join(PRESETS)}")
     t_start = time.perf_counter()
     out = Path(out)
-    town_spec, shot_spec = PRESETS[preset]
-    if overrides:
-        import dataclasses
-
-        shot_keys = {f.name for f in dataclasses.fields(shot_spec)}
-        shot_spec = dataclasses.replace(shot_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k in shot_keys})
-        town_spec = dataclasses.replace(town_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k not in shot_keys})
+    town_spec, shot_spec = specs(preset, overrides)
     tmp = out.parent / f".{out.name}.tmp"
     if tmp.exists():
         shutil.rmtree(tmp)

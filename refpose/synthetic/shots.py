@@ -9,7 +9,7 @@ import numpy as np
 
 from ..cameras import make_camera
 from ..poses import Pose, axis_angle_to_rotmat, perturb
-from .town import DIRS
+from .town import DIRS, night_query_names
 
 
 
@@ -255,14 +255,13 @@ def plan_shots(town, spec, rng, ray_scene) -> list[Shot]:
     for i, pose in enumerate(pl.sequence_shots(spec.n_sequence), start=1):
         shots.append(Shot(f"sequences/seq01/{i:04d}.jpg", "sequence", pose, pl.camera("sequence", spec.db_size), seq_region))
     pl.cover = [s.pose for s in shots]
-    n_night = spec.n_paired + spec.n_original
     sparse = town.spec.sparse_street
-    for i in range(1, n_night + 1):
+    for i, name in enumerate(night_query_names(spec), start=1):
         # about a quarter of the queries in the sparsely covered street (the paper's hard cases)
         region = sparse if sparse and i % 4 == 0 else None
         pose = pl.night_pose(region)
         reg = region or _nearest_region(town, pose.center)
-        q = Shot(f"query/night/{i:04d}.jpg", "night", pose, pl.camera("night", spec.night_size), reg)
+        q = Shot(name, "night", pose, pl.camera("night", spec.night_size), reg)
         if i <= spec.n_paired:
             e = Shot(f"extra/day/{i:04d}.jpg", "extra", pl.near_pose(pose), pl.camera("extra", spec.db_size), reg, pair=q.name)
             q.pair = e.name

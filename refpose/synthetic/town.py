@@ -73,6 +73,30 @@ PRESETS: dict[str, tuple[TownSpec, ShotSpec]] = {
     ),
 }
 
+def night_query_names(spec: ShotSpec) -> list[str]:
+    """The names of the night queries that ``shots.plan_shots`` makes for ``spec``."""
+    return [f"query/night/{i:04d}.jpg" for i in range(1, spec.n_paired + spec.n_original + 1)]
+
+
+def specs(preset: str = "default", overrides: dict | None = None):
+    """(TownSpec, ShotSpec) of ``preset`` with ``overrides`` (fields of either) applied."""
+    import dataclasses
+
+    if preset not in PRESETS:
+        raise ValueError(f"unknown synthetic preset {preset!r}; known: {', '.join(PRESETS)}")
+    town_spec, shot_spec = PRESETS[preset]
+    if overrides:
+        shot_keys = {f.name for f in dataclasses.fields(shot_spec)}
+        shot_spec = dataclasses.replace(shot_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k in shot_keys})
+        town_spec = dataclasses.replace(town_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k not in shot_keys})
+    return town_spec, shot_spec
+
+
+def query_names(preset: str = "default", overrides: dict | None = None) -> list[str]:
+    """The night queries a preset generates, known without generating it (the workflow's static DAG)."""
+    return night_query_names(specs(preset, overrides)[1])
+
+
 # ---------------------------------------------------------------------------------------------
 # geometry containers
 

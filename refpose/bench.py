@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import resource
 import subprocess
@@ -17,6 +18,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from .log import logging_to
+
+log = logging.getLogger(__name__)
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
@@ -40,7 +45,7 @@ def run_case(dataset: str, mesh: str, renderer: str, features: str, n_queries: i
     its, real_feats, renders, extracts = [], [], [], []
     for q in names:
         img = io.read_image(root / "images" / q)
-        res = refiner.refine(img, cams[q], init[q], log=lambda *a: None)
+        res = refiner.refine(img, cams[q], init[q])
         real_feats.append(res.seconds_real_features)
         for it in res.iterations:
             s = it["seconds"]
@@ -87,13 +92,19 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/refine_bench.json")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
-    if a.case:  # child process: one case
+    if a.case:  # child process: one case; its last line on stdout is the result
         c = json.loads(a.case)
         print(json.dumps(run_case(a.dataset, c["mesh"], c["renderer"], c["features"], a.queries, a.iterations, a.threads)))
         return 0
+    with logging_to(sys.stderr):
+        return bench(a)
+
+
+def bench(a: argparse.Namespace) -> int:
+    """All cases, each in a child process; progress on the log, the table in ``a.out``."""
     mesh = Path("results") / a.dataset / "mesh" / "mesh.ply"
     if not mesh.exists():
-        print(f"[bench] {mesh} not found: run the workflow for dataset {a.dataset!r} first (make demo)", file=sys.stderr)
+        log.error(f"{mesh} not found: run the workflow for dataset {a.dataset!r} first (make demo)")
         return 1
     meshes = [str(mesh)]
     if a.small_faces:
@@ -107,17 +118,17 @@ def main(argv=None):
                                     "--iterations", str(a.iterations), "--threads", str(a.threads), "--case", case],
                                    capture_output=True, text=True)
                 if p.returncode != 0:
-                    print(f"[bench] {r} {f} {m}: failed\n{p.stderr[-2000:]}", file=sys.stderr)
+                    log.error(f"{r} {f} {m}: failed\n{p.stderr[-2000:]}")
                     continue
                 row = json.loads(p.stdout.strip().splitlines()[-1])
                 rows.append(row)
-                print(f"[bench] {r:8s} {f:18s} {row['faces'] or 0:>9,d} faces: {row['seconds_per_iteration']:.3f} s/iteration "
-                      f"(render {row['seconds_render']:.3f}, extract {row['seconds_extract']:.3f}, ratio {row['overhead_ratio']:.2f}), "
-                      f"peak {row['peak_rss_gb']:.2f} GB", flush=True)
+                log.info(f"{r:8s} {f:18s} {row['faces'] or 0:>9,d} faces: {row['seconds_per_iteration']:.3f} s/iteration "
+                         f"(render {row['seconds_render']:.3f}, extract {row['seconds_extract']:.3f}, ratio {row['overhead_ratio']:.2f}), "
+                         f"peak {row['peak_rss_gb']:.2f} GB")
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"dataset": a.dataset, "cpu_count": os.cpu_count(), "cases": rows}, indent=1))
-    print(f"[bench] written {out}")
+    log.info(f"written {out}")
     return 0
 
 

@@ -3,12 +3,15 @@ inliers of a MAGSAC fundamental matrix, the measure DESIGN.md uses to tune the s
 
 from __future__ import annotations
 
+import logging
 import time
 
 import cv2
 import numpy as np
 
 from .io import read_image
+
+log = logging.getLogger(__name__)
 
 
 def sift_inliers(img_a: np.ndarray, img_b: np.ndarray, ratio: float = 0.8, n_features: int = 8000,
@@ -41,7 +44,7 @@ def pair_difficulty(images_dir, pairs, threads: int = 1) -> dict:
         r = sift_inliers(a, b)
         r.update(night=night, day=day)
         per_pair.append(r)
-        print(f"[difficulty] {i}/{len(pairs)} {night} <-> {day}: {r['matches']} matches, {r['inliers']} inliers", flush=True)
+        log.info(f"{i}/{len(pairs)} {night} <-> {day}: {r['matches']} matches, {r['inliers']} inliers")
     inl = np.array([p["inliers"] for p in per_pair]) if per_pair else np.zeros(0)
     return {
         "measure": "OpenCV SIFT (8000 features, ratio 0.8) + MAGSAC fundamental matrix (1.5 px), night query vs its day photo",

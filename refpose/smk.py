@@ -10,15 +10,18 @@ import traceback
 from pathlib import Path
 
 from .errors import RefposeError
+from .log import logging_to
 
 
 @contextlib.contextmanager
 def rule_log(snakemake):
-    """Send stdout/stderr — Python's and that of C++ libraries such as COLMAP's — to the rule's log;
-    on a RefposeError print its message (log and console) and exit 1."""
+    """Send stdout/stderr — Python's and that of C++ libraries such as COLMAP's — and refpose's log
+    messages (INFO and above, in refpose.log's format, once) to the rule's log; on a RefposeError log
+    its message and print it on the console, and exit 1."""
     log = Path(snakemake.log[0]) if len(snakemake.log) else None
-    if log is None:
-        yield
+    if log is None:  # refpose's messages go to the job's stderr then
+        with logging_to(sys.stderr):
+            yield
         return
     log.parent.mkdir(parents=True, exist_ok=True)
     f = open(log, "w", buffering=1, encoding="utf-8")
@@ -29,8 +32,11 @@ def rule_log(snakemake):
     os.dup2(f.fileno(), 1)
     os.dup2(f.fileno(), 2)
     sys.stdout = sys.stderr = f
+    logs = contextlib.ExitStack()
+    logger = logs.enter_context(logging_to(f))
 
     def restore():
+        logs.close()
         f.flush()
         sys.stdout, sys.stderr = old
         os.dup2(saved[0], 1)
@@ -42,7 +48,7 @@ def rule_log(snakemake):
     try:
         yield
     except RefposeError as e:
-        print(f"ERROR: {e}", flush=True)
+        logger.error(e)
         restore()
         print(f"ERROR in rule {snakemake.rule}: {e} (log: {log})", file=sys.stderr)
         sys.exit(1)

@@ -1,4 +1,5 @@
 """Snakemake entry point of rule refine_query: one night query (see refpose.refine.run_query)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -19,7 +20,8 @@ with rule_log(snakemake):  # noqa: F821
     camera = make_camera(cam["model"], cam["width"], cam["height"], cam["params"])
     init = p.spec["initial"]
     pose = None if init is None else Pose.from_record(init)
-    print(f"[refine] {p.query}: features {conf.features}, renderer {conf.renderer}, initial pose from {p.spec['source']}", flush=True)
+    logging.getLogger("refpose.refine").info(f"{p.query}: features {conf.features}, renderer {conf.renderer}, "
+                                             f"initial pose from {p.spec['source']}")
     out, table, fig = run_query(p.query, p.image, camera, pose, snakemake.input.mesh, conf)  # noqa: F821
     out["initial_source"] = p.spec["source"]
     with io.atomic_path(snakemake.output.inliers) as tmp:  # noqa: F821

@@ -124,7 +124,7 @@ def test_loop_recovers_a_known_pose_from_a_perturbed_one(tiny_dataset, truth_ref
     rng = np.random.default_rng(4)
     for q in list(cams)[:2]:
         start = perturb(gt[q], 0.5, 3.0, rng)
-        res = truth_refiner.refine(io.read_image(tiny_dataset / "images" / q), cams[q], start, log=lambda *a: None)
+        res = truth_refiner.refine(io.read_image(tiny_dataset / "images" / q), cams[q], start)
         assert res.status == "accepted", (q, res.reason)
         dpos, drot = pose_difference(res.pose, gt[q])
         assert dpos < 0.03 and drot < 0.15, (q, dpos, drot)
@@ -147,7 +147,7 @@ def test_acceptance_threshold_decides_the_status(tiny_dataset, truth_refiner):
     img = io.read_image(tiny_dataset / "images" / q)
     strict = Refiner(truth_refiner.renderer, truth_refiner.extractor, truth_refiner.matcher,
                      RefineConf(min_effective_inliers=10_000, num_iterations=1))
-    res = strict.refine(img, cam, gt[q], log=lambda *a: None)
+    res = strict.refine(img, cam, gt[q])
     assert res.status == "failed" and "needs > 10000" in res.reason
     assert res.pose is res.initial_pose and res.inliers is None
 
@@ -164,7 +164,7 @@ def test_fallback_configuration_is_tried_when_the_first_fails(tiny_dataset, trut
     conf = RefineConf(features="blind", fallback_features="xfeat")
     first = Refiner(truth_refiner.renderer, Blind(), truth_refiner.matcher, conf)
     start = perturb(gt[q], 0.3, 2.0, np.random.default_rng(6))
-    out, table, _ = run_query(q, tiny_dataset / "images" / q, cam, start, None, conf, refiner=first, log=lambda *a: None)
+    out, table, _ = run_query(q, tiny_dataset / "images" / q, cam, start, None, conf, refiner=first)
     assert out["status"] == "accepted" and out["features"] == "xfeat", out["reason"]
     assert len(out["attempts"]) == 1 and out["attempts"][0]["features"] == "blind" and out["attempts"][0]["status"] == "failed"
     assert pose_difference(Pose(out["pose"]["qvec"], out["pose"]["tvec"]), gt[q])[0] < 0.03 and len(table) > 10
@@ -199,26 +199,25 @@ def test_bad_input_fails_that_query_with_a_reason(tmp_path, small_mesh):
     conf = RefineConf(renderer="raycast")
     ok_img = tmp_path / "q.jpg"
     io.write_image(ok_img, np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8))
-    quiet = dict(log=lambda *a: None)
     # missing image
-    out, table, fig = run_query("q/missing.jpg", tmp_path / "missing.jpg", cam, Pose.identity(), small_mesh, conf, **quiet)
+    out, table, fig = run_query("q/missing.jpg", tmp_path / "missing.jpg", cam, Pose.identity(), small_mesh, conf)
     assert out["status"] == "failed" and "missing.jpg" in out["reason"] and len(table) == 0 and fig.ndim == 3
     # unreadable image
     bad = tmp_path / "bad.jpg"
     bad.write_bytes(b"not a jpeg")
-    out, _, _ = run_query("q/bad.jpg", bad, cam, Pose.identity(), small_mesh, conf, **quiet)
+    out, _, _ = run_query("q/bad.jpg", bad, cam, Pose.identity(), small_mesh, conf)
     assert out["status"] == "failed" and "bad.jpg" in out["reason"]
     # no initial pose
-    out, _, _ = run_query("q/none.jpg", ok_img, cam, None, small_mesh, conf, **quiet)
+    out, _, _ = run_query("q/none.jpg", ok_img, cam, None, small_mesh, conf)
     assert out["status"] == "failed" and "no initial pose" in out["reason"]
     # a mesh that does not load
     broken = tmp_path / "broken.ply"
     broken.write_text("ply\nthis is not a mesh\n")
-    out, _, _ = run_query("q/q.jpg", ok_img, cam, Pose.identity(), broken, conf, **quiet)
+    out, _, _ = run_query("q/q.jpg", ok_img, cam, Pose.identity(), broken, conf)
     assert out["status"] == "failed" and "broken.ply" in out["reason"]
     # an initial pose behind every surface: the camera looks away from the wall
     away = Pose.look_at([0, 0, 0], [0, 0, -10], up=(0, 1, 0))
-    out, _, _ = run_query("q/away.jpg", ok_img, cam, away, small_mesh, conf, **quiet)
+    out, _, _ = run_query("q/away.jpg", ok_img, cam, away, small_mesh, conf)
     assert out["status"] == "failed" and "nothing rendered" in out["reason"], out["reason"]
     assert out["pose"] == out["initial_pose"]
     json.dumps(out)  # the record is JSON-serialisable as written
@@ -237,7 +236,7 @@ def test_refinement_on_a_textured_wall_recovers_the_pose(small_mesh):
     rng = np.random.default_rng(5)
     real = np.clip(rgb.astype(np.float32) * 0.5 + rng.normal(0, 4, rgb.shape), 0, 255).astype(np.uint8)
     ref = Refiner(r, *features.make("xfeat"), RefineConf(renderer="raycast"))
-    res = ref.refine(real, cam, perturb(truth, 0.3, 2.0, rng), log=lambda *a: None)
+    res = ref.refine(real, cam, perturb(truth, 0.3, 2.0, rng))
     assert res.status == "accepted", res.reason
     dpos, drot = pose_difference(res.pose, truth)
     assert dpos < 0.02 and drot < 0.1, (dpos, drot)

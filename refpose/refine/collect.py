@@ -1,0 +1,34 @@
+"""The collection of the per-query results into the refined poses and the refinement summary."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..poses import Pose
+
+
+def collect(json_paths) -> tuple[dict, dict]:
+    """The refined pose of every query from its refine/<query>.json (the initial pose where it failed)
+    and a summary: status, reason, iterations and seconds per query."""
+    poses, queries = {}, {}
+    for p in json_paths:
+        r = json.loads(Path(p).read_text())
+        q = r["query"]
+        if r.get("pose"):
+            poses[q] = Pose.from_record(r["pose"])
+        its = r.get("iterations", [])
+        sel = r.get("selected_iteration")
+        totals = [i["seconds"]["total"] for i in its if "total" in i.get("seconds", {})]
+        queries[q] = {"status": r["status"], "reason": r["reason"], "initial_source": r.get("initial_source"),
+                      "initial_pose": r.get("initial_pose"), "pose": r.get("pose"), "iterations": len(its),
+                      "selected_iteration": sel,
+                      "effective_inliers": its[sel - 1 if sel else -1].get("effective_inliers") if its else None,
+                      "seconds_per_iteration": float(np.median(totals)) if totals else None}
+    n_acc = sum(s["status"] == "accepted" for s in queries.values())
+    summary = {"n_queries": len(queries), "accepted": n_acc, "failed": len(queries) - n_acc,
+               "kept_initial": sum(s["status"] != "accepted" and s["pose"] is not None for s in queries.values()),
+               "without_pose": sum(s["pose"] is None for s in queries.values()), "queries": queries}
+    return poses, summary

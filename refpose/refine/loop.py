@@ -1,0 +1,187 @@
+"""The iterative loop of one query: render at the current pose, match with the real image, lift,
+re-estimate the pose; keep the best (or the last) iteration's pose and verify it."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..poses import Pose, pose_difference
+from .conf import RefineConf
+from .geometry import effective_inliers, lift, reprojection_errors, solve_pose
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RefineResult:
+    status: str                     # accepted | failed
+    reason: str
+    initial_pose: Pose
+    pose: Pose                      # the accepted pose, or the initial one when failed
+    iterations: list = field(default_factory=list)
+    inliers: dict | None = None     # u, v (COLMAP pixels of the real image), X, Y, Z of the final inliers
+    camera_params: list | None = None
+    verification: dict | None = None
+    seconds_real_features: float = 0.0
+    selected_iteration: int | None = None  # the iteration whose pose is the final one
+    renders: dict = field(default_factory=dict)  # 'initial' / 'final' -> rgb (for the figure)
+
+    @property
+    def nothing_rendered(self) -> bool:
+        """The loop ended because the camera saw no surface of the mesh."""
+        return bool(self.iterations) and self.iterations[-1]["rendered_fraction"] == 0
+
+    def to_json(self, name: str) -> dict:
+        out = {"query": name, "status": self.status, "reason": self.reason, "initial_pose": self.initial_pose.to_record(),
+               "pose": self.pose.to_record(), "num_iterations": len(self.iterations), "selected_iteration": self.selected_iteration,
+               "iterations": self.iterations,
+               "seconds_real_features": round(self.seconds_real_features, 4)}
+        if self.camera_params is not None:
+            out["camera_params"] = self.camera_params
+        if self.verification is not None:
+            out["verification"] = {k: v for k, v in self.verification.items() if not isinstance(v, np.ndarray)}
+        return out
+
+
+@dataclass
+class Correspondences:
+    """What one rendering at a pose gives: keypoints in COLMAP pixels, row i of each array the same match."""
+    rgb: np.ndarray          # the rendering
+    seconds: dict            # render, extract, match
+    info: dict               # rendered_fraction, keypoints_rendered, matches, lifted
+    points2D: np.ndarray     # (N, 2) real-image keypoints of the lifted matches
+    points3D: np.ndarray     # (N, 3) their world points, through the rendered depth
+    rendered2D: np.ndarray   # (N, 2) the matched rendered keypoints
+
+
+@dataclass
+class Kept:
+    """The iteration whose pose is kept so far: its pose, inliers, camera and history record."""
+    pose: Pose
+    points2D: np.ndarray     # (N, 2) inlier real-image keypoints (COLMAP pixels)
+    points3D: np.ndarray     # (N, 3) their world points
+    camera: object           # the camera the pose was solved with (refined intrinsics, where refined)
+    record: dict             # the iteration's entry of RefineResult.iterations
+    view: Correspondences | None = None  # the rendering at this pose, where a later iteration made it
+
+    @property
+    def iteration(self) -> int:
+        return self.record["iteration"]
+
+    @property
+    def effective_inliers(self) -> int:
+        return self.record["effective_inliers"]
+
+
+class Refiner:
+    """The per-job state reused across iterations and queries: renderer, extractor, matcher."""
+
+    def __init__(self, renderer, extractor, matcher, conf: RefineConf = RefineConf()):
+        self.renderer, self.extractor, self.matcher, self.conf = renderer, extractor, matcher, conf
+
+    def _correspondences(self, real, camera, pose: Pose) -> Correspondences:
+        """Render at ``pose``, extract, match with ``real``, lift."""
+        t0 = time.perf_counter()
+        rgb, depth = self.renderer.render(camera, pose)
+        t1 = time.perf_counter()
+        valid = np.isfinite(depth)
+        feats = self.extractor(rgb) if valid.any() else None
+        if feats is not None and len(feats):  # keypoints on the background are of no use
+            k = np.clip(np.round(feats.keypoints).astype(np.int64), 0, [depth.shape[1] - 1, depth.shape[0] - 1])
+            feats = feats.subset(valid[k[:, 1], k[:, 0]])
+        t2 = time.perf_counter()
+        m = self.matcher(real, feats) if feats is not None else np.zeros((0, 2), np.int64)
+        t3 = time.perf_counter()
+        X, ok = (lift(feats.keypoints[m[:, 1]], depth, camera, pose, self.conf.max_depth_jump) if len(m)
+                 else (np.zeros((0, 3)), np.zeros(0, bool)))
+        info = {"rendered_fraction": float(valid.mean()), "keypoints_rendered": 0 if feats is None else len(feats),
+                "matches": int(len(m)), "lifted": int(ok.sum())}
+        p2 = real.keypoints[m[ok, 0]].astype(np.float64) + 0.5  # COLMAP pixel convention
+        pr = feats.keypoints[m[ok, 1]].astype(np.float64) + 0.5 if len(m) else np.zeros((0, 2))
+        return Correspondences(rgb, {"render": t1 - t0, "extract": t2 - t1, "match": t3 - t2}, info, p2, X[ok], pr)
+
+    def refine(self, image: np.ndarray, camera, initial_pose: Pose) -> RefineResult:
+        c = self.conf
+        if c.select not in ("best", "last"):
+            raise ValueError(f"refine.select must be 'best' or 'last', got {c.select!r}")
+        t = time.perf_counter()
+        real = self.extractor(image)
+        res = RefineResult("failed", "", initial_pose, initial_pose, seconds_real_features=time.perf_counter() - t)
+        pose, cam = initial_pose, camera
+        kept: Kept | None = None
+        for it in range(1, c.num_iterations + 1):
+            t_it = time.perf_counter()
+            view = self._correspondences(real, cam, pose)
+            secs, info, p2, X = view.seconds, view.info, view.points2D, view.points3D
+            if it == 1:
+                res.renders["initial"] = view.rgb
+            if kept is not None and kept.iteration == it - 1:  # this rendering is at the kept pose
+                kept.view = view
+            rec = {"iteration": it, **info, "real_keypoints": len(real)}
+            res.iterations.append(rec)
+            if info["rendered_fraction"] == 0:
+                res.reason = f"iteration {it}: nothing rendered at the current pose (the camera sees no surface of the mesh)"
+                rec["seconds"] = _rounded(secs)
+                break
+            t_s = time.perf_counter()
+            sol = solve_pose(p2, X, cam, c) if len(p2) >= max(4, c.min_matches) else None
+            secs["solve"] = time.perf_counter() - t_s
+            if sol is None:
+                res.reason = (f"iteration {it}: too few lifted matches ({len(p2)})" if len(p2) < max(4, c.min_matches)
+                              else f"iteration {it}: LO-RANSAC found no pose from {len(p2)} matches")
+                rec["seconds"] = _rounded(secs)
+                break
+            new_pose, inl, cam_new = sol
+            err = reprojection_errors(p2[inl], X[inl], cam_new, new_pose)
+            dpos, drot = pose_difference(pose, new_pose)
+            secs["total"] = time.perf_counter() - t_it
+            rec.update(pose=new_pose.to_record(center=False), inliers=int(inl.sum()),
+                       effective_inliers=effective_inliers(p2[inl], c.cell_px),
+                       mean_reprojection_error_px=float(err.mean()) if len(err) else None,
+                       change_position_m=dpos, change_rotation_deg=drot, seconds=_rounded(secs))
+            log.info(f"  iteration {it}: {info['matches']} matches, {rec['inliers']} inliers "
+                     f"({rec['effective_inliers']} effective), moved {dpos:.3f} m / {drot:.3f} deg, {secs['total']:.2f} s")
+            # "best": a later iteration replaces the kept one unless it has fewer effective inliers (an
+            # iteration that loses matches and jumps away from a converged pose does not get the last word)
+            if kept is None or c.select == "last" or rec["effective_inliers"] >= kept.effective_inliers:
+                kept = Kept(new_pose, p2[inl], X[inl], cam_new, rec)
+            pose, cam = new_pose, (cam_new if c.refines_intrinsics else cam)
+            if dpos < c.stop_position_m and drot < c.stop_rotation_deg:
+                break
+        if kept is not None and not res.reason:
+            res.selected_iteration = kept.iteration
+            if kept.effective_inliers > c.min_effective_inliers:
+                res.status, res.pose = "accepted", kept.pose
+                res.reason = (f"{kept.effective_inliers} effective inliers (> {c.min_effective_inliers}) "
+                              f"at iteration {kept.iteration} of {len(res.iterations)}")
+                uv, X = kept.points2D, kept.points3D
+                res.inliers = {"u": uv[:, 0], "v": uv[:, 1], "X": X[:, 0], "Y": X[:, 1], "Z": X[:, 2]}
+                if c.refines_intrinsics:
+                    res.camera_params = np.asarray(kept.camera.params).tolist()
+                # the verification needs the rendering at the kept pose: made already when a later
+                # iteration started from it, rendered once more otherwise
+                res.verification = self.verify(real, kept.camera if c.refines_intrinsics else camera, res.pose, kept.view)
+                res.renders["final"] = res.verification.pop("rgb")
+            else:
+                res.reason = f"{kept.effective_inliers} effective inliers (needs > {c.min_effective_inliers})"
+        return res
+
+    def verify(self, real, camera, pose: Pose, view: Correspondences | None = None) -> dict:
+        """Matches between the real image and the rendering at ``pose``: their 2D offsets (real minus
+        rendered, pixels) show what is left of a pose error — random directions when it is right, a
+        coherent direction where it is off. ``view``: the correspondences at ``pose`` if already made."""
+        v = view if view is not None else self._correspondences(real, camera, pose)
+        off = v.points2D - v.rendered2D
+        close = np.linalg.norm(off, axis=1) <= self.conf.ransac_max_error_px
+        d = off[close]
+        return {"rgb": v.rgb, "real": v.points2D[close], "rendered": v.rendered2D[close], **v.info, "consistent": int(close.sum()),
+                "median_offset_px": float(np.median(np.linalg.norm(d, axis=1))) if len(d) else None,
+                "mean_offset_px": d.mean(0).tolist() if len(d) else None}
+
+
+def _rounded(seconds: dict) -> dict:
+    return {k: round(v, 4) for k, v in seconds.items()}

@@ -2,7 +2,8 @@
 
 Modules follow the workflow's stages (see DESIGN.md); the conventions shared by all of them live in
 :mod:`refpose.io` (file formats), :mod:`refpose.poses` (pose algebra), :mod:`refpose.cameras`
-(COLMAP camera models) and :mod:`refpose.names` (query names as wildcards).
+(COLMAP camera models), :mod:`refpose.names` (query names as wildcards) and :mod:`refpose.log` (progress
+messages: the ``refpose`` loggers and their one format).
 """
 
 __version__ = "0.1.0"

@@ -1,4 +1,5 @@
 """Snakemake entry point of rule refine_query: one night query (see refpose.refine.run_query)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -30,7 +31,8 @@ with rule_log(snakemake):  # noqa: F821
     elif camera is None:
         out, table, fig = not_refined(name, size, conf, "failed", why, Pose.from_record(init["pose"]))
     else:
-        print(f"[refine] {name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}", flush=True)
+        logging.getLogger("refpose.refine").info(f"{name}: features {conf.features}, renderer {conf.renderer}, "
+                                                 f"initial pose from {init['source']}")
         out, table, fig = run_query(name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf)  # noqa: F821
     out["initial_source"] = init["source"]
     with io.atomic_path(snakemake.output.inliers) as tmp:  # noqa: F821

@@ -20,15 +20,19 @@ datasets:
   # Your own dataset: a folder data/<name>/ in the input layout of DESIGN.md, e.g.
   # aachen: {}
 
+# The settings below are those a user is expected to change. Every key, its meaning and its default
+# (the library's: see the schema's header) is in schemas/config.schema.yaml; a key left out takes its
+# default. Thread counts are not set here: they are each rule's `threads` (e.g. --set-threads mvs_depth=8,
+# or a profile), and the code gets them.
+
 # Structure from motion (pycolmap, CPU SIFT). Database images with db_intrinsics.txt keep those cameras.
 sfm:
   max_num_features: 2048          # SIFT per image: 2048 registers as many images as 4096 on synthtown, in 40 % of the time
   exhaustive_max_images: 150      # match all pairs up to this many database images; retrieval pairs above
   retrieval_num_images: 30
   refine_intrinsics: false
-  align_max_error_m: 0.5
-  num_threads: 2
-  sequence_overlap: 5
+  align_max_error_m: 0.5          # how far (metres) a camera may be from its known centre in scale_reference.txt
+  sequence_overlap: 5             # sequence frames matched with this many successors
   remove_alignment_outliers: true   # de-register database images farther than align_max_error_m from their known centre
 
 # Dense reconstruction: depth maps of all registered day views (a CPU plane sweep: coarse-to-fine, NCC,
@@ -36,27 +40,14 @@ sfm:
 mvs:
   backend: auto          # auto | cpu | colmap
   max_image_size: 512    # long side of the views used for stereo
-  num_sources: 6         # source views per view (the best 2 count at each pixel) ...
-  near_sources: 3        # ... of which this many are the nearest views looking the same way (0: covisibility only)
-  source_coverage: true  # ... and the others chosen for what they add to the coverage of the view (not by score alone)
-  coarse_planes: 96      # fronto-parallel planes of the coarse sweep ...
-  coarse_scale: 0.5      # ... which runs at half resolution
+  num_sources: 6         # source views per view (the best 2 count at each pixel)
+  coarse_planes: 96      # fronto-parallel planes of the coarse sweep
   plane_families: true   # also sweep planes along the ground and the main facade directions
-  family_planes: 64      # per family, from min_plane_distance (1 m) on
-  fine_steps: 8
-  single_source_penalty: 0.05 # where one source alone sees a pixel: its cost plus this (< 0: no depth there)
   cost: ncc              # ncc | census | both
-  ncc_eps: 1.0e-6        # flat-window threshold (std product): weak walls still match
   propagation: true      # second pass: depths from the source views' maps and from local planes nearby
   propagation_passes: 1  # over all views, each from the previous pass's maps (2: a little more complete, much slower)
-  propagation_iterations: 2
-  propagation_offsets: [4, 16, 64]   # pixels
-  propagation_max_cost: 0.45
-  min_consistent: 1      # views (of the `neighbours` most covisible) that must confirm a depth ...
-  neighbours: 12
+  min_consistent: 1      # views that must confirm a depth in fusion ...
   max_rel_depth: 0.01    # ... within this relative depth difference
-  max_grazing_gain: 1.0  # ... times 1/cos(incidence) on grazing surfaces, up to this (1: COLMAP's fixed tolerances)
-  grazing_max_normal_deg: 15.0   # ... where the confirming view's surface normal is within this of the point's
   voxel: 0.03            # metres
   poisson_depth: 11
   trim_distance: 0.10    # metres
@@ -73,12 +64,8 @@ refine:
   d2net_weights: null    # path of D2-Net's d2_tf.pth, for features: d2net (no weights ship on PyPI)
   renderer: pyrender     # pyrender | raycast
   num_iterations: 5
-  min_effective_inliers: 10   # accepted with more than this many (one per cell_px x cell_px cell)
-  cell_px: 50
+  min_effective_inliers: 10   # accepted with more than this many (one per 50 x 50 px cell)
   ransac_max_error_px: 6.0
-  stop_position_m: 0.002      # stop early when an iteration changes the pose less than this ...
-  stop_rotation_deg: 0.02     # ... and this
   select: best                # final pose: the iteration with the most effective inliers (best) or the last
   refine_focal_length: false
   refine_extra_params: false
-  num_threads: 1              # per query job; --cores 2 runs two queries at once

@@ -1,7 +1,17 @@
-"""Configuration checking with messages that name the offending key (and suggest a spelling)."""
+"""Configuration checking with messages that name the offending key (and suggest a spelling), and the
+base of the dataclasses that hold the defaults of the config sections.
+
+Each default has one home: the library's dataclasses (``refpose.sfm.conf.SfmConf``, the ``mvs`` steps'
+``refpose.mvs.pipeline.STEP_CONFS``, ``refpose.refine.RefineConf``) and, for ``initial`` and
+``datasets.*.synthetic``, the keyword defaults of the functions they configure. The schema repeats them
+so that ``snakemake.utils.validate`` fills in every key (rules pass whole sections as params, whose
+changes Snakemake detects); tests/test_config.py checks that the two agree, key for key. Thread counts
+are no config keys: they are the jobs' ``threads`` (``--set-threads``, profiles), given to the library
+as a ``threads`` argument."""
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 from pathlib import Path
 
@@ -42,10 +52,7 @@ def explain_errors(config: dict, schema: dict) -> list[str]:
         if err.validator == "additionalProperties":
             known = sorted(_subschema(schema, path).get("properties", {}))
             extra = sorted(set(err.instance) - set(known)) if isinstance(err.instance, dict) else []
-            for key in extra:
-                hint = difflib.get_close_matches(key, known, n=1)
-                sug = f" (did you mean '{hint[0]}'?)" if hint else (f"; known keys: {', '.join(known)}" if known else "")
-                msgs.append(f"unknown key '{key}' in {_where(path)}{sug}")
+            msgs += [unknown_key(key, known, _where(path)) for key in extra]
         elif err.validator == "required":
             msgs.append(f"{_where(path)}: {err.message}")
         else:
@@ -65,3 +72,30 @@ def check_config(config: dict, schema_path: str | Path) -> None:
                         + (f" (did you mean '{hint[0]}'?)" if hint else ""))
     if msgs:
         raise ConfigError("invalid configuration:\n  - " + "\n  - ".join(msgs))
+
+
+class Section:
+    """Base of the frozen dataclasses that hold a config section's defaults: their fields are the keys."""
+
+    @classmethod
+    def keys(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls)]
+
+    @classmethod
+    def from_conf(cls, conf: dict | None = None):
+        """From a config section (a dict as in config.yaml; a missing key takes the field's default).
+        A key that is no field is an error: the schema and the fields must name the same keys."""
+        conf = conf or {}
+        known = cls.keys()
+        unknown = [k for k in conf if k not in known]
+        if unknown:
+            raise ConfigError(f"{cls.__name__}: " + "; ".join(unknown_key(k, known) for k in unknown))
+        # YAML has lists where the (hashable, frozen) dataclasses hold tuples
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in conf.items()})
+
+
+def unknown_key(key: str, known: list[str], where: str | None = None) -> str:
+    """What is wrong with ``key``, with the nearest known spelling (or the known keys)."""
+    hint = difflib.get_close_matches(key, known, n=1)
+    sug = f" (did you mean '{hint[0]}'?)" if hint else (f"; known keys: {', '.join(known)}" if known else "")
+    return f"unknown key '{key}'" + (f" in {where}" if where else "") + sug

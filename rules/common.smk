@@ -66,20 +66,13 @@ def has_pairs(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "day_night_pairs.txt").exists()
 
 
-MVS_KEYS = {
-    "depth": ["backend", "max_image_size", "num_sources", "near_sources", "source_coverage", "coarse_planes", "coarse_scale", "plane_families",
-              "family_planes", "min_plane_distance", "fine_steps", "cost", "ncc_window", "ncc_eps", "census_radius",
-              "best_k", "single_source_penalty", "max_cost", "propagation", "propagation_passes", "propagation_iterations", "propagation_offsets",
-              "propagation_max_cost", "num_threads"],
-    "fuse": ["backend", "min_consistent", "neighbours", "max_rel_depth", "max_reproj_px", "max_grazing_gain", "grazing_max_normal_deg",
-             "free_space_margin", "max_violations_ratio", "voxel"],
-    "mesh": ["poisson_depth", "density_quantile", "trim_distance", "max_faces"],
-}
-
-
 def mvs_params(step):
-    """The mvs settings one step uses: changing a meshing setting does not recompute depth maps."""
-    return {k: v for k, v in config["mvs"].items() if k in MVS_KEYS[step]}
+    """The mvs settings one step uses (refpose.mvs.pipeline.STEP_CONFS): changing a meshing setting does
+    not recompute depth maps."""
+    from refpose.mvs.pipeline import step_keys
+
+    keys = step_keys(step)
+    return {k: v for k, v in config["mvs"].items() if k in keys}
 
 
 def has_ground_truth(ds):

@@ -1,3 +1,9 @@
+# The defaults here repeat the library's, their one home: refpose.sfm.conf.SfmConf (sfm), the dataclasses
+# of refpose.mvs.pipeline.STEP_CONFS (mvs), refpose.refine.RefineConf (refine), and the keyword defaults of
+# refpose.initial.initial_poses (initial) and refpose.synthetic.scene.synthesize (datasets.*.synthetic).
+# They are here so that validation fills in every key (rules pass whole sections as params, whose changes
+# Snakemake detects); tests/test_config.py checks that both name the same keys with the same defaults.
+# Thread counts are no keys: each rule's `threads` (--set-threads, a profile) is what the code gets.
 $schema: "http://json-schema.org/draft-07/schema#"
 title: refpose workflow configuration
 type: object
@@ -19,7 +25,6 @@ properties:
       retrieval_num_images: {type: integer, minimum: 1, default: 30, description: "above exhaustive_max_images: images matched with each image (vocabulary tree trained on the dataset's descriptors; covisibility for a given base_model/)"}
       refine_intrinsics: {type: boolean, default: false, description: refine focal length and distortion of known cameras in bundle adjustment}
       align_max_error_m: {type: number, exclusiveMinimum: 0, default: 0.5, description: RANSAC threshold of the Sim3 onto scale_reference.txt}
-      num_threads: {type: integer, minimum: 1, default: 2}
       sequence_overlap: {type: integer, minimum: 1, default: 5, description: sequence frames matched with this many successors}
       remove_alignment_outliers: {type: boolean, default: true, description: "de-register database images whose camera centre is farther than align_max_error_m from scale_reference.txt after alignment"}
   mvs:
@@ -39,12 +44,16 @@ properties:
       family_planes: {type: integer, minimum: 8, default: 64, description: planes of each dominant-direction family (uniform in inverse plane distance)}
       min_plane_distance: {type: number, exclusiveMinimum: 0, default: 1.0, description: "metres; the nearest plane of a dominant-direction family (nearer surfaces are left to the fronto-parallel planes)"}
       fine_steps: {type: integer, minimum: 2, default: 8, description: fine hypotheses on each side of the coarse estimate}
+      fine_span: {type: number, exclusiveMinimum: 0, default: 2.0, description: the fine hypotheses cover this many coarse plane steps on each side of the coarse estimate}
       cost: {type: string, enum: [ncc, census, both], default: ncc, description: matching cost}
       ncc_window: {type: integer, minimum: 3, default: 7}
       ncc_eps: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "a window pair whose product of standard deviations (intensities 0..1) is below this is flat and has no NCC; 1e-6 is about 0.25 grey levels, so weakly textured walls still match"}
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       single_source_penalty: {type: number, default: 0.05, description: "with best_k 2: where only one source view sees a pixel (at a depth hypothesis), that source's cost plus this counts, instead of its mean with a miss (cost 1), which no depth passes; negative: the mean with the miss"}
+      p1: {type: number, minimum: 0, default: 0.1, description: "SGM penalty of a one-step change between neighbouring pixels (costs are in 0..1 for census, 0..2 for 1 - NCC)"}
+      p2: {type: number, minimum: 0, default: 1.0, description: SGM penalty of a larger change}
+      paths: {type: integer, enum: [4, 8], default: 4, description: "SGM aggregation paths: 4 (rows and columns) or 8 (also the diagonals)"}
       max_cost: {type: number, minimum: 0, default: 0.3, description: reject depths whose matching cost is higher}
       propagation: {type: boolean, default: true, description: "a second pass once every view has a depth map: each pixel also tries the depths its source views see there and the local planes of pixels propagation_offsets away, and keeps the one the images agree with best (PatchMatch-style propagation)"}
       propagation_passes: {type: integer, minimum: 1, default: 1, description: "passes of the propagation over all views, each from the previous pass's maps: a depth that reached a view in one pass can reach that view's sources in the next"}
@@ -59,12 +68,12 @@ properties:
       free_space_margin: {type: number, minimum: 0, default: 0.02, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
       max_violations_ratio: {type: number, minimum: 0, default: 1.0, description: "a fused point is dropped when more views than this times its confirming views see through it"}
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}
+      stride: {type: integer, minimum: 1, default: 1, description: fusion uses every stride-th pixel (row and column) of each depth map}
       voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}
       poisson_depth: {type: integer, minimum: 6, maximum: 13, default: 11}
       density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}
       trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}
       max_faces: {type: integer, minimum: 1000, default: 2000000}
-      num_threads: {type: integer, minimum: 1, default: 2}
   refine:
     type: object
     description: per-query iterative refinement by view synthesis (render, match, lift, LO-RANSAC P3P, refine)
@@ -86,7 +95,6 @@ properties:
       select: {type: string, enum: [best, last], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties) or of the last iteration (the paper)"}
       refine_focal_length: {type: boolean, default: false}
       refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
-      num_threads: {type: integer, minimum: 1, default: 1, description: threads of one query's job (torch, rendering)}
   initial:
     type: object
     description: initial poses of the night queries
@@ -127,4 +135,3 @@ properties:
             overrides:
               type: object
               description: fields of the preset's TownSpec / ShotSpec to change (e.g. n_db, night_size)
-              default: {}

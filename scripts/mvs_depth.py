@@ -11,5 +11,6 @@ from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
     images = Path(snakemake.input.images)  # noqa: F821
-    report = run_depth(Path(snakemake.input.extended), images, Path(snakemake.output.work), snakemake.params.conf)  # noqa: F821
+    report = run_depth(Path(snakemake.input.extended), images, Path(snakemake.output.work), snakemake.params.conf,  # noqa: F821
+                       threads=snakemake.threads)  # noqa: F821
     io.write_json(snakemake.output.report, report)  # noqa: F821

@@ -10,5 +10,6 @@ from refpose.mvs.pipeline import run_fusion
 from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
-    report = run_fusion(Path(snakemake.input.work), Path(snakemake.output.fused), snakemake.params.conf)  # noqa: F821
+    report = run_fusion(Path(snakemake.input.work), Path(snakemake.output.fused), snakemake.params.conf,  # noqa: F821
+                        threads=snakemake.threads)  # noqa: F821
     io.write_json(snakemake.output.report, report)  # noqa: F821

@@ -11,5 +11,5 @@ from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
     stats = run_mesh(Path(snakemake.input.fused), Path(snakemake.output.mesh), snakemake.params.conf,  # noqa: F821
-                     [Path(p) for p in snakemake.input.reports])  # noqa: F821
+                     [Path(p) for p in snakemake.input.reports], threads=snakemake.threads)  # noqa: F821
     io.write_json(snakemake.output.stats, stats)  # noqa: F821

@@ -11,5 +11,6 @@ from refpose.smk import rule_log
 
 with rule_log(snakemake):  # noqa: F821
     root = Path(snakemake.input.images).parent  # noqa: F821
-    report = build_base(root, Path(snakemake.output.model), Path(snakemake.params.work), snakemake.params.conf)  # noqa: F821
+    report = build_base(root, Path(snakemake.output.model), Path(snakemake.params.work), snakemake.params.conf,  # noqa: F821
+                        threads=snakemake.threads)  # noqa: F821
     io.write_json(snakemake.output.report, report)  # noqa: F821

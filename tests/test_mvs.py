@@ -190,11 +190,11 @@ def test_backend_resolution():
     from refpose.errors import InputError
     from refpose.mvs.pipeline import backend
 
-    assert backend({"backend": "cpu"}) == "cpu"
-    assert backend({"backend": "auto"}) == ("colmap" if pycolmap.has_cuda else "cpu")
+    assert backend("cpu") == "cpu"
+    assert backend("auto") == ("colmap" if pycolmap.has_cuda else "cpu")
     if not pycolmap.has_cuda:
         with pytest.raises(InputError, match="no CUDA"):
-            backend({"backend": "colmap"})
+            backend("colmap")
 
 
 def test_views_without_sources_are_skipped_and_empty_fusion_is_an_error(plane_scene):
@@ -214,6 +214,42 @@ def test_views_without_sources_are_skipped_and_empty_fusion_is_an_error(plane_sc
     assert len(pcd.points) > 1000 and set(per_view) == set(vs)
     with pytest.raises(RefposeError, match="fused point cloud is empty"):
         fuse_all(vs, {n: depths[n] for n in vs}, rgb, FusionConf(min_consistent=3))  # only 2 sources each
+
+
+def test_fusion_on_two_threads_runs_in_two_processes_and_gives_the_same_cloud(plane_scene, tmp_path, monkeypatch):
+    """``threads`` reaches fusion: with 2 the views are fused in two forked worker processes (each with
+    its own normal maps for the grazing gain), and the cloud is the one a single process makes. Its
+    normals only agree to float32 rounding: a view's own normal map is float64 unless another view's
+    fusion cached it (float32), and which views a process has fused before differs."""
+    import dataclasses
+    import os
+
+    from refpose.mvs.pipeline import fuse_all
+
+    views, imgs, depths = plane_scene
+    vs = {v.name: dataclasses.replace(v, sources=[o.name for o in views if o.name != v.name]) for v in views}
+    rgb = lambda n: np.repeat((imgs[n][..., None] * 255).astype(np.uint8), 3, axis=2)  # noqa: E731
+    real = fu.fuse_view
+
+    def fuse_view(*a, **kw):  # notes the process that fuses each view (the forked workers inherit it)
+        with open(tmp_path / "pids", "a") as f:
+            f.write(f"{os.getpid()}\n")
+        return real(*a, **kw)
+
+    monkeypatch.setattr(fu, "fuse_view", fuse_view)
+    conf = fu.FusionConf(min_consistent=2, voxel=0.02, max_grazing_gain=2.0)
+    clouds = {}
+    for threads in (1, 2):
+        (tmp_path / "pids").write_text("")
+        clouds[threads] = fuse_all(vs, depths, rgb, conf, threads)
+        pids = set((tmp_path / "pids").read_text().split())
+        assert len((tmp_path / "pids").read_text().split()) == len(vs)
+        assert pids == {str(os.getpid())} if threads == 1 else (len(pids) <= 2 and str(os.getpid()) not in pids)
+    (one, n1, per1), (two, n2, per2) = clouds[1], clouds[2]
+    assert n1 == n2 and per1 == per2 and n1 > 1000
+    for a in ("points", "colors"):
+        assert np.array_equal(np.asarray(getattr(one, a)), np.asarray(getattr(two, a))), a
+    assert np.allclose(np.asarray(one.normals), np.asarray(two.normals), rtol=0, atol=1e-6)
 
 
 def test_plane_directions_of_a_street_corner():

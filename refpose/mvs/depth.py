@@ -25,13 +25,16 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..config import Section
 from . import stereo
 from .fusion import _project, backproject
 from .workspace import View
 
 
 @dataclass(frozen=True)
-class StereoConf:
+class StereoConf(Section):
+    """A view's depth map from its sources (``mvs`` settings of the depth step, with
+    :class:`refpose.mvs.pipeline.WorkspaceConf` and :class:`refpose.mvs.pipeline.BackendConf`)."""
     coarse_planes: int = 96
     family_planes: int = 64     # planes of each dominant-direction family
     coarse_scale: float = 0.5   # resolution of the coarse sweeps (fraction of the view's)
@@ -41,7 +44,7 @@ class StereoConf:
     census_radius: int = 3
     cost: str = "ncc"           # ncc | census | both (the mean of the two)
     ncc_window: int = 7
-    ncc_eps: float = 1e-6       # windows whose std product is below this are flat (no cost); 1e-6 ≈ 0.25 grey levels
+    ncc_eps: float = stereo.NCC_EPS  # windows whose std product is below this are flat (no cost)
     best_k: int = 2             # sources that count at each pixel and hypothesis (the best ones)
     single_source_penalty: float = 0.05  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
     p1: float = 0.1             # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
@@ -52,15 +55,8 @@ class StereoConf:
     propagation: bool = True
     propagation_iterations: int = 2
     propagation_passes: int = 1   # passes over all views; each starts from the previous pass's maps
-    propagation_offsets: tuple = (4, 16, 64)   # pixels: plane hypotheses from the depths this far away
+    propagation_offsets: tuple[int, ...] = (4, 16, 64)   # pixels: plane hypotheses from the depths this far away
     propagation_max_cost: float = 0.45         # a propagated depth is kept at or below this cost
-
-    @classmethod
-    def from_conf(cls, conf: dict) -> "StereoConf":
-        kw = {k: conf[k] for k in cls.__dataclass_fields__ if k in conf}
-        if "propagation_offsets" in kw:
-            kw["propagation_offsets"] = tuple(int(o) for o in kw["propagation_offsets"])
-        return cls(**kw)
 
 
 def scaled(v: View, gray: np.ndarray, scale: float) -> tuple[View, np.ndarray]:

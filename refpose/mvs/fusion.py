@@ -6,11 +6,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import Section
 from .workspace import View
 
 
 @dataclass(frozen=True)
-class FusionConf:
+class FusionConf(Section):
+    """Which depths the views confirm, and the fused cloud's resolution (``mvs`` settings of the fusion step)."""
     min_consistent: int = 1        # views (of the neighbours) that must agree with a pixel's depth
     max_reproj_px: float = 2.0     # forward-backward reprojection error (COLMAP's default)
     max_rel_depth: float = 0.01    # relative depth difference (COLMAP's default)
@@ -21,10 +23,6 @@ class FusionConf:
     max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
     max_grazing_gain: float = 1.0  # tolerances × 1/cos(incidence on the source's surface), at most this (1: COLMAP's fixed ones)
     grazing_max_normal_deg: float = 15.0  # ... only where the confirming view's surface normal is within this of the point's
-
-    @classmethod
-    def from_conf(cls, conf: dict) -> "FusionConf":
-        return cls(**{k: conf[k] for k in cls.__dataclass_fields__ if k in conf})
 
 
 def backproject(v: View, depth: np.ndarray, stride: int = 1):

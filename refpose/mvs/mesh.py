@@ -6,32 +6,33 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
+
+from ..config import Section
 
 
 @dataclass(frozen=True)
-class MeshConf:
+class MeshConf(Section):
+    """The surface from the fused cloud (``mvs`` settings of the meshing step)."""
     poisson_depth: int = 11
     density_quantile: float = 0.02   # drop vertices whose Poisson density is in this lowest quantile
     trim_distance: float = 0.10      # metres: drop vertices farther than this from every fused point
     max_faces: int = 2_000_000       # decimate (quadric) above this
 
-    @classmethod
-    def from_conf(cls, conf: dict) -> "MeshConf":
-        return cls(**{k: conf[k] for k in cls.__dataclass_fields__ if k in conf})
 
-
-def poisson_mesh(pcd: "o3d.geometry.PointCloud", conf: MeshConf = MeshConf()):
-    """(mesh, stats) from an oriented, coloured point cloud."""
+def poisson_mesh(pcd: "o3d.geometry.PointCloud", conf: MeshConf = MeshConf(), threads: int = 1):
+    """(mesh, stats) from an oriented, coloured point cloud; Poisson and the nearest-point queries run
+    on ``threads`` threads."""
+    import open3d as o3d  # here, not above: the workflow imports MeshConf to know the meshing step's keys
     from scipy.spatial import cKDTree
 
-    mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=conf.poisson_depth, linear_fit=False)
+    mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=conf.poisson_depth, linear_fit=False,
+                                                                           n_threads=threads)
     dens = np.asarray(dens)
     stats = {"poisson_vertices": len(mesh.vertices), "poisson_faces": len(mesh.triangles)}
     pts = np.asarray(pcd.points)
     tree = cKDTree(pts)
     V = np.asarray(mesh.vertices)
-    dist, nn = tree.query(V, k=1, workers=2)
+    dist, nn = tree.query(V, k=1, workers=threads)
     drop = (dens < np.quantile(dens, conf.density_quantile)) | (dist > conf.trim_distance)
     mesh.remove_vertices_by_mask(drop)
     mesh.remove_unreferenced_vertices()
@@ -40,7 +41,7 @@ def poisson_mesh(pcd: "o3d.geometry.PointCloud", conf: MeshConf = MeshConf()):
         mesh = mesh.simplify_quadric_decimation(conf.max_faces)
         stats["decimated_to"] = conf.max_faces
     V = np.asarray(mesh.vertices)
-    _, nn = tree.query(V, k=1, workers=2)
+    _, nn = tree.query(V, k=1, workers=threads)
     mesh.vertex_colors = o3d.utility.Vector3dVector(np.asarray(pcd.colors)[nn])
     mesh.compute_vertex_normals()
     stats["vertices"], stats["faces"] = len(mesh.vertices), len(mesh.triangles)

@@ -1,16 +1,23 @@
-"""The MVS steps as the rules call them: depth maps of every view, fusion, meshing."""
+"""The MVS steps as the rules call them: depth maps of every view, fusion, meshing.
+
+Each step takes the ``mvs`` settings of its own (:data:`STEP_CONFS`, from which rules/common.smk passes
+each rule only its step's keys, so that a meshing change does not recompute depth maps) and a thread
+count, the job's ``threads``."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pycolmap
 
 from .. import io
-from ..errors import InputError, RefposeError
+from ..config import Section, unknown_key
+from ..errors import ConfigError, InputError, RefposeError
 from ..names import to_wildcard
 from . import depth as dp
 from . import fusion as fu
@@ -18,9 +25,45 @@ from . import mesh as me
 from . import workspace as ws
 
 
-def backend(conf: dict) -> str:
+@dataclass(frozen=True)
+class BackendConf(Section):
+    """Which dense reconstruction computes the depth maps; their fusion follows it."""
+    backend: str = "auto"  # auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep | cpu | colmap
+
+
+@dataclass(frozen=True)
+class WorkspaceConf(Section):
+    """The views the CPU stereo works on (:mod:`refpose.mvs.workspace`): their size, their source views
+    and their depth ranges."""
+    max_image_size: int = 512      # long side of the undistorted views
+    num_sources: int = 6           # source views per view ...
+    near_sources: int = 3          # ... of which this many are the nearest ones looking the same way (0: covisibility only)
+    source_coverage: bool = True   # ... and the others are chosen for what they add to the coverage of the view's sparse points
+    min_plane_distance: float = 1.0  # metres: the nearest plane of a dominant-direction family
+
+
+# the ``mvs`` settings of each step: together the section's keys, each in one of them
+STEP_CONFS = {"depth": (BackendConf, WorkspaceConf, dp.StereoConf), "fuse": (BackendConf, fu.FusionConf), "mesh": (me.MeshConf,)}
+
+
+def step_keys(step: str) -> list[str]:
+    """The ``mvs`` keys that ``step`` (depth, fuse, mesh) reads."""
+    return [k for c in STEP_CONFS[step] for k in c.keys()]
+
+
+def step_confs(step: str, conf: dict | None) -> tuple:
+    """The conf dataclasses of ``step`` (:data:`STEP_CONFS`) from ``mvs`` settings: the step's keys, or
+    the whole section (the other steps' keys are theirs); a key of no step is an error."""
+    conf = conf or {}
+    known = {k for confs in STEP_CONFS.values() for c in confs for k in c.keys()}
+    unknown = [k for k in conf if k not in known]
+    if unknown:
+        raise ConfigError("mvs: " + "; ".join(unknown_key(k, sorted(known)) for k in unknown))
+    return tuple(c.from_conf({k: v for k, v in conf.items() if k in c.keys()}) for c in STEP_CONFS[step])
+
+
+def backend(b: str) -> str:
     """``mvs.backend`` resolved: ``auto`` is COLMAP's PatchMatch where pycolmap has CUDA, else ``cpu``."""
-    b = conf.get("backend", "auto")
     if b == "auto":
         return "colmap" if pycolmap.has_cuda else "cpu"
     if b == "colmap" and not pycolmap.has_cuda:
@@ -33,17 +76,18 @@ def _map_file(folder: Path, name: str) -> Path:
     return folder / (to_wildcard(name) + ".npz")
 
 
-def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
+def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None, threads: int = 1) -> dict:
     """Undistort the registered day images of the extended model into ``out`` (a COLMAP workspace) and
-    compute a depth map per view (``out/depth/<name>.npz``); return the report."""
+    compute a depth map per view (``out/depth/<name>.npz``), ``threads`` views at once; return the report."""
     t0 = time.perf_counter()
+    bconf, wconf, sconf = step_confs("depth", conf)
     rec = pycolmap.Reconstruction(str(extended))
     names = sorted(im.name for im in rec.images.values() if im.has_pose)
     if not names:
         raise InputError("the extended model has no registered images", extended)
-    b = backend(conf)
-    print(f"[mvs] undistorting {len(names)} views (at most {conf.get('max_image_size', 512)} px), backend {b}", flush=True)
-    ws.undistort(extended, images, out, names, conf.get("max_image_size", 512), conf.get("num_threads", 2))
+    b = backend(bconf.backend)
+    print(f"[mvs] undistorting {len(names)} views (at most {wconf.max_image_size} px), backend {b}", flush=True)
+    ws.undistort(extended, images, out, names, wconf.max_image_size, threads)
     report = {"backend": b, "views": len(names), "skipped": {}, "seconds_per_view": {}}
     if b == "colmap":  # pragma: no cover - needs CUDA
         opts = pycolmap.PatchMatchOptions()
@@ -52,14 +96,12 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
         report["seconds"] = round(time.perf_counter() - t0, 1)
         return report
     views, urec = ws.load_views(out)
-    ws.select_sources(urec, views, n=conf.get("num_sources", 6), near=conf.get("near_sources", 3),
-                      coverage=conf.get("source_coverage", True))
-    dirs = ws.dominant_directions(urec, views) if conf.get("plane_families", True) else None
+    ws.select_sources(urec, views, n=wconf.num_sources, near=wconf.near_sources, coverage=wconf.source_coverage)
+    dirs = ws.dominant_directions(urec, views) if sconf.plane_families else None
     if dirs is not None:
         print(f"[mvs] plane directions (world): {np.round(dirs, 3).tolist()}", flush=True)
-    ws.depth_ranges(urec, views, directions=dirs, min_plane_distance=conf.get("min_plane_distance", 1.0))
+    ws.depth_ranges(urec, views, directions=dirs, min_plane_distance=wconf.min_plane_distance)
     report["plane_directions"] = None if dirs is None else np.round(dirs, 4).tolist()
-    sconf = dp.StereoConf.from_conf(conf)
     (out / "depth").mkdir(exist_ok=True)
     todo = []
     for name in sorted(views):
@@ -85,7 +127,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
         fn = _depth_job if p == 0 else _propagate_job
         jobs = [(views[n], [views[s] for s in views[n].sources], out, folders[p - 1] if p else None, into, sconf) for n in todo]
         print(f"[mvs] {label} depth maps of {len(todo)} views", flush=True)
-        for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, int(conf.get("num_threads", 2))), 1):
+        for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, threads), 1):
             report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)
             if extra:
                 report.setdefault(key, {})[name] = extra
@@ -98,9 +140,11 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict) -> dict:
 
 
 def _map(fn, jobs, workers: int):
-    """``fn`` over ``jobs``, in ``workers`` processes (NumPy's element-wise work is single-threaded)."""
+    """``fn`` over ``jobs``, in order, in ``workers`` processes (NumPy's element-wise work is
+    single-threaded), each with single-threaded OpenCV: ``workers`` threads in all."""
     if workers == 1:
-        yield from map(fn, jobs)
+        with _opencv_threads(1):
+            yield from map(fn, jobs)
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -113,6 +157,19 @@ def _single_threaded():
     import cv2
 
     cv2.setNumThreads(1)
+
+
+@contextlib.contextmanager
+def _opencv_threads(n: int):
+    """OpenCV on ``n`` threads inside the block (its default is all cores), as before after it."""
+    import cv2
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(n)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 def _save_depth(path: Path, v, D: np.ndarray) -> None:
@@ -146,14 +203,17 @@ def _propagate_job(job):
     return v.name, float(np.isfinite(D).mean()), time.perf_counter() - t, won
 
 
-def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
-    """Fuse the depth maps of ``work`` into ``out_ply`` (coloured, with normals); return the report."""
+def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int = 1) -> dict:
+    """Fuse the depth maps of ``work`` into ``out_ply`` (coloured, with normals), ``threads`` views at
+    once; return the report."""
     import open3d as o3d
 
     t0 = time.perf_counter()
-    fconf = fu.FusionConf.from_conf(conf)
-    if backend(conf) == "colmap":  # pragma: no cover - needs CUDA
-        pycolmap.stereo_fusion(str(out_ply), str(work), output_type="PLY")
+    bconf, fconf = step_confs("fuse", conf)
+    if backend(bconf.backend) == "colmap":  # pragma: no cover - needs CUDA
+        opts = pycolmap.StereoFusionOptions()
+        opts.num_threads = threads
+        pycolmap.stereo_fusion(str(out_ply), str(work), options=opts, output_type="PLY")
         pcd = o3d.io.read_point_cloud(str(out_ply))
         return {"points": len(pcd.points), "seconds": round(time.perf_counter() - t0, 1)}
     views, sparse_rec = ws.load_views(work)
@@ -162,7 +222,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict) -> dict:
     depth = load_depth_maps(work / "depth", views)
     if not depth:
         raise RefposeError(f"no depth maps in {work / 'depth'}")
-    pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf)
+    pcd, n_raw, per_view = fuse_all(views, depth, lambda n: ws.read_rgb(work, n), fconf, threads)
     # the scene's extent from the sparse model: a few far-away outliers would coarsen Poisson's grid
     sparse = np.array([p.xyz for p in sparse_rec.points3D.values()])
     if len(sparse) >= 100:
@@ -205,22 +265,37 @@ def skip_reason(v) -> str | None:
     return None
 
 
-def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
+_FUSING = None  # (views, {name: (view, depth map)}, read_rgb, FusionConf, normal maps) of fuse_all, which its forked workers inherit
+
+
+def _fuse_job(name: str):
+    views, others, read_rgb, fconf, normals = _FUSING
+    return fu.fuse_view(views[name], others[name][1], read_rgb(name), others, fconf, normals)
+
+
+def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf, threads: int = 1):
     """(voxel-filtered Open3D cloud, consistent points before the voxel filter, points per view) of the
-    depth maps ``depth`` ({name: H×W}); RefposeError when no depth is confirmed."""
+    depth maps ``depth`` ({name: H×W}), ``threads`` views at once (the same cloud for any number);
+    RefposeError when no depth is confirmed."""
     import open3d as o3d
 
+    global _FUSING
     pts, cols, nrms = [], [], []
     others = {n: (views[n], d) for n, d in depth.items()}
-    normals = {}  # the views' normal maps, computed once when the grazing gain needs them (float32: 2.4 MB per 512 × 384 view)
+    # the views' normal maps, computed once (in each worker) when the grazing gain needs them (float32: 2.4 MB per 512 × 384 view)
+    normals = {}
     per_view = {}
-    for i, (name, D) in enumerate(sorted(depth.items()), 1):
-        p, c, n = fu.fuse_view(views[name], D, read_rgb(name), others, fconf, normals)
-        ok = np.isfinite(n).all(axis=1)
-        pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
-        per_view[name] = int(ok.sum())
-        if i % 10 == 0 or i == len(depth):
-            print(f"[mvs] fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points", flush=True)
+    names = sorted(depth)
+    _FUSING = (views, others, read_rgb, fconf, normals)
+    try:
+        for i, (name, (p, c, n)) in enumerate(zip(names, _map(_fuse_job, names, threads)), 1):
+            ok = np.isfinite(n).all(axis=1)
+            pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
+            per_view[name] = int(ok.sum())
+            if i % 10 == 0 or i == len(depth):
+                print(f"[mvs] fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points", flush=True)
+    finally:
+        _FUSING = None
     P = np.concatenate(pts) if pts else np.zeros((0, 3))
     if len(P) == 0:
         raise RefposeError("the fused point cloud is empty: no depth is confirmed by enough source views "
@@ -235,15 +310,18 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf):
     return pcd, n_raw, per_view
 
 
-def run_mesh(fused_ply: Path, out_ply: Path, conf: dict, reports: list[Path] = ()) -> dict:
+def run_mesh(fused_ply: Path, out_ply: Path, conf: dict | None = None, reports: list[Path] = (), threads: int = 1) -> dict:
+    """The trimmed Poisson mesh of the fused cloud into ``out_ply``, on ``threads`` threads; return its
+    stats, with the seconds of the steps whose ``reports`` are given."""
     import open3d as o3d
 
     t0 = time.perf_counter()
+    (mconf,) = step_confs("mesh", conf)
     pcd = o3d.io.read_point_cloud(str(fused_ply))
     if len(pcd.points) == 0:
         raise InputError("the fused point cloud is empty", fused_ply)
-    print(f"[mvs] screened Poisson (depth {conf.get('poisson_depth', 11)}) on {len(pcd.points)} points", flush=True)
-    mesh, stats = me.poisson_mesh(pcd, me.MeshConf.from_conf(conf))
+    print(f"[mvs] screened Poisson (depth {mconf.poisson_depth}) on {len(pcd.points)} points", flush=True)
+    mesh, stats = me.poisson_mesh(pcd, mconf, threads)
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_triangle_mesh(str(tmp), mesh)
     stats["fused_points"] = len(pcd.points)

@@ -10,13 +10,16 @@ import cv2
 import numpy as np
 
 INVALID_COST = 1.0  # 1 − NCC of uncorrelated patches: neither good nor bad
+# a window pair whose product of standard deviations (intensities 0..1) is at most this is flat and has
+# no NCC: 1e-6 is about 0.25 grey levels, so weakly textured walls still match (1e-4, 2.5 grey levels, did not)
+NCC_EPS = 1e-6
 
 
 class NCC:
     """Windowed NCC of a reference image against warped source images; the reference's window means
     and variances are computed once."""
 
-    def __init__(self, ref: np.ndarray, window: int = 7, eps: float = 1e-4):
+    def __init__(self, ref: np.ndarray, window: int = 7, eps: float = NCC_EPS):
         self.k = (window, window)
         self.ref = ref.astype(np.float32)
         self.eps = eps

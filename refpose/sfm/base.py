@@ -11,6 +11,7 @@ import pycolmap
 from ..dataset import load_dataset
 from ..errors import InputError
 from . import align, features, mapping, matching, retrieval
+from .conf import SfmConf
 
 
 def load_model(path: Path, images: Path):
@@ -33,17 +34,16 @@ def _fresh(work: Path) -> None:
     work.mkdir(parents=True)
 
 
-def match_database_images(database: Path, names: list[str], work: Path, conf: dict, given=None) -> dict:
+def match_database_images(database: Path, names: list[str], work: Path, conf: SfmConf, threads: int, given=None) -> dict:
     """Match the database images among themselves: all pairs up to ``sfm.exhaustive_max_images``;
     above it, the covisible pairs of a given model, or retrieval pairs (a vocabulary tree built from
     these images' own descriptors, pycolmap.VisualIndex). Returns how the pairs were chosen."""
-    n_max = conf.get("exhaustive_max_images", 150)
-    threads = conf.get("num_threads", 2)
+    n_max = conf.exhaustive_max_images
     if len(names) <= n_max:
         print(f"[sfm] exhaustive matching of {len(names) * (len(names) - 1) // 2} pairs", flush=True)
         matching.match_exhaustive(database, threads)
         return {"pairs": "exhaustive", "num_pairs": len(names) * (len(names) - 1) // 2}
-    k = conf.get("retrieval_num_images", 30)
+    k = conf.retrieval_num_images
     if given is not None and given.num_points3D() > 0:
         pairs = covisible_pairs(given, k)
         how = "covisible in base_model/"
@@ -71,7 +71,7 @@ def covisible_pairs(rec, k: int) -> list[tuple[str, str]]:
     return sorted((rec.images[a].name, rec.images[b].name) for a, b in pairs)
 
 
-def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
+def retriangulate(given, root: Path, images: Path, work: Path, conf: SfmConf, threads: int):
     """The given model with refpose's own SIFT features: extract them with the model's cameras, match,
     and triangulate with the model's poses held fixed (pycolmap.triangulate_points), so that new
     images can later be matched against it and registered. Poses come out exactly as given."""
@@ -79,8 +79,8 @@ def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
     cams = {im.name: given.cameras[im.camera_id] for im in given.images.values() if im.has_pose}
     db_path = work / "database.db"
     print(f"[sfm] base_model/ given: extracting SIFT from its {len(names)} registered images", flush=True)
-    features.extract(db_path, images, names, cams, features.SiftConf.from_conf(conf))
-    how = match_database_images(db_path, names, work, conf, given=given)
+    features.extract(db_path, images, names, cams, conf.sift(threads))
+    how = match_database_images(db_path, names, work, conf, threads, given=given)
     # a reconstruction with the database's ids (rig = camera, one frame per image) and the given poses
     rec = pycolmap.Reconstruction()
     db = pycolmap.Database.open(str(db_path))
@@ -94,39 +94,40 @@ def retriangulate(given, root: Path, images: Path, work: Path, conf: dict):
         db.close()
     print("[sfm] triangulating with the given poses fixed", flush=True)
     opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = conf.get("num_threads", 2)
+    opts.num_threads = threads
     (work / "triangulated").mkdir(parents=True, exist_ok=True)
     tri = pycolmap.triangulate_points(rec, db_path, images, work / "triangulated", clear_points=True, options=opts)
     roundoff = mapping.restore_poses(tri, given)  # exactly the given poses
     return tri, {**how, "given_pose_roundoff_max": roundoff, "given_points": int(given.num_points3D())}
 
 
-def build_base(root: Path, out: Path, work: Path, conf: dict) -> dict:
-    """Write the base model (COLMAP binary) to ``out``; return the report written beside it."""
+def build_base(root: Path, out: Path, work: Path, conf: dict | None = None, threads: int = 1) -> dict:
+    """Write the base model (COLMAP binary) to ``out``; return the report written beside it. ``conf``:
+    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys); COLMAP runs on ``threads`` threads."""
     t0 = time.perf_counter()
+    conf = SfmConf.from_conf(conf)
     ds = load_dataset(root)
     report = {"source": None}
     _fresh(work)
     if ds.has_base_model:
         given = load_model(root / "base_model", ds.images)
-        rec, report["retriangulation"] = retriangulate(given, root, ds.images, work, conf)
+        rec, report["retriangulation"] = retriangulate(given, root, ds.images, work, conf, threads)
         report["source"] = "base_model/ (poses as given, points re-triangulated from refpose's SIFT features)"
         unregistered = sorted(set(ds.db) - mapping.registered_names(rec)) if ds.db else []
     else:
-        sift = features.SiftConf.from_conf(conf)
         print(f"[sfm] extracting SIFT from {len(ds.db)} database images", flush=True)
-        features.extract(work / "database.db", ds.images, ds.db, ds.db_cameras or None, sift)
-        report["matching"] = match_database_images(work / "database.db", ds.db, work, conf)
+        features.extract(work / "database.db", ds.images, ds.db, ds.db_cameras or None, conf.sift(threads))
+        report["matching"] = match_database_images(work / "database.db", ds.db, work, conf, threads)
         print("[sfm] incremental mapping", flush=True)
         rec, sizes = mapping.incremental(work / "database.db", ds.images, work / "models",
-                                         refine_intrinsics=conf.get("refine_intrinsics", False) or not ds.db_cameras,
-                                         num_threads=sift.num_threads)
+                                         refine_intrinsics=conf.refine_intrinsics or not ds.db_cameras,
+                                         num_threads=threads)
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
         if ds.scale_reference:
-            report["alignment"] = align.align_to_centres(rec, ds.scale_reference, conf.get("align_max_error_m", 0.5),
+            report["alignment"] = align.align_to_centres(rec, ds.scale_reference, conf.align_max_error_m,
                                                          source=str(root / "scale_reference.txt"))
-            removed = report["alignment"]["outliers"] if conf.get("remove_alignment_outliers", True) else []
+            removed = report["alignment"]["outliers"] if conf.remove_alignment_outliers else []
             for name in removed:
                 # an image registered metres away from where it was taken: wrongly registered (e.g. on
                 # a repeated facade); its points are dropped with it (tracks shorter than 2 vanish)

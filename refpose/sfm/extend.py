@@ -12,15 +12,18 @@ import pycolmap
 from ..dataset import load_dataset
 from ..errors import InputError
 from . import features, mapping, matching, retrieval
+from .conf import SfmConf
 
 
-def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict) -> dict:
+def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict | None = None, threads: int = 1) -> dict:
     """Register ``extra_day_images.txt`` and ``sequences.txt`` into the base model (COLMAP binary in
     ``base_dir``, built from ``base_db``): each new image is matched against every base image, sequence
     frames also against their ``sequence_overlap`` successors (above ``exhaustive_max_images`` base
     images: against the most similar images by retrieval); COLMAP's mapper continues the base model
-    with its frames fixed and triangulates the new points. Writes ``out``; returns a report."""
+    with its frames fixed and triangulates the new points. Writes ``out``; returns a report. ``conf``:
+    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys); COLMAP runs on ``threads`` threads."""
     t0 = time.perf_counter()
+    conf = SfmConf.from_conf(conf)
     ds = load_dataset(root)
     new = ds.extra + ds.sequences
     if work.exists():
@@ -34,28 +37,27 @@ def extend(root: Path, base_dir: Path, base_db: Path, out: Path, work: Path, con
         if not base_db.is_file():
             raise InputError("the base step's feature database is missing; run rule sfm_base again", base_db)
         shutil.copy(base_db, work / "database.db")
-        sift = features.SiftConf.from_conf(conf)
         print(f"[sfm] extracting SIFT from {len(new)} new images", flush=True)
-        features.extract(work / "database.db", ds.images, new, ds.db_cameras or None, sift)
+        features.extract(work / "database.db", ds.images, new, ds.db_cameras or None, conf.sift(threads))
         base_names = [im.name for im in base.images.values() if im.has_pose]
-        k = int(conf.get("sequence_overlap", 5))
+        k = conf.sequence_overlap
         seq = ds.sequences
-        n_max = conf.get("exhaustive_max_images", 150)
+        n_max = conf.exhaustive_max_images
         if len(base_names) <= n_max:
             pairs = [(n, b) for n in new for b in base_names]
         else:  # retrieval: the most similar images (base or new) of each new image
             pairs = retrieval.pairs(work / "database.db", work / "vocab_tree.bin", new, base_names + new,
-                                    conf.get("retrieval_num_images", 30), sift.num_threads)
+                                    conf.retrieval_num_images, threads)
         pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
         how = "new x base" if len(base_names) <= n_max else "retrieval"
         report["matching"] = {"pairs": how, "num_pairs": len(pairs)}
         print(f"[sfm] matching {len(pairs)} pairs ({how}, sequence neighbours)", flush=True)
-        matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", sift.num_threads)
+        matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", threads)
         print("[sfm] registering new images into the base model (base frames fixed)", flush=True)
         try:
             rec, _ = mapping.incremental(work / "database.db", ds.images, work / "models",
-                                         refine_intrinsics=conf.get("refine_intrinsics", False),
-                                         num_threads=sift.num_threads, seed=None, input_path=base_dir,
+                                         refine_intrinsics=conf.refine_intrinsics,
+                                         num_threads=threads, seed=None, input_path=base_dir,
                                          # not the database images the base step left out (unregistered, or
                                          # removed as alignment outliers): the base model is final
                                          image_names=base_names + new)

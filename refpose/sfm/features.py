@@ -12,15 +12,10 @@ from ..errors import InputError
 
 @dataclass(frozen=True)
 class SiftConf:
+    """COLMAP's SIFT extraction (the workflow's: :meth:`refpose.sfm.conf.SfmConf.sift`)."""
     max_num_features: int = 2048
     max_image_size: int = 1600
     num_threads: int = 2
-
-    @classmethod
-    def from_conf(cls, conf: dict) -> "SiftConf":
-        """From the workflow's ``sfm`` settings."""
-        return cls(max_num_features=conf.get("max_num_features", cls.max_num_features),
-                   num_threads=conf.get("num_threads", cls.num_threads))
 
 
 def extract(database: Path, images: Path, names: list[str], cameras: dict | None = None, conf: SiftConf = SiftConf()) -> None:

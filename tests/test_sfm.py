@@ -107,40 +107,63 @@ def _tiny_copy(tiny_dataset, dst):
     return dst
 
 
-def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path):
-    """Above sfm.exhaustive_max_images the database images are matched by vocabulary-tree retrieval."""
+@pytest.fixture
+def colmap_threads(monkeypatch):
+    """{pycolmap call: the num_threads of its options, call by call}: the thread counts that reached COLMAP."""
+    import pycolmap
+
+    seen = {}
+    for name, option in (("extract_features", "extraction_options"), ("match_exhaustive", "matching_options"),
+                         ("match_image_pairs", "matching_options"), ("incremental_mapping", "options"),
+                         ("triangulate_points", "options"), ("VocabTreePairGenerator", 0)):
+        def spy(*a, _real=getattr(pycolmap, name), _name=name, _option=option, **kw):
+            seen.setdefault(_name, []).append((a[_option] if isinstance(_option, int) else kw[_option]).num_threads)
+            return _real(*a, **kw)
+
+        monkeypatch.setattr(pycolmap, name, spy)
+    return seen
+
+
+def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads):
+    """Above sfm.exhaustive_max_images the database images are matched by vocabulary-tree retrieval;
+    every COLMAP step runs on the ``threads`` given (3: no function's default)."""
     from refpose.sfm.base import build_base
 
     root = _tiny_copy(tiny_dataset, tmp_path / "ds")
-    rep = build_base(root, tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8, "retrieval_num_images": 8})
+    rep = build_base(root, tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8, "retrieval_num_images": 8}, threads=3)
+    assert colmap_threads == {"extract_features": [3], "VocabTreePairGenerator": [3], "match_image_pairs": [3], "incremental_mapping": [3]}
     assert rep["matching"]["pairs"] == "retrieval (vocabulary tree)"
     assert rep["matching"]["num_pairs"] < 16 * 15 // 2
     assert rep["registered_fraction"] >= 0.9 and rep["alignment"]["residual_median_m"] < 0.02
 
 
-def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path):
+def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_threads):
     """A given base_model/ (text, no db_images.txt): its poses are kept bit for bit, its points are
-    re-triangulated from refpose's features, and extra images register into it."""
+    re-triangulated from refpose's features, and extra images register into it; on the ``threads`` given."""
     import pycolmap
 
     from refpose.sfm.base import build_base
     from refpose.sfm.extend import extend
 
     root = _tiny_copy(tiny_dataset, tmp_path / "ds")
-    made = build_base(root, tmp_path / "made", tmp_path / "work0", {})
+    made = build_base(root, tmp_path / "made", tmp_path / "work0", {}, threads=2)
+    colmap_threads.clear()
     (root / "base_model").mkdir()
     given = pycolmap.Reconstruction(str(tmp_path / "made"))
     given.write_text(str(root / "base_model"))
     for f in ("db_images.txt", "db_intrinsics.txt", "scale_reference.txt"):
         (root / f).unlink()
-    rep = build_base(root, tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8})
+    rep = build_base(root, tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8}, threads=3)
+    assert colmap_threads == {"extract_features": [3], "match_image_pairs": [3], "triangulate_points": [3]}
     assert rep["retriangulation"]["pairs"] == "covisible in base_model/"
     assert rep["registered"] == made["registered"] and rep["stats"]["points"] > 0.8 * made["stats"]["points"]
     base = pycolmap.Reconstruction(str(tmp_path / "base"))
     for im in given.images.values():
         b = base.find_image_with_name(im.name)
         assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(b.cam_from_world().params)), im.name
+    colmap_threads.clear()
     ext = extend(root, tmp_path / "base", tmp_path / "work" / "database.db", tmp_path / "ext", tmp_path / "work_ext",
-                 {"exhaustive_max_images": 8})
+                 {"exhaustive_max_images": 8}, threads=3)
+    assert colmap_threads == {"extract_features": [3], "VocabTreePairGenerator": [3], "match_image_pairs": [3], "incremental_mapping": [3]}
     assert ext["extra_registered_fraction"] == 1.0 and ext["sequence_registered"] >= 3
     assert ext["matching"]["pairs"] == "retrieval"

@@ -42,7 +42,7 @@ class WorkspaceConf(Section):
     min_plane_distance: float = 1.0  # metres: the nearest plane of a dominant-direction family
 
 
-# the ``mvs`` settings of each step: together the section's keys, each in one of them
+# the ``mvs`` settings of each step: together the section's keys, each in one dataclass (BackendConf's in two steps)
 STEP_CONFS = {"depth": (BackendConf, WorkspaceConf, dp.StereoConf), "fuse": (BackendConf, fu.FusionConf), "mesh": (me.MeshConf,)}
 
 
@@ -275,7 +275,8 @@ def _fuse_job(name: str):
 
 def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf, threads: int = 1):
     """(voxel-filtered Open3D cloud, consistent points before the voxel filter, points per view) of the
-    depth maps ``depth`` ({name: H×W}), ``threads`` views at once (the same cloud for any number);
+    depth maps ``depth`` ({name: H×W}), ``threads`` views at once (in forked worker processes: the same
+    cloud for any number, but for the float32 rounding of the normal maps that other views' fusion cached);
     RefposeError when no depth is confirmed."""
     import open3d as o3d
 

@@ -7,9 +7,18 @@ neither is recorded as skipped, with the reason."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+from .config import Section
 from .poses import Pose, image_pose
 
 SOURCES = ("given", "day_photo")
+
+
+@dataclass(frozen=True)
+class InitialConf(Section):
+    """The ``initial`` config section."""
+    prefer: str = "given"   # the source used when a query has both a given pose and a day photo
 
 
 def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
@@ -21,7 +30,7 @@ def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
     return {"name": name, "camera": cam, "given": given[name].to_record(center=False) if name in given else None, "day": day}
 
 
-def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefer: str = "given") -> dict:
+def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefer: str = InitialConf.prefer) -> dict:
     """The initial-pose record of one query: ``spec`` from :func:`query_spec` (or refpose.plan), the
     extended model (pycolmap, where its day photo may be registered) and/or the day photo's localization
     record. Returns {query, camera, status ('ok' | 'skipped'), source, pose (record or None), reason}."""

@@ -14,5 +14,5 @@ with rule_log(snakemake):  # noqa: F821
     opt = {k: Path(inp[k]) for k in ("db", "db_intrinsics", "scale_reference", "base_model") if k in inp.keys()}
     report = build_base(Path(snakemake.params.images), Path(snakemake.output.model), Path(snakemake.output.database).parent,  # noqa: F821
                         snakemake.params.conf, db_list=opt.get("db"), db_intrinsics=opt.get("db_intrinsics"),  # noqa: F821
-                        scale_reference=opt.get("scale_reference"), base_model=opt.get("base_model"))
+                        scale_reference=opt.get("scale_reference"), base_model=opt.get("base_model"), threads=snakemake.threads)  # noqa: F821
     io.write_json(snakemake.output.report, report)  # noqa: F821

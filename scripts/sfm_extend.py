@@ -13,5 +13,5 @@ with rule_log(snakemake):  # noqa: F821
     inp = snakemake.input  # noqa: F821
     opt = {k: Path(inp[k]) for k in ("extra", "sequences", "db_intrinsics") if k in inp.keys()}
     report = extend(Path(snakemake.params.images), Path(inp.base), Path(inp.base_db), Path(snakemake.output.model),  # noqa: F821
-                    Path(snakemake.output.database).parent, snakemake.params.conf, **opt)  # noqa: F821
+                    Path(snakemake.output.database).parent, snakemake.params.conf, **opt, threads=snakemake.threads)  # noqa: F821
     io.write_json(snakemake.output.report, report)  # noqa: F821

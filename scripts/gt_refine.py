@@ -1,4 +1,5 @@
 """Snakemake entry point of rule gt_refine (see refpose.gt.refine)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -10,10 +11,12 @@ from refpose import io
 from refpose.gt.refine import evaluate
 from refpose.smk import rule_log
 
+log = logging.getLogger("refpose.gt")
+
 with rule_log(snakemake):  # noqa: F821
     summary = json.loads(Path(snakemake.input.summary).read_text())  # noqa: F821
     rep = evaluate(summary, io.read_poses(snakemake.input.poses), io.read_poses(snakemake.input.gt_poses))  # noqa: F821
     for k, v in rep.items():
         if not isinstance(v, dict):
-            print(f"[gt] {k}: {v}")
+            log.info(f"{k}: {v}")
     io.write_json(snakemake.output[0], rep)  # noqa: F821

@@ -1,4 +1,5 @@
 """Snakemake entry point of rule gt_sfm (see refpose.gt.sfm)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -12,6 +13,8 @@ from refpose import io
 from refpose.gt.sfm import evaluate
 from refpose.smk import rule_log
 
+log = logging.getLogger("refpose.gt")
+
 with rule_log(snakemake):  # noqa: F821
     inp = snakemake.input  # noqa: F821
     names = lambda k: io.read_image_list(inp[k]) if k in inp.keys() else []  # noqa: E731
@@ -21,5 +24,5 @@ with rule_log(snakemake):  # noqa: F821
                    queries=list(io.read_camera_records(inp.queries)), info=info)
     for k, v in rep.items():
         if not isinstance(v, dict):
-            print(f"[gt] {k}: {v}")
+            log.info(f"{k}: {v}")
     io.write_json(snakemake.output[0], rep)  # noqa: F821

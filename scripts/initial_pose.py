@@ -1,4 +1,5 @@
 """Snakemake entry point of rule initial_pose: one night query's initial pose (see refpose.initial)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -12,6 +13,8 @@ from refpose import io
 from refpose.initial import initial_pose, query_spec
 from refpose.smk import rule_log
 
+log = logging.getLogger("refpose.initial")
+
 with rule_log(snakemake):  # noqa: F821
     inp, p = snakemake.input, snakemake.params  # noqa: F821
     spec = p.spec
@@ -20,5 +23,5 @@ with rule_log(snakemake):  # noqa: F821
         spec = query_spec(p.name, io.read_camera_records(inp.queries), read("pairs", io.read_pairs, []), read("initial", io.read_poses, {}))
     localized = json.loads(Path(inp.localized).read_text()) if "localized" in inp.keys() else None
     rec = initial_pose(spec, pycolmap.Reconstruction(inp.extended), localized, p.prefer)
-    print(f"[initial] {p.name}: {rec['status']}: {rec['reason']}")
+    log.info(f"{p.name}: {rec['status']}: {rec['reason']}")
     io.write_json(snakemake.output[0], rec)  # noqa: F821

@@ -1,4 +1,5 @@
 """Snakemake entry point of rule initial_poses: the per-query records collected (see refpose.initial)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -10,12 +11,14 @@ from refpose import io
 from refpose.initial import collect
 from refpose.smk import rule_log
 
+log = logging.getLogger("refpose.initial")
+
 with rule_log(snakemake):  # noqa: F821
     records = [json.loads(Path(f).read_text()) for f in snakemake.input.records]  # noqa: F821
     poses, report = collect(records, snakemake.params.prefer)  # noqa: F821
     for q, why in report["skipped"].items():
-        print(f"[initial] skipped {q}: {why}")
-    print(f"[initial] {report['with_initial_pose']}/{report['queries']} queries have an initial pose "
+        log.info(f"skipped {q}: {why}")
+    log.info(f"{report['with_initial_pose']}/{report['queries']} queries have an initial pose "
           f"({report['from_given']} given, {report['from_day_photo']} from day photos, "
           f"{report['from_localized_day_photo']} of them localized one by one)")
     io.write_poses(snakemake.output.poses, poses,  # noqa: F821

@@ -1,5 +1,6 @@
 """Snakemake entry point of rule localize_day_photo: one day photo outside the model, localized against
 the fixed extended model (see refpose.sfm.localize)."""
+import logging
 import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
@@ -10,10 +11,12 @@ from refpose import io
 from refpose.sfm.localize import LocalizeConf, localize
 from refpose.smk import rule_log
 
+log = logging.getLogger("refpose.localize")
+
 with rule_log(snakemake):  # noqa: F821
     p = snakemake.params  # noqa: F821
     camera = io.camera_from_record(p.camera) if p.camera else None
     rec = localize(Path(snakemake.input.model), Path(snakemake.input.database), Path(p.path), p.name, camera,  # noqa: F821
                    LocalizeConf.from_conf(p.conf), threads=snakemake.threads)  # noqa: F821
-    print(f"[localize] {p.name}: {rec['status']}: {rec['reason']}")
+    log.info(f"{p.name}: {rec['status']}: {rec['reason']}")
     io.write_json(snakemake.output[0], rec)  # noqa: F821

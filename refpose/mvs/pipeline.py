@@ -6,6 +6,7 @@ count, the job's ``threads``."""
 
 from __future__ import annotations
 
+import logging
 import contextlib
 import json
 import time
@@ -23,6 +24,8 @@ from . import depth as dp
 from . import fusion as fu
 from . import mesh as me
 from . import workspace as ws
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -86,7 +89,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None,
     if not names:
         raise InputError("the extended model has no registered images", extended)
     b = backend(bconf.backend)
-    print(f"[mvs] undistorting {len(names)} views (at most {wconf.max_image_size} px), backend {b}", flush=True)
+    log.info(f"undistorting {len(names)} views (at most {wconf.max_image_size} px), backend {b}")
     ws.undistort(extended, images, out, names, wconf.max_image_size, threads)
     report = {"backend": b, "views": len(names), "skipped": {}, "seconds_per_view": {}}
     if b == "colmap":  # pragma: no cover - needs CUDA
@@ -99,7 +102,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None,
     ws.select_sources(urec, views, n=wconf.num_sources, near=wconf.near_sources, coverage=wconf.source_coverage)
     dirs = ws.dominant_directions(urec, views) if sconf.plane_families else None
     if dirs is not None:
-        print(f"[mvs] plane directions (world): {np.round(dirs, 3).tolist()}", flush=True)
+        log.info(f"plane directions (world): {np.round(dirs, 3).tolist()}")
     ws.depth_ranges(urec, views, directions=dirs, min_plane_distance=wconf.min_plane_distance)
     report["plane_directions"] = None if dirs is None else np.round(dirs, 4).tolist()
     (out / "depth").mkdir(exist_ok=True)
@@ -108,7 +111,7 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None,
         why = skip_reason(views[name])
         if why:
             report["skipped"][name] = why
-            print(f"[mvs] {name}: skipped ({why})", flush=True)
+            log.info(f"{name}: skipped ({why})")
         else:
             todo.append(name)
     # pass 0 (the plane sweep) writes depth/photometric/; propagation pass p reads pass p − 1's maps and
@@ -126,13 +129,13 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None,
             into = [folders[p]]
         fn = _depth_job if p == 0 else _propagate_job
         jobs = [(views[n], [views[s] for s in views[n].sources], out, folders[p - 1] if p else None, into, sconf) for n in todo]
-        print(f"[mvs] {label} depth maps of {len(todo)} views", flush=True)
+        log.info(f"{label} depth maps of {len(todo)} views")
         for i, (name, frac, dt, extra) in enumerate(_map(fn, jobs, threads), 1):
             report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)
             if extra:
                 report.setdefault(key, {})[name] = extra
-            print(f"[mvs] {label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
-                  + (f" (own {extra['own']} px, from other views {extra['views']}, from planes {extra['planes']})" if extra else ""), flush=True)
+            log.info(f"{label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
+                     + (f" (own {extra['own']} px, from other views {extra['views']}, from planes {extra['planes']})" if extra else ""))
     report["seconds"] = round(time.perf_counter() - t0, 1)
     if len(report["skipped"]) == len(views):
         raise RefposeError(f"no view has a depth map: {next(iter(report['skipped'].values()))}")
@@ -231,12 +234,12 @@ def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int
         box = o3d.geometry.AxisAlignedBoundingBox(lo - pad, hi + pad)
         before = len(pcd.points)
         pcd = pcd.crop(box)
-        print(f"[mvs] cropped to the sparse model's extent: {before - len(pcd.points)} of {before} points outside", flush=True)
+        log.info(f"cropped to the sparse model's extent: {before - len(pcd.points)} of {before} points outside")
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_point_cloud(str(tmp), pcd)
     report = {"consistent_points": n_raw, "points": len(pcd.points), "voxel_m": fconf.voxel,
               "points_per_view": per_view, "seconds": round(time.perf_counter() - t0, 1)}
-    print(f"[mvs] fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels", flush=True)
+    log.info(f"fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels")
     return report
 
 
@@ -294,7 +297,7 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf, threads: 
             pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
             per_view[name] = int(ok.sum())
             if i % 10 == 0 or i == len(depth):
-                print(f"[mvs] fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points", flush=True)
+                log.info(f"fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points")
     finally:
         _FUSING = None
     P = np.concatenate(pts) if pts else np.zeros((0, 3))
@@ -321,7 +324,7 @@ def run_mesh(fused_ply: Path, out_ply: Path, conf: dict | None = None, reports: 
     pcd = o3d.io.read_point_cloud(str(fused_ply))
     if len(pcd.points) == 0:
         raise InputError("the fused point cloud is empty", fused_ply)
-    print(f"[mvs] screened Poisson (depth {mconf.poisson_depth}) on {len(pcd.points)} points", flush=True)
+    log.info(f"screened Poisson (depth {mconf.poisson_depth}) on {len(pcd.points)} points")
     mesh, stats = me.poisson_mesh(pcd, mconf, threads)
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_triangle_mesh(str(tmp), mesh)
@@ -330,5 +333,5 @@ def run_mesh(fused_ply: Path, out_ply: Path, conf: dict | None = None, reports: 
     for r in reports:
         d = json.loads(Path(r).read_text())
         stats["seconds"][Path(r).stem] = d.get("seconds")
-    print(f"[mvs] mesh: {stats['vertices']} vertices, {stats['faces']} faces", flush=True)
+    log.info(f"mesh: {stats['vertices']} vertices, {stats['faces']} faces")
     return stats

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import shutil
 import time
 from pathlib import Path
@@ -13,6 +14,8 @@ from ..dataset import read_image_names
 from ..errors import InputError
 from . import align, features, mapping, matching, retrieval
 from .conf import SfmConf
+
+log = logging.getLogger(__name__)
 
 
 def load_model(path: Path, images: Path):
@@ -41,7 +44,7 @@ def match_database_images(database: Path, names: list[str], work: Path, conf: Sf
     these images' own descriptors, pycolmap.VisualIndex). Returns how the pairs were chosen."""
     n_max = conf.exhaustive_max_images
     if len(names) <= n_max:
-        print(f"[sfm] exhaustive matching of {len(names) * (len(names) - 1) // 2} pairs", flush=True)
+        log.info(f"exhaustive matching of {len(names) * (len(names) - 1) // 2} pairs")
         matching.match_exhaustive(database, threads)
         return {"pairs": "exhaustive", "num_pairs": len(names) * (len(names) - 1) // 2}
     k = conf.retrieval_num_images
@@ -51,7 +54,7 @@ def match_database_images(database: Path, names: list[str], work: Path, conf: Sf
     else:
         pairs = retrieval.pairs(database, work / "vocab_tree.bin", names, names, k, threads)
         how = "retrieval (vocabulary tree)"
-    print(f"[sfm] matching {len(pairs)} {how} pairs ({len(names)} images > sfm.exhaustive_max_images={n_max})", flush=True)
+    log.info(f"matching {len(pairs)} {how} pairs ({len(names)} images > sfm.exhaustive_max_images={n_max})")
     matching.match_pairs(database, pairs, work / "pairs.txt", threads)
     return {"pairs": how, "num_pairs": len(pairs)}
 
@@ -79,7 +82,7 @@ def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
     names = sorted(mapping.registered_names(given))
     cams = {im.name: given.cameras[im.camera_id] for im in given.images.values() if im.has_pose}
     db_path = work / "database.db"
-    print(f"[sfm] base_model/ given: extracting SIFT from its {len(names)} registered images", flush=True)
+    log.info(f"base_model/ given: extracting SIFT from its {len(names)} registered images")
     features.extract(db_path, images, names, cams, conf.sift(threads))
     how = match_database_images(db_path, names, work, conf, threads, given=given)
     # a reconstruction with the database's ids (rig = camera, one frame per image) and the given poses
@@ -93,7 +96,7 @@ def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
                                              g.cam_from_world())
     finally:
         db.close()
-    print("[sfm] triangulating with the given poses fixed", flush=True)
+    log.info("triangulating with the given poses fixed")
     opts = pycolmap.IncrementalPipelineOptions()
     opts.num_threads = threads
     (work / "triangulated").mkdir(parents=True, exist_ok=True)
@@ -125,10 +128,10 @@ def build_base(images: Path, out: Path, work: Path, conf: dict | None = None, db
     else:
         if not db:
             raise InputError("neither db_images.txt nor base_model/ is given; one of them is required", images.parent)
-        print(f"[sfm] extracting SIFT from {len(db)} database images", flush=True)
+        log.info(f"extracting SIFT from {len(db)} database images")
         features.extract(work / "database.db", images, db, db_cameras or None, conf.sift(threads))
         report["matching"] = match_database_images(work / "database.db", db, work, conf, threads)
-        print("[sfm] incremental mapping", flush=True)
+        log.info("incremental mapping")
         rec, sizes = mapping.incremental(work / "database.db", images, work / "models",
                                          refine_intrinsics=conf.refine_intrinsics or not db_cameras,
                                          num_threads=threads, image_names=db)
@@ -144,10 +147,10 @@ def build_base(images: Path, out: Path, work: Path, conf: dict | None = None, db
                 rec.deregister_frame(rec.find_image_with_name(name).frame_id)
             report["removed_alignment_outliers"] = removed
             if removed:
-                print(f"[sfm] removed {len(removed)} image(s) whose centre is off their known position: {', '.join(removed)}", flush=True)
+                log.info(f"removed {len(removed)} image(s) whose centre is off their known position: {', '.join(removed)}")
         else:
             report["alignment"] = None
-            print("[sfm] warning: no scale_reference.txt; the model keeps COLMAP's arbitrary scale and gauge", flush=True)
+            log.warning("no scale_reference.txt; the model keeps COLMAP's arbitrary scale and gauge")
         unregistered = sorted(set(db) - mapping.registered_names(rec))
     n_db = len(db) if db else rec.num_images()
     report["db_images"] = n_db
@@ -157,5 +160,5 @@ def build_base(images: Path, out: Path, work: Path, conf: dict | None = None, db
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     mapping.write_model(rec, out)
-    print(f"[sfm] base model: {report['registered']} images registered, {len(unregistered)} not; {report['stats']['points']} points", flush=True)
+    log.info(f"base model: {report['registered']} images registered, {len(unregistered)} not; {report['stats']['points']} points")
     return report

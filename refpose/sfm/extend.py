@@ -3,6 +3,7 @@ the base frames held fixed (the paper's "extended base model")."""
 
 from __future__ import annotations
 
+import logging
 import shutil
 import time
 from pathlib import Path
@@ -13,6 +14,8 @@ from .. import io
 from ..errors import InputError
 from . import features, mapping, matching, retrieval
 from .conf import SfmConf
+
+log = logging.getLogger(__name__)
 
 
 def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict | None = None,
@@ -42,7 +45,7 @@ def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, c
     if not new:
         rec = base
     else:
-        print(f"[sfm] extracting SIFT from {len(new)} new images", flush=True)
+        log.info(f"extracting SIFT from {len(new)} new images")
         features.extract(work / "database.db", images, new, db_cameras or None, conf.sift(threads))
         base_names = [im.name for im in base.images.values() if im.has_pose]
         k = conf.sequence_overlap
@@ -55,9 +58,9 @@ def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, c
         pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
         how = "new x base" if len(base_names) <= n_max else "retrieval"
         report["matching"] = {"pairs": how, "num_pairs": len(pairs)}
-        print(f"[sfm] matching {len(pairs)} pairs ({how}, sequence neighbours)", flush=True)
+        log.info(f"matching {len(pairs)} pairs ({how}, sequence neighbours)")
         matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", threads)
-        print("[sfm] registering new images into the base model (base frames fixed)", flush=True)
+        log.info("registering new images into the base model (base frames fixed)")
         try:
             rec, _ = mapping.incremental(work / "database.db", images, work / "models",
                                          refine_intrinsics=conf.refine_intrinsics,
@@ -77,6 +80,6 @@ def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, c
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     mapping.write_model(rec, out)
-    print(f"[sfm] extended model: {report['extra_registered']}/{len(extra_names)} extra, "
-          f"{report['sequence_registered']}/{len(seq)} sequence images registered", flush=True)
+    log.info(f"extended model: {report['extra_registered']}/{len(extra_names)} extra, "
+          f"{report['sequence_registered']}/{len(seq)} sequence images registered")
     return report

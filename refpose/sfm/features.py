@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 import pycolmap
 
 from ..errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -42,7 +45,7 @@ def extract(database: Path, images: Path, names: list[str], cameras: dict | None
             raise InputError(f"COLMAP could not read {len(unreadable)} image(s), e.g. {unreadable[0]!r} (corrupt or not an image)", images / unreadable[0])
         for n in names:
             if db.num_keypoints_for_image(found[n].image_id) == 0:
-                print(f"[sfm] warning: no SIFT features in {n}", flush=True)
+                log.warning(f"no SIFT features in {n}")
         if cameras:
             for n in names:
                 if n not in cameras:

@@ -3,9 +3,12 @@
 
 from __future__ import annotations
 
+import logging
 import pycolmap
 
 from . import mapping
+
+log = logging.getLogger(__name__)
 
 
 def subset(rec, keep: set[str], min_track_length: int = 2):
@@ -64,6 +67,6 @@ def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), 
     stats["reference"]["db_pose_max_difference_from_base"] = moved
     mapping.write_model(ref, out)
     io.write_json(stats_path, stats)
-    print(f"[sfm] reference model: {stats['reference']['images']} database images, {stats['reference']['points']} points "
-          f"(extended: {stats['extended']['images']} images, {stats['extended']['points']} points)", flush=True)
+    log.info(f"reference model: {stats['reference']['images']} database images, {stats['reference']['points']} points "
+          f"(extended: {stats['extended']['images']} images, {stats['extended']['points']} points)")
     return stats

@@ -4,10 +4,13 @@ downloaded: it is trained on a random sample of the descriptors in the database.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 import pycolmap
+
+log = logging.getLogger(__name__)
 
 
 def build_tree(database: Path, out: Path, names: list[str], num_threads: int = 2, max_train: int = 200_000,
@@ -38,7 +41,7 @@ def build_tree(database: Path, out: Path, names: list[str], num_threads: int = 2
 def pairs(database: Path, tree: Path, queries: list[str], names: list[str], k: int = 30, num_threads: int = 2) -> list[tuple[str, str]]:
     """The ``k`` most similar images of every query (any image of the database), as name pairs."""
     words = build_tree(database, tree, names, num_threads)
-    print(f"[sfm] vocabulary tree: {words} visual words from {len(names)} images", flush=True)
+    log.info(f"vocabulary tree: {words} visual words from {len(names)} images")
     db = pycolmap.Database.open(str(database))
     try:
         by_id = {im.image_id: im.name for im in db.read_all_images()}

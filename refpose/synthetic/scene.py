@@ -8,6 +8,7 @@ assembled in a temporary folder beside ``out`` and moved into place only when co
 
 from __future__ import annotations
 
+import logging
 import argparse
 import json
 import shutil
@@ -26,6 +27,8 @@ from .render import TruthRenderer
 from .shots import plan_shots
 from .town import PRESETS, build_town, specs
 
+_log = logging.getLogger("refpose.synthesize")
+
 GENERATOR_VERSION = "2"
 
 
@@ -34,7 +37,7 @@ def _rng(seed: int, *keys) -> np.random.Generator:
 
 
 def log(msg: str) -> None:
-    print(f"[synthesize] {msg}", flush=True)
+    _log.info(msg)
 
 
 def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_depth: bool = False,
@@ -208,8 +211,11 @@ def main(argv=None) -> int:
     for kv in a.set:
         k, _, v = kv.partition("=")
         overrides[k] = json.loads(v)
+    from ..log import logging_to
+
     try:
-        synthesize(a.out, a.preset, a.seed, a.save_depth, overrides)
+        with logging_to(sys.stdout):
+            synthesize(a.out, a.preset, a.seed, a.save_depth, overrides)
     except (ValueError, RuntimeError) as e:
         print(f"[synthesize] error: {e}", file=sys.stderr)
         return 1

@@ -45,7 +45,7 @@ def explain_errors(config: dict, schema: dict) -> list[str]:
     """Human-readable problems of ``config`` against ``schema`` (empty when valid)."""
     import jsonschema
 
-    validator = jsonschema.Draft7Validator(schema)
+    validator = jsonschema.Draft202012Validator(schema)
     msgs = []
     for err in sorted(validator.iter_errors(config), key=lambda e: list(map(str, e.absolute_path))):
         path = list(err.absolute_path)

@@ -1,10 +1,10 @@
 # The defaults here repeat the library's, their one home: refpose.sfm.conf.SfmConf (sfm), the dataclasses
-# of refpose.mvs.pipeline.STEP_CONFS (mvs), refpose.refine.RefineConf (refine), and the keyword defaults of
-# refpose.initial.initial_poses (initial) and refpose.synthetic.scene.synthesize (datasets.*.synthetic).
+# of refpose.mvs.pipeline.STEP_CONFS (mvs), refpose.refine.RefineConf (refine),
+# refpose.initial.InitialConf (initial), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
 # They are here so that validation fills in every key (rules pass whole sections as params, whose changes
 # Snakemake detects); tests/test_config.py checks that both name the same keys with the same defaults.
 # Thread counts are no keys: each rule's `threads` (--set-threads, a profile) is what the code gets.
-$schema: "http://json-schema.org/draft-07/schema#"
+$schema: "https://json-schema.org/draft/2020-12/schema"  # the draft Snakemake validates with
 title: refpose workflow configuration
 type: object
 additionalProperties: false

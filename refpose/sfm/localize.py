@@ -1,0 +1,220 @@
+"""One day photo localized against the fixed extended SfM model (hloc-style: explicit paths in, a record out).
+
+A day photo named in ``day_night_pairs.txt`` but not in ``extra_day_images.txt`` does not join the model:
+it gets a job of its own, so that adding a night query and its day photo reruns neither the SfM nor the
+MVS nor the other queries. Its SIFT features (extracted exactly as the model's, ``features.extract``, into
+a temporary database of its own: the model's database is another job's output and is only read) are
+matched against the most similar registered model images and their covisible images; the matched model
+keypoints' 3D points give 2D-3D correspondences, and pycolmap's LO-RANSAC + non-linear refinement gives
+the pose. Bad input of this one photo never raises: the record says ``failed`` and why."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+import pycolmap
+
+from ..cameras import camera_to_line
+from ..errors import InputError
+from ..features.base import Features
+from ..features.matchers import RatioTest
+from ..poses import Pose
+from . import features, retrieval
+from .base import load_model
+
+
+@dataclass(frozen=True)
+class LocalizeConf:
+    sift: features.SiftConf = features.SiftConf()  # the model's SIFT settings (same features on both sides)
+    num_candidates: int = 20          # most similar model images matched (the paper's baselines use 20)
+    num_covisible: int = 10           # then the images sharing most 3D points with those (0: none)
+    exhaustive_max_images: int = 150  # up to this many model images: ranked by matching all; above: vocabulary tree
+    max_ratio: float = 0.8            # Lowe's ratio, both directions (COLMAP's SIFT matcher default)
+    min_inliers: int = 30             # accepted with at least this many inliers (COLMAP's abs_pose_min_num_inliers)
+    max_error_px: float = 12.0        # RANSAC reprojection threshold (COLMAP's abs_pose_max_error)
+
+    @classmethod
+    def from_conf(cls, conf: dict) -> "LocalizeConf":
+        """From the workflow's ``sfm`` settings (SIFT keys as ``SiftConf.from_conf``, the others by field name)."""
+        own = {f.name: conf[f.name] for f in fields(cls) if f.name != "sift" and f.name in conf}
+        return cls(sift=features.SiftConf.from_conf(conf), **own)
+
+
+def localize(model_dir: Path, database: Path, images: Path, name: str, camera: pycolmap.Camera | None = None,
+             conf: LocalizeConf = LocalizeConf(), threads: int = 1) -> dict:
+    """Localize ``images/name`` against the model in ``model_dir`` whose SIFT features are in ``database``
+    (image names as in the model); return the record (``status`` "localized" | "failed", ``reason``,
+    ``pose``, counts, ``candidates``, ``camera``, ``seconds``).
+
+    ``camera``: the photo's intrinsics (db_intrinsics.txt), kept fixed; None: COLMAP's guess at extraction
+    (SIMPLE_RADIAL, focal length from EXIF, else 1.2 × max(width, height)), estimated by RANSAC when there
+    is no EXIF focal and refined with the distortion. Above ``conf.exhaustive_max_images`` model images the
+    candidates come from a vocabulary tree trained on the model's descriptors in this job (retrieval.pairs,
+    on a temporary database holding the photo and the model images' features: minutes on a large model).
+    An unreadable model or database raises InputError; the photo itself never does."""
+    t0 = time.perf_counter()
+    rec = load_model(model_dir, images)
+    model = _model_features(database, rec, exclude=name)
+    record = {"name": name, "status": "failed", "reason": None, "pose": None, "num_inliers": 0, "num_correspondences": 0,
+              "candidates": [], "retrieval": None, "camera": None, "camera_source": None}
+
+    def done(reason: str | None = None) -> dict:
+        record["reason"] = reason or record["reason"]
+        record["seconds"] = round(time.perf_counter() - t0, 2)
+        return record
+
+    with tempfile.TemporaryDirectory(prefix="refpose_localize_") as tmp:
+        photo = _photo_features(Path(tmp), images, name, camera, replace(conf.sift, num_threads=threads))
+        if isinstance(photo, str):
+            return done(photo)
+        feats, cam = photo
+        record["camera"] = camera_to_line(cam)
+        guessed = camera is None
+        record["camera_source"] = ("given, fixed" if not guessed else
+                                   f"guessed by COLMAP ({cam.model.name}, focal length {cam.focal_length:.1f} "
+                                   f"{'from EXIF' if cam.has_prior_focal_length else '= 1.2 × max(width, height)'}), refined")
+        if len(feats) == 0:
+            return done("no SIFT features in the photo (blank or unreadable content)")
+        matcher = RatioTest(conf.max_ratio)
+        if len(model) <= conf.exhaustive_max_images:
+            pool = {n: matcher(feats, m.features) for n, m in model.items()}
+            ranked = sorted(pool, key=lambda n: -int(model[n].point3D_ids[pool[n][:, 1]].astype(bool).sum()))
+            record["retrieval"] = f"ranked by 2D-3D matches against all {len(model)} model images"
+        else:
+            pool = {}
+            ranked = _retrieve(Path(tmp) / "photo.db", name, database, list(model), conf.num_candidates, threads)
+            record["retrieval"] = f"vocabulary tree over {len(model)} model images"
+        cands = ranked[:conf.num_candidates]
+        cands += _covisible(rec, cands, conf.num_covisible)
+        record["candidates"] = cands
+        kp_idx, p3d = _correspondences({n: pool[n] if n in pool else matcher(feats, model[n].features) for n in cands}, model)
+    record["num_correspondences"] = len(kp_idx)
+    if len(kp_idx) < max(conf.min_inliers, 4):
+        return done(f"{len(kp_idx)} 2D-3D matches, needs at least {max(conf.min_inliers, 4)}")
+    est = pycolmap.AbsolutePoseEstimationOptions()
+    est.estimate_focal_length = guessed and not cam.has_prior_focal_length
+    est.ransac.max_error = conf.max_error_px
+    est.ransac.random_seed = 0  # the same photo and model give the same pose
+    est.ransac.num_threads = threads
+    ref = pycolmap.AbsolutePoseRefinementOptions()
+    ref.refine_focal_length = ref.refine_extra_params = guessed
+    points3D = np.array([rec.points3D[i].xyz for i in p3d], np.float64)
+    ans = pycolmap.estimate_and_refine_absolute_pose(feats.keypoints[kp_idx].astype(np.float64), points3D, cam, est, ref)
+    if ans is None:
+        return done(f"RANSAC found no pose from {len(kp_idx)} 2D-3D matches")
+    n_in = int(np.sum(ans["inlier_mask"]))
+    record["num_inliers"] = n_in
+    record["pose"] = Pose.from_rigid3d(ans["cam_from_world"]).to_record()
+    record["camera"] = camera_to_line(cam)  # refined in place when guessed
+    if n_in < conf.min_inliers:
+        return done(f"{n_in} inliers among {len(kp_idx)} 2D-3D matches (needs at least {conf.min_inliers})")
+    record["status"] = "localized"
+    return done(f"{n_in} inliers among {len(kp_idx)} 2D-3D matches")
+
+
+@dataclass
+class _ModelImage:
+    features: Features        # SIFT keypoints (COLMAP pixel convention, as the model's points2D) and descriptors
+    point3D_ids: np.ndarray   # per keypoint, the model's 3D point id (0: none)
+
+
+def _model_features(database: Path, rec, exclude: str) -> dict[str, _ModelImage]:
+    """The SIFT features of every registered image of ``rec`` (but ``exclude``) from ``database``,
+    read without writing to it (a missing path is an error here: pycolmap would create an empty one)."""
+    if not database.is_file():
+        raise InputError("the extended model's feature database is missing", database)
+    try:
+        db = pycolmap.Database.open(str(database))
+    except Exception as e:  # pycolmap raises plain exceptions for files that are not COLMAP databases
+        raise InputError(f"not a readable COLMAP database: {e}", database) from None
+    out = {}
+    try:
+        for im in rec.images.values():
+            if not im.has_pose or im.name == exclude:
+                continue
+            found = db.read_image_with_name(im.name)
+            if found is None:
+                raise InputError(f"registered image {im.name!r} of the model has no features in the database", database)
+            kp = db.read_keypoints(found.image_id)
+            if len(kp) != len(im.points2D):
+                raise InputError(f"image {im.name!r} has {len(kp)} keypoints in the database but {len(im.points2D)} "
+                                 "in the model: not the model's database", database)
+            desc = db.read_descriptors(found.image_id).data.astype(np.float32)
+            ids = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
+            out[im.name] = _ModelImage(Features(kp[:, :2].copy(), desc, np.ones(len(kp), np.float32),
+                                                (0, 0)), ids)
+    finally:
+        db.close()
+    return out
+
+
+def _photo_features(tmp: Path, images: Path, name: str, camera, sift: features.SiftConf):
+    """(Features, camera) of the photo, extracted with the model's settings into a database of its own;
+    a sentence saying why not when the image is missing or unreadable."""
+    if not (images / name).is_file():
+        return f"no image file {images / name}"
+    try:
+        features.extract(tmp / "photo.db", images, [name], {name: camera} if camera is not None else None, sift)
+    except InputError as e:
+        return f"unreadable image: {e.problem}"
+    db = pycolmap.Database.open(str(tmp / "photo.db"))
+    try:
+        im = db.read_image_with_name(name)
+        cam = db.read_camera(im.camera_id)
+        kp = db.read_keypoints(im.image_id)
+        desc = db.read_descriptors(im.image_id).data.astype(np.float32)
+    finally:
+        db.close()
+    kp = kp[:, :2].copy() if len(kp) else np.zeros((0, 2), np.float32)
+    return Features(kp, desc.reshape(-1, 128), np.ones(len(kp), np.float32), (cam.width, cam.height)), cam
+
+
+def _retrieve(photo_db: Path, name: str, database: Path, names: list[str], k: int, threads: int) -> list[str]:
+    """The ``k`` model images ``names`` most similar to the photo (the only image of ``photo_db``) by a
+    vocabulary tree (retrieval.pairs): the model images' keypoints and descriptors are copied from
+    ``database`` into ``photo_db`` first, as pycolmap's pair generator reads both sides from one database
+    (pycolmap.VisualIndex.query returns nothing to Python)."""
+    src, dst = pycolmap.Database.open(str(database)), pycolmap.Database.open(str(photo_db))
+    try:
+        cam_id = dst.read_image_with_name(name).camera_id
+        for n in names:
+            im = src.read_image_with_name(n)
+            new = dst.write_image(pycolmap.Image(name=n, camera_id=cam_id))
+            dst.write_keypoints(new, src.read_keypoints(im.image_id))
+            dst.write_descriptors(new, src.read_descriptors(im.image_id))
+    finally:
+        src.close()
+        dst.close()
+    found = retrieval.pairs(photo_db, photo_db.parent / "vocab_tree.bin", [name], names, k, threads)
+    return [b if a == name else a for a, b in found if name in (a, b)][:k]
+
+
+def _covisible(rec, names: list[str], k: int) -> list[str]:
+    """The ``k`` registered images (not in ``names``) that share most 3D points with the images ``names``."""
+    if k <= 0:
+        return []
+    ids = {rec.find_image_with_name(n).image_id for n in names}
+    shared: Counter = Counter()
+    for i in ids:
+        for p in rec.images[i].points2D:
+            if p.has_point3D():
+                shared.update(e.image_id for e in rec.points3D[p.point3D_id].track.elements if e.image_id not in ids)
+    return [rec.images[i].name for i, _ in shared.most_common(k)]
+
+
+def _correspondences(matches: dict[str, np.ndarray], model: dict[str, _ModelImage]) -> tuple[np.ndarray, np.ndarray]:
+    """(photo keypoint indices, 3D point ids), one 3D point per photo keypoint: the one most candidate
+    images vote for (the same 3D point reached through several images counts once; a keypoint matched to
+    different 3D points keeps the most voted, so that inlier counts count distinct photo keypoints)."""
+    votes: dict[int, Counter] = {}
+    for n, m in matches.items():
+        ids = model[n].point3D_ids[m[:, 1]]
+        for q, p in zip(m[ids > 0, 0].tolist(), ids[ids > 0].tolist()):
+            votes.setdefault(q, Counter())[p] += 1
+    kp = np.array(sorted(votes), np.int64)
+    return kp, np.array([votes[q].most_common(1)[0][0] for q in kp], np.int64)

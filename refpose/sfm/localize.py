@@ -10,6 +10,7 @@ the pose. Bad input of this one photo never raises: the record says ``failed`` a
 
 from __future__ import annotations
 
+import sqlite3
 import tempfile
 import time
 from collections import Counter
@@ -87,10 +88,10 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
             record["retrieval"] = f"ranked by 2D-3D matches against all {len(model)} model images"
         else:
             pool = {}
-            ranked = _retrieve(Path(tmp) / "photo.db", name, database, list(model), conf.num_candidates, threads)
+            ranked = _retrieve(Path(tmp) / "photo.db", name, model, conf.num_candidates, threads)
             record["retrieval"] = f"vocabulary tree over {len(model)} model images"
         cands = ranked[:conf.num_candidates]
-        cands += _covisible(rec, cands, conf.num_covisible)
+        cands += _covisible(rec, cands, conf.num_covisible, exclude=name)
         record["candidates"] = cands
         kp_idx, p3d = _correspondences({n: pool[n] if n in pool else matcher(feats, model[n].features) for n in cands}, model)
     record["num_correspondences"] = len(kp_idx)
@@ -119,37 +120,45 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
 
 @dataclass
 class _ModelImage:
-    features: Features        # SIFT keypoints (COLMAP pixel convention, as the model's points2D) and descriptors
+    keypoints: np.ndarray     # (N, 2) float32 SIFT keypoints (COLMAP pixel convention, as the model's points2D)
+    descriptors: np.ndarray   # (N, 128) uint8 SIFT descriptors, as COLMAP stores them
     point3D_ids: np.ndarray   # per keypoint, the model's 3D point id (0: none)
+
+    @property
+    def features(self) -> Features:
+        return Features(self.keypoints, self.descriptors.astype(np.float32), np.ones(len(self.keypoints), np.float32), (0, 0))
 
 
 def _model_features(database: Path, rec, exclude: str) -> dict[str, _ModelImage]:
-    """The SIFT features of every registered image of ``rec`` (but ``exclude``) from ``database``,
-    read without writing to it (a missing path is an error here: pycolmap would create an empty one)."""
+    """The SIFT features of every registered image of ``rec`` (but ``exclude``) from ``database``.
+    Read through SQLite in read-only mode: pycolmap.Database.open writes to the file (a schema
+    transaction that changes its header and modification time, which would make Snakemake rerun the
+    jobs downstream of it, and locks it against the other queries' jobs reading it at the same time)."""
     if not database.is_file():
         raise InputError("the extended model's feature database is missing", database)
     try:
-        db = pycolmap.Database.open(str(database))
-    except Exception as e:  # pycolmap raises plain exceptions for files that are not COLMAP databases
+        con = sqlite3.connect(f"{database.resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            ids = dict(con.execute("SELECT name, image_id FROM images"))
+            kps = {i: (r, c, d) for i, r, c, d in con.execute("SELECT image_id, rows, cols, data FROM keypoints")}
+            descs = {i: (r, c, d) for i, r, c, d in con.execute("SELECT image_id, rows, cols, data FROM descriptors")}
+        finally:
+            con.close()
+    except sqlite3.Error as e:
         raise InputError(f"not a readable COLMAP database: {e}", database) from None
     out = {}
-    try:
-        for im in rec.images.values():
-            if not im.has_pose or im.name == exclude:
-                continue
-            found = db.read_image_with_name(im.name)
-            if found is None:
-                raise InputError(f"registered image {im.name!r} of the model has no features in the database", database)
-            kp = db.read_keypoints(found.image_id)
-            if len(kp) != len(im.points2D):
-                raise InputError(f"image {im.name!r} has {len(kp)} keypoints in the database but {len(im.points2D)} "
-                                 "in the model: not the model's database", database)
-            desc = db.read_descriptors(found.image_id).data.astype(np.float32)
-            ids = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
-            out[im.name] = _ModelImage(Features(kp[:, :2].copy(), desc, np.ones(len(kp), np.float32),
-                                                (0, 0)), ids)
-    finally:
-        db.close()
+    for im in rec.images.values():
+        if not im.has_pose or im.name == exclude:
+            continue
+        if im.name not in ids or ids[im.name] not in kps or ids[im.name] not in descs:
+            raise InputError(f"registered image {im.name!r} of the model has no features in the database", database)
+        (n, c, kp), (nd, cd, desc) = kps[ids[im.name]], descs[ids[im.name]]
+        if n != len(im.points2D) or nd != n or cd != 128 or len(desc) != n * 128 or len(kp) != n * c * 4:
+            raise InputError(f"image {im.name!r}: {n} keypoints and {nd} descriptors of length {cd} in the database, "
+                             f"{len(im.points2D)} points in the model: not this model's SIFT database", database)
+        ids3d = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
+        out[im.name] = _ModelImage(np.frombuffer(kp, np.float32).reshape(n, c)[:, :2].copy(),
+                                   np.frombuffer(desc, np.uint8).reshape(n, 128), ids3d)
     return out
 
 
@@ -174,36 +183,37 @@ def _photo_features(tmp: Path, images: Path, name: str, camera, sift: features.S
     return Features(kp, desc.reshape(-1, 128), np.ones(len(kp), np.float32), (cam.width, cam.height)), cam
 
 
-def _retrieve(photo_db: Path, name: str, database: Path, names: list[str], k: int, threads: int) -> list[str]:
-    """The ``k`` model images ``names`` most similar to the photo (the only image of ``photo_db``) by a
-    vocabulary tree (retrieval.pairs): the model images' keypoints and descriptors are copied from
-    ``database`` into ``photo_db`` first, as pycolmap's pair generator reads both sides from one database
-    (pycolmap.VisualIndex.query returns nothing to Python)."""
-    src, dst = pycolmap.Database.open(str(database)), pycolmap.Database.open(str(photo_db))
+def _retrieve(photo_db: Path, name: str, model: dict[str, _ModelImage], k: int, threads: int) -> list[str]:
+    """The ``k`` model images most similar to the photo (the only image of ``photo_db``) by a vocabulary
+    tree (retrieval.pairs): the model images' keypoints and descriptors are written into ``photo_db``
+    first, as pycolmap's pair generator reads both sides from one database (pycolmap.VisualIndex.query
+    returns nothing to Python)."""
+    db = pycolmap.Database.open(str(photo_db))
     try:
-        cam_id = dst.read_image_with_name(name).camera_id
-        for n in names:
-            im = src.read_image_with_name(n)
-            new = dst.write_image(pycolmap.Image(name=n, camera_id=cam_id))
-            dst.write_keypoints(new, src.read_keypoints(im.image_id))
-            dst.write_descriptors(new, src.read_descriptors(im.image_id))
+        cam_id = db.read_image_with_name(name).camera_id
+        for n, m in model.items():
+            new = db.write_image(pycolmap.Image(name=n, camera_id=cam_id))
+            db.write_keypoints(new, m.keypoints)
+            db.write_descriptors(new, pycolmap.FeatureDescriptors(pycolmap.FeatureExtractorType.SIFT, m.descriptors))
     finally:
-        src.close()
-        dst.close()
-    found = retrieval.pairs(photo_db, photo_db.parent / "vocab_tree.bin", [name], names, k, threads)
+        db.close()
+    # k + 1: the pair generator counts the photo itself among its most similar images
+    found = retrieval.pairs(photo_db, photo_db.parent / "vocab_tree.bin", [name], list(model), k + 1, threads)
     return [b if a == name else a for a, b in found if name in (a, b)][:k]
 
 
-def _covisible(rec, names: list[str], k: int) -> list[str]:
-    """The ``k`` registered images (not in ``names``) that share most 3D points with the images ``names``."""
+def _covisible(rec, names: list[str], k: int, exclude: str) -> list[str]:
+    """The ``k`` registered images (not in ``names``, not ``exclude``) that share most 3D points with the images ``names``."""
     if k <= 0:
         return []
     ids = {rec.find_image_with_name(n).image_id for n in names}
+    own = rec.find_image_with_name(exclude)
+    skip = ids | ({own.image_id} if own is not None else set())
     shared: Counter = Counter()
     for i in ids:
         for p in rec.images[i].points2D:
             if p.has_point3D():
-                shared.update(e.image_id for e in rec.points3D[p.point3D_id].track.elements if e.image_id not in ids)
+                shared.update(e.image_id for e in rec.points3D[p.point3D_id].track.elements if e.image_id not in skip)
     return [rec.images[i].name for i, _ in shared.most_common(k)]
 
 

@@ -49,8 +49,11 @@ class LocalizeConf:
 def localize(model_dir: Path, database: Path, images: Path, name: str, camera: pycolmap.Camera | None = None,
              conf: LocalizeConf = LocalizeConf(), threads: int = 1) -> dict:
     """Localize ``images/name`` against the model in ``model_dir`` whose SIFT features are in ``database``
-    (image names as in the model); return the record (``status`` "localized" | "failed", ``reason``,
-    ``pose``, counts, ``candidates``, ``camera``, ``seconds``).
+    (image names as in the model); return the record: ``status`` "localized" | "failed", ``reason`` (a
+    sentence), ``pose`` (``Pose.to_record()``, None unless localized), ``num_inliers``, ``num_correspondences``
+    (2D-3D, one per photo keypoint), ``candidates`` (model images matched: retrieved, then covisible),
+    ``retrieval`` (how they were chosen), ``camera`` (the line of the camera used, refined when guessed),
+    ``camera_source`` and ``seconds``. A model image named ``name`` is left out (never matched to itself).
 
     ``camera``: the photo's intrinsics (db_intrinsics.txt), kept fixed; None: COLMAP's guess at extraction
     (SIMPLE_RADIAL, focal length from EXIF, else 1.2 × max(width, height)), estimated by RANSAC when there
@@ -110,11 +113,11 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
         return done(f"RANSAC found no pose from {len(kp_idx)} 2D-3D matches")
     n_in = int(np.sum(ans["inlier_mask"]))
     record["num_inliers"] = n_in
-    record["pose"] = Pose.from_rigid3d(ans["cam_from_world"]).to_record()
-    record["camera"] = camera_to_line(cam)  # refined in place when guessed
     if n_in < conf.min_inliers:
         return done(f"{n_in} inliers among {len(kp_idx)} 2D-3D matches (needs at least {conf.min_inliers})")
     record["status"] = "localized"
+    record["pose"] = Pose.from_rigid3d(ans["cam_from_world"]).to_record()
+    record["camera"] = camera_to_line(cam)  # refined in place when guessed
     return done(f"{n_in} inliers among {len(kp_idx)} 2D-3D matches")
 
 

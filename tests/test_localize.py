@@ -12,8 +12,9 @@ from refpose.errors import InputError
 from refpose.poses import Pose, pose_difference
 from refpose.sfm.localize import LocalizeConf, localize
 
-# measured on synthtown tiny seed 1 (given cameras): 0.46 / 1.27 mm and 0.023 / 0.028 deg; guessed camera
-# (focal 768 -> 576.07 px, truth 576): 0.85 mm; vocabulary-tree candidates: 0.43 / 0.76 mm
+# measured on synthtown tiny seed 1, extra/day/0001 and 0002 (given cameras): 0.43 / 1.15 mm and 0.022 / 0.026 deg;
+# guessed camera (focal 768 -> 576.07 px, truth 576): 0.82 mm; vocabulary-tree candidates: 0.42 / 1.12 mm;
+# db/0001 against the other 15: 0.20 mm. The mirrored photo gets 22 inliers of 136 (fails at 30), noise 0 matches.
 MAX_POSITION_M = 0.02
 MAX_ROTATION_DEG = 0.2
 
@@ -38,6 +39,7 @@ def model(tiny_dataset, tmp_path_factory):
     (images / "other").mkdir()
     cv2.imwrite(str(images / "other" / "flipped.jpg"), day[:, ::-1])  # real texture, but a mirror world
     cv2.imwrite(str(images / "other" / "black.jpg"), np.zeros_like(day))
+    cv2.imwrite(str(images / "other" / "noise.jpg"), np.random.default_rng(0).integers(0, 255, day.shape, dtype=np.uint8))
     (images / "other" / "corrupt.jpg").write_bytes(b"not a jpeg at all")
     return {"root": tiny_dataset, "base": tmp / "base", "db": tmp / "work" / "database.db", "images": images,
             "cameras": io.read_cameras(tiny_dataset / "db_intrinsics.txt"),
@@ -98,6 +100,7 @@ def test_a_model_image_is_not_matched_against_itself(model):
 
 @pytest.mark.parametrize("name, reason", [
     ("other/flipped.jpg", r"^\d+ (inliers among \d+ 2D-3D matches \(needs at least 30\)|2D-3D matches, needs at least 30)$"),
+    ("other/noise.jpg", r"^\d+ 2D-3D matches, needs at least 30$"),
     ("other/black.jpg", r"^no SIFT features in the photo"),
     ("other/corrupt.jpg", r"^unreadable image: COLMAP could not read"),
     ("other/missing.jpg", r"^no image file .*other/missing\.jpg$"),
@@ -128,6 +131,22 @@ def test_missing_model_or_database_is_an_error(model, tmp_path):
         localize(model["base"], tmp_path / "bad.db", model["images"], "extra/day/0001.jpg", None)
     with pytest.raises(InputError, match="not a readable COLMAP model"):
         localize(tmp_path, model["db"], model["images"], "extra/day/0001.jpg", None)
+
+
+def test_one_3d_point_per_photo_keypoint():
+    """The same 3D point reached through two images counts once; a keypoint matched to different 3D points
+    keeps the one most images vote for."""
+    from refpose.sfm.localize import _correspondences, _ModelImage
+
+    def image(ids):
+        n = len(ids)
+        return _ModelImage(np.zeros((n, 2), np.float32), np.zeros((n, 128), np.uint8), np.array(ids, np.int64))
+
+    model = {"a": image([7, 8, 0]), "b": image([7, 9]), "c": image([5, 9])}
+    # photo keypoint 0 -> 3D point 7 through a and b; keypoint 1 -> 8 (a), 9 (b), 9 (c); keypoint 2 -> nothing
+    matches = {"a": np.array([[0, 0], [1, 1], [2, 2]]), "b": np.array([[0, 0], [1, 1]]), "c": np.array([[1, 1]])}
+    kp, p3d = _correspondences(matches, model)
+    assert kp.tolist() == [0, 1] and p3d.tolist() == [7, 9]
 
 
 def test_conf_from_workflow_settings():

@@ -129,6 +129,11 @@ def test_missing_model_or_database_is_an_error(model, tmp_path):
     (tmp_path / "bad.db").write_bytes(b"not a database")
     with pytest.raises(InputError, match="not a readable COLMAP database"):
         localize(model["base"], tmp_path / "bad.db", model["images"], "extra/day/0001.jpg", None)
+    from refpose.sfm import features
+
+    features.extract(tmp_path / "other.db", model["images"], ["db/0001.jpg"])  # not the model's database
+    with pytest.raises(InputError, match=r"registered image 'db/\d{4}\.jpg' of the model has no features in the database"):
+        localize(model["base"], tmp_path / "other.db", model["images"], "extra/day/0001.jpg", None)
     with pytest.raises(InputError, match="not a readable COLMAP model"):
         localize(tmp_path, model["db"], model["images"], "extra/day/0001.jpg", None)
 

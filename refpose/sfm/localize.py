@@ -67,8 +67,8 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
     record = {"name": name, "status": "failed", "reason": None, "pose": None, "num_inliers": 0, "num_correspondences": 0,
               "candidates": [], "retrieval": None, "camera": None, "camera_source": None}
 
-    def done(reason: str | None = None) -> dict:
-        record["reason"] = reason or record["reason"]
+    def done(reason: str) -> dict:
+        record["reason"] = reason
         record["seconds"] = round(time.perf_counter() - t0, 2)
         return record
 
@@ -139,29 +139,29 @@ def _model_features(database: Path, rec, exclude: str) -> dict[str, _ModelImage]
     jobs downstream of it, and locks it against the other queries' jobs reading it at the same time)."""
     if not database.is_file():
         raise InputError("the extended model's feature database is missing", database)
+    wanted = [im for im in rec.images.values() if im.has_pose and im.name != exclude]
+    out = {}
     try:
         con = sqlite3.connect(f"{database.resolve().as_uri()}?mode=ro", uri=True)
         try:
             ids = dict(con.execute("SELECT name, image_id FROM images"))
-            kps = {i: (r, c, d) for i, r, c, d in con.execute("SELECT image_id, rows, cols, data FROM keypoints")}
-            descs = {i: (r, c, d) for i, r, c, d in con.execute("SELECT image_id, rows, cols, data FROM descriptors")}
+            for im in wanted:  # the model's images only, one at a time (the database also holds matches)
+                i = ids.get(im.name)
+                kp = con.execute("SELECT rows, cols, data FROM keypoints WHERE image_id = ?", (i,)).fetchone()
+                desc = con.execute("SELECT rows, cols, data FROM descriptors WHERE image_id = ?", (i,)).fetchone()
+                if kp is None or desc is None:
+                    raise InputError(f"registered image {im.name!r} of the model has no features in the database", database)
+                (n, c, kp), (nd, cd, desc) = kp, desc
+                if n != len(im.points2D) or nd != n or cd != 128 or len(desc) != n * 128 or len(kp) != n * c * 4:
+                    raise InputError(f"image {im.name!r}: {n} keypoints and {nd} descriptors of length {cd} in the database, "
+                                     f"{len(im.points2D)} points in the model: not this model's SIFT database", database)
+                ids3d = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
+                out[im.name] = _ModelImage(np.frombuffer(kp, np.float32).reshape(n, c)[:, :2].copy(),
+                                           np.frombuffer(desc, np.uint8).reshape(n, 128), ids3d)
         finally:
             con.close()
     except sqlite3.Error as e:
         raise InputError(f"not a readable COLMAP database: {e}", database) from None
-    out = {}
-    for im in rec.images.values():
-        if not im.has_pose or im.name == exclude:
-            continue
-        if im.name not in ids or ids[im.name] not in kps or ids[im.name] not in descs:
-            raise InputError(f"registered image {im.name!r} of the model has no features in the database", database)
-        (n, c, kp), (nd, cd, desc) = kps[ids[im.name]], descs[ids[im.name]]
-        if n != len(im.points2D) or nd != n or cd != 128 or len(desc) != n * 128 or len(kp) != n * c * 4:
-            raise InputError(f"image {im.name!r}: {n} keypoints and {nd} descriptors of length {cd} in the database, "
-                             f"{len(im.points2D)} points in the model: not this model's SIFT database", database)
-        ids3d = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
-        out[im.name] = _ModelImage(np.frombuffer(kp, np.float32).reshape(n, c)[:, :2].copy(),
-                                   np.frombuffer(desc, np.uint8).reshape(n, 128), ids3d)
     return out
 
 

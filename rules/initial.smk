@@ -13,7 +13,7 @@ rule localize_day_photo:
     params:
         # the photo stays a param, so that a missing or broken one fails this photo's job only (with a reason)
         name=lambda w: from_wildcard(w.image),
-        path=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.image)}",
+        images=lambda w: image_root(w.ds),
         camera=day_camera,
         conf=lambda w: config["sfm"],
     log:

@@ -7,6 +7,8 @@ sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent)) 
 
 from pathlib import Path
 
+import torch
+
 from refpose import io
 from refpose.sfm.localize import LocalizeConf, localize
 from refpose.smk import rule_log
@@ -16,7 +18,8 @@ log = logging.getLogger("refpose.localize")
 with rule_log(snakemake):  # noqa: F821
     p = snakemake.params  # noqa: F821
     camera = io.camera_from_record(p.camera) if p.camera else None
-    rec = localize(Path(snakemake.input.model), Path(snakemake.input.database), Path(p.path), p.name, camera,  # noqa: F821
-                   LocalizeConf.from_conf(p.conf), threads=snakemake.threads)  # noqa: F821
+    torch.set_num_threads(snakemake.threads)  # noqa: F821  the matcher runs on torch
+    rec = localize(Path(snakemake.input.model), Path(snakemake.input.database), Path(p.images), p.name, camera,  # noqa: F821
+                   LocalizeConf.from_sfm(p.conf, snakemake.threads), threads=snakemake.threads)  # noqa: F821
     log.info(f"{p.name}: {rec['status']}: {rec['reason']}")
     io.write_json(snakemake.output[0], rec)  # noqa: F821

@@ -32,7 +32,8 @@ def model(tiny_dataset, tmp_path_factory):
     from refpose.sfm.base import build_base
 
     tmp = tmp_path_factory.mktemp("localize")
-    build_base(tiny_dataset, tmp / "base", tmp / "work", {})
+    build_base(tiny_dataset / "images", tmp / "base", tmp / "work", {}, db_list=tiny_dataset / "db_images.txt",
+               db_intrinsics=tiny_dataset / "db_intrinsics.txt", scale_reference=tiny_dataset / "scale_reference.txt", threads=2)
     images = tmp / "images"
     shutil.copytree(tiny_dataset / "images", images)
     day = cv2.imread(str(images / "extra" / "day" / "0001.jpg"))
@@ -155,5 +156,6 @@ def test_one_3d_point_per_photo_keypoint():
 
 
 def test_conf_from_workflow_settings():
-    conf = LocalizeConf.from_conf({"max_num_features": 1000, "num_threads": 3, "min_inliers": 12, "unrelated": 1})
-    assert conf.sift.max_num_features == 1000 and conf.min_inliers == 12 and conf.num_candidates == 20
+    conf = LocalizeConf.from_sfm({"max_num_features": 1000, "exhaustive_max_images": 40}, threads=3)
+    assert conf.sift.max_num_features == 1000 and conf.sift.num_threads == 3 and conf.exhaustive_max_images == 40
+    assert conf.num_candidates == 20 and conf.min_inliers == 30

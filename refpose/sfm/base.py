@@ -18,17 +18,23 @@ from .conf import SfmConf
 log = logging.getLogger(__name__)
 
 
-def load_model(path: Path, images: Path):
-    """Read a COLMAP model (text or binary) and check that every image it names is in ``images``."""
+def read_model(path: Path):
+    """Read a COLMAP model (text or binary) that has registered images; InputError naming it otherwise."""
     try:
         rec = pycolmap.Reconstruction(str(path))
     except Exception as e:  # pycolmap raises plain exceptions for unreadable models
         raise InputError(f"not a readable COLMAP model (cameras/images/points3D .bin or .txt): {e}", path) from None
+    if rec.num_reg_images() == 0:
+        raise InputError("the model has no registered images", path)
+    return rec
+
+
+def load_model(path: Path, images: Path):
+    """:func:`read_model`, and check that every image it names is in ``images`` (a user's base_model/)."""
+    rec = read_model(path)
     missing = sorted(im.name for im in rec.images.values() if not (images / im.name).is_file())
     if missing:
         raise InputError(f"{len(missing)} image(s) of the model are not in images/, e.g. {missing[0]!r}", path)
-    if rec.num_reg_images() == 0:
-        raise InputError("the model has no registered images", path)
     return rec
 
 

@@ -26,7 +26,8 @@ from ..features.base import Features
 from ..features.matchers import RatioTest
 from ..poses import Pose
 from . import features, retrieval
-from .base import load_model
+from .base import read_model
+from .conf import SfmConf
 
 
 @dataclass(frozen=True)
@@ -40,10 +41,11 @@ class LocalizeConf:
     max_error_px: float = 12.0        # RANSAC reprojection threshold (COLMAP's abs_pose_max_error)
 
     @classmethod
-    def from_conf(cls, conf: dict) -> "LocalizeConf":
-        """From the workflow's ``sfm`` settings (SIFT keys as ``SiftConf.from_conf``, the others by field name)."""
-        own = {f.name: conf[f.name] for f in fields(cls) if f.name != "sift" and f.name in conf}
-        return cls(sift=features.SiftConf.from_conf(conf), **own)
+    def from_sfm(cls, sfm: dict | SfmConf | None = None, threads: int = 1) -> "LocalizeConf":
+        """The localization of the workflow: the model's SIFT settings and matching limit from its ``sfm``
+        section, the other fields' defaults."""
+        sfm = sfm if isinstance(sfm, SfmConf) else SfmConf.from_conf(sfm)
+        return cls(sift=sfm.sift(threads), exhaustive_max_images=sfm.exhaustive_max_images)
 
 
 def localize(model_dir: Path, database: Path, images: Path, name: str, camera: pycolmap.Camera | None = None,
@@ -62,7 +64,7 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
     on a temporary database holding the photo and the model images' features: minutes on a large model).
     An unreadable model or database raises InputError; the photo itself never does."""
     t0 = time.perf_counter()
-    rec = load_model(model_dir, images)
+    rec = read_model(model_dir)  # its images need not be on disk: their features are in the database
     model = _model_features(database, rec, exclude=name)
     record = {"name": name, "status": "failed", "reason": None, "pose": None, "num_inliers": 0, "num_correspondences": 0,
               "candidates": [], "retrieval": None, "camera": None, "camera_source": None}

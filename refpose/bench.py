@@ -18,8 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
 
 def run_case(dataset: str, mesh: str, renderer: str, features: str, n_queries: int, iterations: int, threads: int) -> dict:
     """One case, in this process: the loop on the first ``n_queries`` queries that have an initial pose."""

@@ -1,4 +1,11 @@
-"""COLMAP camera models through pycolmap: parsing, validation and (un)distortion helpers."""
+"""COLMAP camera models through pycolmap: parsing, validation and (un)distortion helpers; the
+geometry of a camera's image: pixel conventions, projection and back-projection, pixel rays and the
+sampling of depth maps. The world ↔ camera transforms are in :mod:`refpose.poses`.
+
+Pixel conventions. COLMAP (and pycolmap's ``img_from_cam`` / ``cam_from_img``): pixel (i, j) spans
+[i, i + 1) × [j, j + 1), its centre is at (i + 0.5, j + 0.5). OpenCV (``cv2.remap``, keypoint
+detectors, array indices): the centre of pixel (i, j) is at (i, j). A COLMAP position is the OpenCV
+one plus :data:`COLMAP_FROM_OPENCV`. Functions below say which convention they take."""
 
 from __future__ import annotations
 
@@ -55,9 +62,36 @@ def pinhole_K(cam: pycolmap.Camera) -> np.ndarray:
     return np.asarray(cam.calibration_matrix(), dtype=np.float64)
 
 
+COLMAP_FROM_OPENCV = 0.5  # add to an OpenCV (array-index) pixel position to get COLMAP's
+
+
+def homogeneous(xy: np.ndarray) -> np.ndarray:
+    """(..., 2) normalised image coordinates (x/z, y/z) -> (..., 3) rays (x/z, y/z, 1), with unit z."""
+    xy = np.asarray(xy, dtype=np.float64)
+    return np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+
+
+def pixel_rays(cam: pycolmap.Camera, uv: np.ndarray) -> np.ndarray:
+    """Camera-frame rays (N, 3), unit z (so a ray times a z-depth is the point), through the COLMAP
+    pixel positions ``uv`` (N, 2) of ``cam``, distortion included."""
+    return homogeneous(cam.cam_from_img(np.asarray(uv, dtype=np.float64)))
+
+
+def pinhole_rays(K: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Camera-frame rays (..., 3), unit z, through the COLMAP pixel positions ``uv`` (..., 2) of a pinhole
+    camera with calibration matrix ``K`` (no skew)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    return homogeneous((uv - K[:2, 2]) / np.diag(K)[:2])
+
+
+def backproject(cam: pycolmap.Camera, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N, 3) at z-depths ``z`` (N,) on the rays of the COLMAP pixel positions ``uv``."""
+    return pixel_rays(cam, uv) * np.asarray(z, dtype=np.float64)[:, None]
+
+
 def pixel_grid(width: int, height: int) -> np.ndarray:
     """(H*W, 2) centres of all pixels in COLMAP's convention (pixel (0, 0) spans [0, 1]², centre 0.5)."""
-    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    u, v = np.meshgrid(np.arange(width) + COLMAP_FROM_OPENCV, np.arange(height) + COLMAP_FROM_OPENCV)
     return np.stack([u.ravel(), v.ravel()], axis=1)
 
 
@@ -68,13 +102,58 @@ def undistortion_map(cam: pycolmap.Camera, K_pinhole: np.ndarray, rays: np.ndarr
     ``rays``: the normalised coordinates of ``pixel_grid`` if already computed."""
     if rays is None:
         rays = np.asarray(cam.cam_from_img(pixel_grid(cam.width, cam.height)), dtype=np.float64)  # (x/z, y/z)
-    u = K_pinhole[0, 0] * rays[:, 0] + K_pinhole[0, 2] - 0.5
-    v = K_pinhole[1, 1] * rays[:, 1] + K_pinhole[1, 2] - 0.5
+    u = K_pinhole[0, 0] * rays[:, 0] + K_pinhole[0, 2] - COLMAP_FROM_OPENCV
+    v = K_pinhole[1, 1] * rays[:, 1] + K_pinhole[1, 2] - COLMAP_FROM_OPENCV
     shape = (cam.height, cam.width)
     return u.reshape(shape), v.reshape(shape)
 
 
 def project(cam: pycolmap.Camera, X_cam: np.ndarray) -> np.ndarray:
-    """Project camera-frame points (N, 3), z > 0, to pixels (N, 2) with distortion."""
+    """Project camera-frame points (N, 3), z > 0, to COLMAP pixel positions (N, 2) with distortion."""
     X_cam = np.asarray(X_cam, dtype=np.float64)
     return np.asarray(cam.img_from_cam(X_cam), dtype=np.float64)
+
+
+def sample_inverse_depth(depth: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The z-depth map ``depth`` (H×W; NaN or ≤ 0 where there is no surface) at sub-pixel positions ``xy``
+    (N, 2) in OpenCV's convention (pixel centres at integers): the bilinear interpolation of the inverse
+    depth of the 2×2 block of pixel centres around each position. Inverse depth is affine in the image
+    of a plane, so this is exact on planes (interpolating depth itself is not). A position beyond the
+    outermost pixel centres takes the border block, clamped to its edge.
+
+    Returns (z (N,) float64, NaN unless all four pixels of the block have a depth and the position is
+    finite; the block's depths (N, 4) float64, top-left, top-right, bottom-left, bottom-right, for
+    the caller's own test of a depth edge; inside (N,) bool: the block needs no clamping, i.e. the
+    position lies between the centres of the map's border pixels, the last ones excluded)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    z, block, inside = np.empty(len(xy)), np.empty((len(xy), 4)), np.empty(len(xy), bool)
+    flat = depth.ravel()
+    for s in range(0, len(xy), _CHUNK):  # in chunks that stay in the cache: 2× faster on a whole image
+        c = slice(s, s + _CHUNK)
+        z[c], inside[c] = _sample_chunk(flat, depth.shape, xy[c, 0], xy[c, 1], block[c])
+    return z, block, inside
+
+
+_CHUNK = 1 << 14
+
+
+def _sample_chunk(flat, shape, x, y, block):
+    """:func:`sample_inverse_depth` of the positions (x, y), filling ``block``: (z, inside)."""
+    H, W = shape
+    finite = np.isfinite(x) & np.isfinite(y)
+    if not finite.all():
+        x, y = np.where(finite, x, 0.0), np.where(finite, y, 0.0)
+    x0, y0 = np.floor(x), np.floor(y)
+    inside = finite & (x0 >= 0) & (y0 >= 0) & (x0 < W - 1) & (y0 < H - 1)
+    np.clip(x0, 0, W - 2, out=x0)
+    np.clip(y0, 0, H - 2, out=y0)
+    fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+    gx, gy = 1 - fx, 1 - fy
+    i = (y0 * W + x0).astype(np.intp)  # flat index of the block's top-left pixel
+    for k, off in enumerate((0, 1, W, W + 1)):
+        block[:, k] = flat[i + off]
+    with np.errstate(invalid="ignore"):
+        valid = finite & (block > 0).all(1)
+    inv = 1.0 / np.where(valid[:, None], block, 1.0)
+    w = gx * gy * inv[:, 0] + fx * gy * inv[:, 1] + gx * fy * inv[:, 2] + fx * fy * inv[:, 3]
+    return np.where(valid, 1.0 / w, np.nan), inside

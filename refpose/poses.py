@@ -1,5 +1,9 @@
 """Pose algebra in COLMAP's convention: ``cam_from_world``, x_cam = R @ x_world + t.
 
+The world ↔ camera transforms of points and directions have one home here, for any (R, t) (a
+:class:`Pose`, an MVS view, a pycolmap image): :func:`to_camera`, :func:`to_world`,
+:func:`directions_to_world` and :func:`camera_center`. Points are rows (N, 3).
+
 Quaternions are ``(qw, qx, qy, qz)`` as in COLMAP's text files and visuallocalization.net
 submissions; pycolmap stores them as ``(x, y, z, w)`` and the conversions below take care of it.
 """
@@ -52,6 +56,26 @@ def axis_angle_to_rotmat(axis, angle_rad: float) -> np.ndarray:
     a = a / np.linalg.norm(a)
     K = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     return np.eye(3) + np.sin(angle_rad) * K + (1 - np.cos(angle_rad)) * K @ K
+
+
+def to_camera(X: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """World points (..., 3) into the camera frame of (R, t): R x + t."""
+    return X @ R.T + t
+
+
+def to_world(X_cam: np.ndarray, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Camera-frame points (..., 3) of (R, t) into the world frame: Rᵀ (x − t)."""
+    return (X_cam - t) @ R
+
+
+def directions_to_world(d_cam: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Camera-frame directions (rays, normals; (..., 3)) into the world frame: Rᵀ d (no translation)."""
+    return d_cam @ R
+
+
+def camera_center(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Centre of the camera (R, t) in world coordinates: c = −Rᵀt."""
+    return -R.T @ t
 
 
 @dataclass(frozen=True)
@@ -114,7 +138,7 @@ class Pose:
     @property
     def center(self) -> np.ndarray:
         """Camera centre in world coordinates: c = −Rᵀt."""
-        return -self.R.T @ self.t
+        return camera_center(self.R, self.t)
 
     @property
     def matrix(self) -> np.ndarray:
@@ -125,7 +149,7 @@ class Pose:
 
     def inverse(self) -> "Pose":
         R = self.R
-        return Pose.from_Rt(R.T, -R.T @ self.t)
+        return Pose.from_Rt(R.T, camera_center(R, self.t))
 
     def __matmul__(self, other: "Pose") -> "Pose":
         """Composition: (a @ b) maps x by b first, then a."""
@@ -133,8 +157,11 @@ class Pose:
 
     def transform(self, X) -> np.ndarray:
         """Apply to world points (N, 3) -> camera points."""
-        X = np.asarray(X, dtype=np.float64)
-        return X @ self.R.T + self.t
+        return to_camera(np.asarray(X, dtype=np.float64), self.R, self.t)
+
+    def to_world(self, X_cam) -> np.ndarray:
+        """Camera points (N, 3) -> world points (the inverse of :meth:`transform`)."""
+        return to_world(np.asarray(X_cam, dtype=np.float64), self.R, self.t)
 
     # pycolmap -----------------------------------------------------------------------------
     def to_rigid3d(self):

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from .cameras import project
+from .cameras import COLMAP_FROM_OPENCV, backproject, project, sample_inverse_depth
 from .poses import Pose, pose_difference
 
 
@@ -64,22 +64,10 @@ def lift(keypoints: np.ndarray, depth: np.ndarray, camera, pose: Pose, max_depth
     invalid pixel or varies by more than ``max_depth_jump`` (relative) are not lifted.
     Returns (X (N, 3), ok (N,) bool)."""
     kp = np.asarray(keypoints, np.float64).reshape(-1, 2)
-    h, w = depth.shape
-    x0, y0 = np.floor(kp[:, 0]).astype(np.int64), np.floor(kp[:, 1]).astype(np.int64)
-    inside = (x0 >= 0) & (y0 >= 0) & (x0 < w - 1) & (y0 < h - 1)
-    x0c, y0c = np.clip(x0, 0, w - 2), np.clip(y0, 0, h - 2)
-    block = np.stack([depth[y0c, x0c], depth[y0c, x0c + 1], depth[y0c + 1, x0c], depth[y0c + 1, x0c + 1]], 1).astype(np.float64)
-    finite = np.isfinite(block).all(1) & (np.nan_to_num(block, nan=0.0) > 0).all(1)
-    blk = np.where(finite[:, None], block, 1.0)
-    smooth = blk.max(1) <= blk.min(1) * (1 + max_depth_jump)
-    ok = inside & finite & smooth
-    fx, fy = kp[:, 0] - x0c, kp[:, 1] - y0c
-    inv = 1.0 / blk
-    wi = ((1 - fx) * (1 - fy) * inv[:, 0] + fx * (1 - fy) * inv[:, 1] + (1 - fx) * fy * inv[:, 2] + fx * fy * inv[:, 3])
-    z = 1.0 / wi
-    rays = np.asarray(camera.cam_from_img(kp + 0.5), np.float64)  # COLMAP pixel convention: centre at +0.5
-    X_cam = np.concatenate([rays * z[:, None], z[:, None]], 1)
-    X = (X_cam - pose.t) @ pose.R  # R^T (X_cam - t)
+    z, block, inside = sample_inverse_depth(depth, kp)
+    with np.errstate(invalid="ignore"):
+        ok = inside & np.isfinite(z) & (block.max(1) <= block.min(1) * (1 + max_depth_jump))
+    X = pose.to_world(backproject(camera, kp + COLMAP_FROM_OPENCV, z))
     return X, ok
 
 

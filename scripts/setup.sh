@@ -71,7 +71,7 @@ fi
 # 4. Smoke check: the pieces that need system libraries actually load.
 PYOPENGL_PLATFORM=egl "$VENV/bin/python" - >>"$LOG" 2>&1 <<'PY' || fail "smoke check failed (imports or headless EGL rendering)" "see $LOG"
 import open3d, pycolmap, pyrender, torch, refpose
-from refpose.synthetic.render import check_egl
+from refpose.render.gl import check_egl
 check_egl()
 PY
 say "ready: $VENV (python $("$VENV/bin/python" -c 'import sys; print(sys.version.split()[0])'))"

@@ -1,10 +1,8 @@
-import os
 import sys
 from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 

@@ -10,6 +10,7 @@ import numpy as np
 import open3d as o3d
 
 from .. import io
+from ..visibility import views_seeing
 from .common import gt_dir, true_poses
 
 
@@ -23,26 +24,9 @@ def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_v
             max_incidence_deg: float = 84.0) -> np.ndarray:
     """Mask of the points seen by at least ``min_views`` of ``cameras`` ((pycolmap.Camera, Pose)): in the
     image, in front, unoccluded (ray cast against the true surface), nearer than ``max_dist`` and less
-    than ``max_incidence_deg`` off the surface normal."""
-    count = np.zeros(len(points), int)
-    for cam, pose in cameras:
-        Xc = points @ pose.R.T + pose.t
-        front = Xc[:, 2] > 0.1
-        uv = np.full((len(points), 2), -1.0)
-        uv[front] = np.asarray(cam.img_from_cam(Xc[front]))
-        inside = front & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] < cam.height)
-        d = points - pose.center
-        dist = np.linalg.norm(d, axis=1)
-        ray = d / np.maximum(dist, 1e-9)[:, None]
-        ok = inside & (dist < max_dist) & (np.abs(np.sum(ray * normals, axis=1)) > np.cos(np.radians(max_incidence_deg)))
-        if not ok.any():
-            continue
-        rays = np.concatenate([np.broadcast_to(pose.center, (ok.sum(), 3)), ray[ok]], 1).astype(np.float32)
-        t = scene.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
-        vis = np.zeros(len(points), bool)
-        vis[ok] = t > dist[ok] - 0.02
-        count += vis
-    return count >= min_views
+    than ``max_incidence_deg`` off the surface normal (:func:`refpose.visibility.views_seeing`, the test
+    the synthetic generator's coverage guarantee uses)."""
+    return views_seeing(points, normals, cameras, scene, max_dist=max_dist, max_incidence_deg=max_incidence_deg) >= min_views
 
 
 def evaluate(root: Path, mesh_path: Path, db_names: list[str], n_samples: int = 300_000, seed: int = 0) -> dict:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..poses import to_world
 from . import stereo
 from .fusion import _project, backproject
 from .workspace import View
@@ -235,7 +236,7 @@ def splat_inverse_depth(ref: View, src: View, depth: np.ndarray) -> np.ndarray:
     ``ref``: every valid pixel projected forward, the nearest surface kept per pixel (z-buffer), and the
     one-pixel gaps that forward projection leaves filled from the nearest neighbour."""
     _, Xc = backproject(src, depth)
-    p, z = _project(ref, (Xc - src.t) @ src.R)
+    p, z = _project(ref, to_world(Xc, src.R, src.t))
     inv = np.zeros((ref.height, ref.width), np.float32)
     with np.errstate(invalid="ignore"):
         front = z > 1e-6

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..cameras import COLMAP_FROM_OPENCV, pinhole_rays, sample_inverse_depth
+from ..poses import directions_to_world, to_camera, to_world
 from .workspace import View
 
 
@@ -33,13 +35,12 @@ def backproject(v: View, depth: np.ndarray, stride: int = 1):
     ys, xs = np.mgrid[0:H:stride, 0:W:stride]
     d = depth[ys, xs]
     ok = np.isfinite(d) & (d > 0)
-    uv = np.stack([xs[ok] + 0.5, ys[ok] + 0.5], 1).astype(np.float64)
-    rays = np.concatenate([uv, np.ones((len(uv), 1))], 1) @ np.linalg.inv(v.K).T
-    return uv, rays * d[ok][:, None]
+    uv = np.stack([xs[ok] + COLMAP_FROM_OPENCV, ys[ok] + COLMAP_FROM_OPENCV], 1).astype(np.float64)
+    return uv, pinhole_rays(v.K, uv) * d[ok][:, None]
 
 
 def _project(v: View, Xw: np.ndarray):
-    Xc = Xw @ v.R.T + v.t
+    Xc = to_camera(Xw, v.R, v.t)
     z = Xc[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         p = Xc @ v.K.T
@@ -55,19 +56,11 @@ def sample_depth(D: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     depth edges, where interpolation mixes two surfaces."""
     H, W = D.shape
     near = np.full(len(p), np.nan)
-    bil = np.full(len(p), np.nan)
     with np.errstate(invalid="ignore"):
-        x, y = p[:, 0] - 0.5, p[:, 1] - 0.5
+        x, y = p[:, 0] - COLMAP_FROM_OPENCV, p[:, 1] - COLMAP_FROM_OPENCV
         inside = (x > -0.5) & (y > -0.5) & (x < W - 0.5) & (y < H - 0.5)
-    x, y = x[inside], y[inside]
-    near[inside] = D[np.clip(np.round(y).astype(int), 0, H - 1), np.clip(np.round(x).astype(int), 0, W - 1)]
-    x0 = np.clip(np.floor(x).astype(int), 0, W - 2)
-    y0 = np.clip(np.floor(y).astype(int), 0, H - 2)
-    fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = (1 / D[y0, x0] * (1 - fx) * (1 - fy) + 1 / D[y0, x0 + 1] * fx * (1 - fy)
-               + 1 / D[y0 + 1, x0] * (1 - fx) * fy + 1 / D[y0 + 1, x0 + 1] * fx * fy)
-        bil[inside] = 1 / inv
+    near[inside] = D[np.clip(np.round(y[inside]).astype(int), 0, H - 1), np.clip(np.round(x[inside]).astype(int), 0, W - 1)]
+    bil = np.where(inside, sample_inverse_depth(D, np.stack([x, y], 1))[0], np.nan)
     return near, bil
 
 
@@ -75,9 +68,8 @@ def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     """World-frame normals (H, W, 3) from differences of the depth map's 3D points, oriented towards
     the camera (NaN on the border and where a neighbour is missing)."""
     H, W = depth.shape
-    u, w = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
-    rays = np.stack([u, w, np.ones_like(u)], -1) @ np.linalg.inv(v.K).T
-    P = rays * depth[..., None]
+    u, w = np.meshgrid(np.arange(W) + COLMAP_FROM_OPENCV, np.arange(H) + COLMAP_FROM_OPENCV)
+    P = pinhole_rays(v.K, np.stack([u, w], -1)) * depth[..., None]
     dx = np.full_like(P, np.nan)
     dy = np.full_like(P, np.nan)
     # the one-sided difference with the smaller depth change: no normal bends across a depth edge
@@ -89,7 +81,7 @@ def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     flip = np.sum(n * P, axis=-1) > 0  # must face the camera (at the origin)
     n[flip] *= -1
-    return n @ v.R  # camera → world (Rᵀ n)
+    return directions_to_world(n, v.R)
 
 
 def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tuple[View, np.ndarray]], conf: FusionConf,
@@ -108,7 +100,7 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
     uv, Xc = backproject(v, depth, conf.stride)
     if len(uv) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
-    Xw = (Xc - v.t) @ v.R  # camera → world
+    Xw = to_world(Xc, v.R, v.t)
     px = (uv - 0.5).astype(int)
     gain = conf.max_grazing_gain > 1
     if v.name in normals:
@@ -141,7 +133,7 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
                 agree = np.sum(ns * normal, axis=1) > np.cos(np.radians(conf.grazing_max_normal_deg))
             g = np.where(agree, g, 1.0)
             tol_d, tol_px = tol_d * g, tol_px * g
-        pix = np.concatenate([np.nan_to_num(p), np.ones((len(p), 1))], 1) @ np.linalg.inv(s.K).T
+        pix = pinhole_rays(s.K, np.nan_to_num(p))
         ok = np.zeros(len(Xw), bool)
         conf_X = np.zeros_like(Xw)
         nearest, interpolated = sample_depth(Ds, p)
@@ -149,7 +141,7 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
             with np.errstate(invalid="ignore", divide="ignore"):
                 rel = np.abs(z - ds) / ds
             # back-project the source's depth at that (sub-pixel) position and reproject into v
-            Xs_w = (pix * np.nan_to_num(ds)[:, None] - s.t) @ s.R
+            Xs_w = to_world(pix * np.nan_to_num(ds)[:, None], s.R, s.t)
             back, _ = _project(v, Xs_w)
             err = np.linalg.norm(back - uv, axis=1)
             new = ~ok & np.isfinite(ds) & (z > 0) & (rel < tol_d) & (err < tol_px)

@@ -11,6 +11,8 @@ import numpy as np
 import pycolmap
 
 from .. import io
+from ..cameras import pinhole_rays
+from ..poses import camera_center, to_camera
 
 
 @dataclass
@@ -27,7 +29,7 @@ class View:
 
     @property
     def center(self) -> np.ndarray:
-        return -self.R.T @ self.t
+        return camera_center(self.R, self.t)
 
 
 def undistort(model: Path, images: Path, out: Path, names: list[str], max_image_size: int, num_threads: int = 2) -> None:
@@ -155,7 +157,7 @@ def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.
         if v is None:
             continue
         X = np.array([rec.points3D[p.point3D_id].xyz for p in im.points2D if p.has_point3D()]).reshape(-1, 3)
-        Xc = X @ v.R.T + v.t
+        Xc = to_camera(X, v.R, v.t)
         z = Xc[:, 2]
         Xc = Xc[z > 0]
         z = z[z > 0]
@@ -168,7 +170,7 @@ def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.
         if directions is None:
             continue
         u, w_ = np.meshgrid(np.linspace(0.5, v.width - 0.5, 32), np.linspace(0.5, v.height - 0.5, 24))
-        rays = np.stack([u, w_, np.ones_like(u)], -1).reshape(-1, 3) @ np.linalg.inv(v.K).T
+        rays = pinhole_rays(v.K, np.stack([u, w_], -1).reshape(-1, 2))
         for d in directions:
             for sign in (1.0, -1.0):
                 n = sign * (v.R @ d)

@@ -11,40 +11,12 @@ One :class:`TruthRenderer` is created per job and reused for every image.
 
 from __future__ import annotations
 
-import os
+import cv2
+import numpy as np
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..cameras import pixel_grid, undistortion_map  # noqa: E402
-from ..poses import Pose  # noqa: E402
-
-# OpenGL camera (x right, y up, looking along -z) from COLMAP camera (x right, y down, +z)
-GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
-ZNEAR, ZFAR = 0.2, 400.0
-
-
-def check_egl() -> None:
-    """Render one triangle off screen; raises with a hint when headless OpenGL is unavailable."""
-    try:
-        import pyrender
-        import trimesh
-
-        r = pyrender.OffscreenRenderer(16, 16)
-        s = pyrender.Scene()
-        s.add(pyrender.Mesh.from_trimesh(trimesh.creation.box()))
-        s.add(pyrender.IntrinsicsCamera(8, 8, 8, 8), pose=np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 3], [0, 0, 0, 1.0]]))
-        _, d = r.render(s)
-        r.delete()
-        if d.max() <= 0:
-            raise RuntimeError("EGL rendering returned an empty depth map")
-    except Exception as e:  # pragma: no cover - depends on the machine
-        raise RuntimeError(
-            f"headless OpenGL rendering failed ({type(e).__name__}: {e}). Install Mesa's EGL "
-            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) and set PYOPENGL_PLATFORM=egl."
-        ) from e
+from ..cameras import homogeneous, pinhole_rays, pixel_grid
+from ..poses import Pose, directions_to_world
+from ..render.gl import ZFAR, ZNEAR, gl_camera_pose, pinhole_for
 
 
 def srgb_to_linear(x):
@@ -53,33 +25,6 @@ def srgb_to_linear(x):
 
 def linear_to_srgb(x):
     return np.power(np.clip(x, 0, 1), 1 / 2.2, dtype=np.float32)
-
-
-def pinhole_for(camera):
-    """A pinhole camera with the same focal lengths whose image covers every ray of ``camera``
-    (with distortion) plus a 2-pixel margin: (K, width, height, map_x, map_y, rays), where the maps
-    give each distorted pixel's position in the pinhole image (for ``cv2.remap``) and ``rays`` the
-    normalised coordinates (x/z, y/z) of every distorted pixel centre. Cached per camera."""
-    key = (camera.model.name, camera.width, camera.height, tuple(np.asarray(camera.params).tolist()))
-    hit = _PINHOLE_CACHE.get(key)
-    if hit is not None:
-        return hit
-    f = np.asarray(camera.calibration_matrix(), dtype=np.float64)
-    fx, fy = f[0, 0], f[1, 1]
-    rays = np.asarray(camera.cam_from_img(pixel_grid(camera.width, camera.height)), dtype=np.float64)
-    # positions relative to a principal point at (0, 0); shifted below so the margin fits
-    mx, my = undistortion_map(camera, np.array([[fx, 0, 0], [0, fy, 0], [0, 0, 1.0]]), rays)
-    x0, x1 = np.floor(mx.min()) - 2, np.ceil(mx.max()) + 3
-    y0, y1 = np.floor(my.min()) - 2, np.ceil(my.max()) + 3
-    K = np.array([[fx, 0, -x0], [0, fy, -y0], [0, 0, 1.0]])
-    out = (K, int(x1 - x0), int(y1 - y0), (mx - x0).astype(np.float32), (my - y0).astype(np.float32), rays)
-    if len(_PINHOLE_CACHE) > 8:
-        _PINHOLE_CACHE.clear()
-    _PINHOLE_CACHE[key] = out
-    return out
-
-
-_PINHOLE_CACHE: dict = {}
 
 
 class TruthRenderer:
@@ -156,8 +101,7 @@ class TruthRenderer:
                 m.is_visible = name == layer
 
         cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
-        world_from_cam = np.linalg.inv(pose.matrix) @ GL_FROM_CV
-        node = scene.add(cam, pose=world_from_cam)
+        node = scene.add(cam, pose=gl_camera_pose(pose))
         try:
             self.renderer.viewport_width, self.renderer.viewport_height = w, h
             rgba, depth = self.renderer.render(scene, flags=self._flags)
@@ -166,10 +110,7 @@ class TruthRenderer:
         return rgba, depth
 
     def _rays(self, K, w, h, pose: Pose):
-        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-        d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1).reshape(-1, 3)
-        R = pose.R
-        d_world = d_cam @ R  # R^T d for each row
+        d_world = directions_to_world(pinhole_rays(K, pixel_grid(w, h)), pose.R)
         o = np.broadcast_to(pose.center, d_world.shape)
         return np.concatenate([o, d_world], 1).astype(np.float32), d_world
 
@@ -251,7 +192,7 @@ class TruthRenderer:
         cov = cv2.remap(alpha, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         # z-depth exactly at the distorted pixel centres, by ray casting the same triangles
         # (pyrender's depth comes from one MSAA sample, off the pixel centre; its colour is centred)
-        d = np.concatenate([rays, np.ones((len(rays), 1))], 1) @ pose.R
+        d = directions_to_world(homogeneous(rays), pose.R)
         depth = self.cast_depth(pose.center, d).reshape(camera.height, camera.width)
         # sky behind everything
         elev = (d[:, 2] / np.linalg.norm(d, axis=1)).reshape(camera.height, camera.width)

@@ -8,9 +8,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..cameras import make_camera
-from ..poses import Pose, axis_angle_to_rotmat, perturb
+from ..poses import Pose, axis_angle_to_rotmat, directions_to_world, perturb
+from ..visibility import views_seeing, window_camera
 from .town import DIRS
 
+# Queries must show surfaces that day cameras see in this window of normalised image coordinates
+# (|x/z| < 0.55, |y/z| < 0.4): inside the image of every day camera the generator places (the widest
+# focal length, 0.85 × the width at 4:3, reaches 0.59 × 0.44), away from its borders, where features
+# and stereo are weakest. A stricter demand than what the evaluation counts as seen (the whole image).
+COVER_WINDOW = window_camera(0.55, 0.4)
 
 
 @dataclass
@@ -39,14 +45,14 @@ def view_pose(center, yaw_deg, pitch_deg=0.0, roll_deg=0.0) -> Pose:
 class Planner:
     def __init__(self, town, spec, rng, ray_scene):
         self.town, self.spec, self.rng, self.rays = town, spec, rng, ray_scene
-        self.cover: list[Pose] = []  # the day cameras (database, sequence) that queries must be covered by
+        self.cover: list = []  # (COVER_WINDOW, pose) of the day cameras (database, sequence) that queries must be covered by
 
     # -- checks ------------------------------------------------------------------------------
     def view_ok(self, pose: Pose, min_hit=0.5, depth_range=(2.5, 35.0)) -> bool:
         import open3d as o3d
 
         u, v = np.meshgrid(np.linspace(-0.5, 0.5, 24), np.linspace(-0.37, 0.37, 18))
-        d = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1) @ pose.R
+        d = directions_to_world(np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1), pose.R)
         rays = np.concatenate([np.broadcast_to(pose.center, d.shape), d], 1).astype(np.float32)
         t = self.rays.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy()
         hit = np.isfinite(t) & (t < 60)
@@ -56,16 +62,18 @@ class Planner:
         return bool(depth_range[0] <= med <= depth_range[1]) and float(np.min(t[hit])) > 0.8
 
     def covered(self, pose: Pose, min_fraction=0.6, min_views=2, max_dist=30.0, max_incidence=70.0) -> bool:
-        """Is most of what ``pose`` sees also seen by ``min_views`` database or sequence cameras (in
-        their field of view, unoccluded, within ``max_dist`` and less than ``max_incidence`` degrees off
-        the surface normal)? A benchmark's queries show places its reference model covers; views of
-        surfaces no day image sees could be neither registered nor refined by anybody."""
+        """Is most of what ``pose`` sees also seen by ``min_views`` database or sequence cameras (in the
+        central window of their view, :data:`COVER_WINDOW`, unoccluded, within ``max_dist`` and less than
+        ``max_incidence`` degrees off the surface normal: :func:`refpose.visibility.views_seeing`, the
+        test the ground-truth evaluation counts with)? A benchmark's queries show places its reference
+        model covers; views of surfaces no day image sees could be neither registered nor refined by
+        anybody."""
         import open3d as o3d
 
         if not self.cover:
             return True
         u, v = np.meshgrid(np.linspace(-0.45, 0.45, 12), np.linspace(-0.33, 0.33, 9))
-        d = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1) @ pose.R
+        d = directions_to_world(np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 1), pose.R)
         rays = np.concatenate([np.broadcast_to(pose.center, d.shape), d], 1).astype(np.float32)
         ans = self.rays.cast_rays(o3d.core.Tensor(rays))
         t = ans["t_hit"].numpy()
@@ -74,22 +82,7 @@ class Planner:
             return False
         X = pose.center + d[hit] * t[hit, None]
         N = ans["primitive_normals"].numpy()[hit]
-        count = np.zeros(len(X), int)
-        for p in self.cover:
-            xc = (X - p.center) @ p.R.T  # in that camera's frame
-            dist = np.linalg.norm(xc, axis=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                in_fov = (xc[:, 2] > 0.5) & (np.abs(xc[:, 0] / xc[:, 2]) < 0.55) & (np.abs(xc[:, 1] / xc[:, 2]) < 0.4)
-            ray = (X - p.center) / dist[:, None]
-            facing = np.abs(np.sum(ray * N, axis=1)) > np.cos(np.radians(max_incidence))
-            ok = in_fov & facing & (dist < max_dist)
-            if not ok.any():
-                continue
-            r = np.concatenate([np.broadcast_to(p.center, (ok.sum(), 3)), ray[ok]], 1).astype(np.float32)
-            th = self.rays.cast_rays(o3d.core.Tensor(r))["t_hit"].numpy()
-            vis = np.zeros(len(X), bool)
-            vis[ok] = th > dist[ok] - 0.05
-            count += vis
+        count = views_seeing(X, N, self.cover, self.rays, min_depth=0.5, max_dist=max_dist, max_incidence_deg=max_incidence)
         return bool(np.mean(count >= min_views) >= min_fraction)
 
     def free(self, xy, margin=0.6) -> bool:
@@ -254,7 +247,7 @@ def plan_shots(town, spec, rng, ray_scene) -> list[Shot]:
     seq_region = town.spec.sparse_street or "plaza"
     for i, pose in enumerate(pl.sequence_shots(spec.n_sequence), start=1):
         shots.append(Shot(f"sequences/seq01/{i:04d}.jpg", "sequence", pose, pl.camera("sequence", spec.db_size), seq_region))
-    pl.cover = [s.pose for s in shots]
+    pl.cover = [(COVER_WINDOW, s.pose) for s in shots]
     n_night = spec.n_paired + spec.n_original
     sparse = town.spec.sparse_street
     for i in range(1, n_night + 1):

@@ -6,20 +6,28 @@ colour and z-depth (camera frame, metres, NaN where no surface). Two interchange
 * ``raycast`` — Open3D's RaycastingScene (Embree): rays through the distorted pixel centres, colour by
   barycentric interpolation of the vertex colours.
 
-A renderer is created once per job (the mesh is uploaded once) and reused for every render."""
+A renderer is created once per job (the mesh is uploaded once) and reused for every render.
+
+This package is the one place that picks PyOpenGL's platform: headless EGL unless the environment
+says otherwise. It must be set before OpenGL is first imported, so it is set here, on import of any
+``refpose.render`` module, before pyrender is (lazily) imported. :mod:`refpose.render.gl` holds the
+OpenGL camera, the pinhole view of a distorted camera and the EGL check, shared with the synthetic
+generator's truth renderer."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 
-import numpy as np
-
-from .errors import InputError
-from .poses import Pose
-from .synthetic.render import GL_FROM_CV, ZFAR, ZNEAR, pinhole_for
-
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import contextlib  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from ..cameras import homogeneous, sample_inverse_depth  # noqa: E402
+from ..errors import InputError  # noqa: E402
+from ..poses import Pose, directions_to_world  # noqa: E402
+from .gl import ZFAR, ZNEAR, gl_camera_pose, pinhole_for  # noqa: E402
 
 
 def load_mesh(path):
@@ -49,8 +57,7 @@ class RaycastRenderer:
         import open3d as o3d
 
         rays_n = pinhole_for(camera)[5]  # (x/z, y/z) of every distorted pixel centre
-        d_cam = np.concatenate([rays_n, np.ones((len(rays_n), 1))], 1)
-        d_world = d_cam @ pose.R
+        d_world = directions_to_world(homogeneous(rays_n), pose.R)
         rays = np.concatenate([np.broadcast_to(pose.center, d_world.shape), d_world], 1).astype(np.float32)
         ans = self.scene.cast_rays(o3d.core.Tensor(rays))
         t = ans["t_hit"].numpy()  # along rays with unit z: the z-depth
@@ -103,7 +110,7 @@ class PyrenderRenderer:
 
         K, w, h, mx, my, _ = pinhole_for(camera)
         cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
-        node = self.scene.add(cam, pose=np.linalg.inv(pose.matrix) @ GL_FROM_CV)
+        node = self.scene.add(cam, pose=gl_camera_pose(pose))
         try:
             self.renderer.viewport_width, self.renderer.viewport_height = w, h
             with self._samples():
@@ -115,18 +122,11 @@ class PyrenderRenderer:
         # sample it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block
         # around the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
         dx, dy = self.depth_offset
-        sx, sy = mx - dx, my - dy
-        w = np.where(depth > 0, 1.0 / np.maximum(depth, 1e-9), 0.0).astype(np.float32)
-        blk = np.zeros_like(w)  # |second difference| of inverse depth over the block at its top-left pixel
-        blk[:-1, :-1] = np.abs(w[:-1, :-1] + w[1:, 1:] - w[:-1, 1:] - w[1:, :-1])
-        full = np.zeros(w.shape, np.uint8)
-        full[:-1, :-1] = (w[:-1, :-1] > 0) & (w[1:, 1:] > 0) & (w[:-1, 1:] > 0) & (w[1:, :-1] > 0)
-        fx, fy = np.floor(sx).astype(np.float32), np.floor(sy).astype(np.float32)
-        planar = (cv2.remap(full, fx, fy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0) > 0) & (
-            cv2.remap(blk, fx, fy, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=1) <= 1e-3 * cv2.remap(w, fx, fy, cv2.INTER_NEAREST))
-        wi = cv2.remap(w, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        d = np.where(planar & (wi > 0), 1.0 / np.maximum(wi, 1e-9), 0.0)
-        return rgb, np.where(d > 0, d, np.nan).astype(np.float32)
+        z, block, inside = sample_inverse_depth(depth, np.stack([(mx - dx).ravel(), (my - dy).ravel()], 1))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            inv = 1.0 / block  # |second difference| of inverse depth over the block: 0 on a plane
+            planar = inside & (np.abs(inv[:, 0] + inv[:, 3] - inv[:, 1] - inv[:, 2]) <= 1e-3 * inv[:, 0])
+        return rgb, np.where(planar, z, np.nan).astype(np.float32).reshape(camera.height, camera.width)
 
     def close(self):
         self.renderer.delete()

@@ -1,0 +1,67 @@
+"""The OpenGL side of rendering, shared by the refinement's renderer and the synthetic generator's truth
+renderer: the OpenGL camera of a COLMAP pose and pinhole camera, the pinhole view that covers a distorted
+camera, and the check that headless (EGL) rendering works. ``PYOPENGL_PLATFORM`` is set once, in
+:mod:`refpose.render`, which Python runs before this module."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..cameras import pixel_grid, undistortion_map
+
+# OpenGL camera (x right, y up, looking along -z) from COLMAP camera (x right, y down, +z)
+GL_FROM_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+ZNEAR, ZFAR = 0.2, 400.0
+
+
+def check_egl() -> None:
+    """Render one triangle off screen; raises with a hint when headless OpenGL is unavailable."""
+    try:
+        import pyrender
+        import trimesh
+
+        r = pyrender.OffscreenRenderer(16, 16)
+        s = pyrender.Scene()
+        s.add(pyrender.Mesh.from_trimesh(trimesh.creation.box()))
+        s.add(pyrender.IntrinsicsCamera(8, 8, 8, 8), pose=np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 3], [0, 0, 0, 1.0]]))
+        _, d = r.render(s)
+        r.delete()
+        if d.max() <= 0:
+            raise RuntimeError("EGL rendering returned an empty depth map")
+    except Exception as e:  # pragma: no cover - depends on the machine
+        raise RuntimeError(
+            f"headless OpenGL rendering failed ({type(e).__name__}: {e}). Install Mesa's EGL "
+            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) and set PYOPENGL_PLATFORM=egl."
+        ) from e
+
+
+def gl_camera_pose(pose) -> np.ndarray:
+    """world_from_camera of the OpenGL camera (pyrender's camera node pose) at the COLMAP ``pose``."""
+    return np.linalg.inv(pose.matrix) @ GL_FROM_CV
+
+
+def pinhole_for(camera):
+    """A pinhole camera with the same focal lengths whose image covers every ray of ``camera``
+    (with distortion) plus a 2-pixel margin: (K, width, height, map_x, map_y, rays), where the maps
+    give each distorted pixel's position in the pinhole image (for ``cv2.remap``) and ``rays`` the
+    normalised coordinates (x/z, y/z) of every distorted pixel centre. Cached per camera."""
+    key = (camera.model.name, camera.width, camera.height, tuple(np.asarray(camera.params).tolist()))
+    hit = _PINHOLE_CACHE.get(key)
+    if hit is not None:
+        return hit
+    f = np.asarray(camera.calibration_matrix(), dtype=np.float64)
+    fx, fy = f[0, 0], f[1, 1]
+    rays = np.asarray(camera.cam_from_img(pixel_grid(camera.width, camera.height)), dtype=np.float64)
+    # positions relative to a principal point at (0, 0); shifted below so the margin fits
+    mx, my = undistortion_map(camera, np.array([[fx, 0, 0], [0, fy, 0], [0, 0, 1.0]]), rays)
+    x0, x1 = np.floor(mx.min()) - 2, np.ceil(mx.max()) + 3
+    y0, y1 = np.floor(my.min()) - 2, np.ceil(my.max()) + 3
+    K = np.array([[fx, 0, -x0], [0, fy, -y0], [0, 0, 1.0]])
+    out = (K, int(x1 - x0), int(y1 - y0), (mx - x0).astype(np.float32), (my - y0).astype(np.float32), rays)
+    if len(_PINHOLE_CACHE) > 8:
+        _PINHOLE_CACHE.clear()
+    _PINHOLE_CACHE[key] = out
+    return out
+
+
+_PINHOLE_CACHE: dict = {}

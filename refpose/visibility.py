@@ -24,9 +24,11 @@ from .poses import to_camera
 
 # metres: a point counts as unoccluded when the first surface on the ray from the camera lies no more
 # than this before it. It absorbs the float32 ray casting error at the point's own surface (well under
-# a millimetre at 30 m), and lets points within this distance of a concave edge (a wall's foot, seen
-# just over the ground's edge) count as seen.
-OCCLUSION_EPS = 0.05
+# a millimetre at 30 m) and lets points within 2 cm of a concave edge (a wall's foot) count as seen.
+# The evaluation's value; the generator's coverage test used 0.05 before it shared this one, and accepts
+# the same shots with 0.02 (tiny seeds 0-8, default seeds 0-3 compared). With 0.05 the evaluation
+# would count 1.2 % more true samples as seen on the tiny preset.
+OCCLUSION_EPS = 0.02
 
 
 def window_camera(half_width: float, half_height: float, scale: float = 100.0):

@@ -101,7 +101,7 @@ def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tup
     if len(uv) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
     Xw = to_world(Xc, v.R, v.t)
-    px = (uv - 0.5).astype(int)
+    px = (uv - COLMAP_FROM_OPENCV).astype(int)
     gain = conf.max_grazing_gain > 1
     if v.name in normals:
         normal = normals[v.name][px[:, 1], px[:, 0]].astype(np.float64)

@@ -128,7 +128,7 @@ def sample_inverse_depth(depth: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray,
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     z, block, inside = np.empty(len(xy)), np.empty((len(xy), 4)), np.empty(len(xy), bool)
     flat = depth.ravel()
-    for s in range(0, len(xy), _CHUNK):  # in chunks that stay in the cache: 2× faster on a whole image
+    for s in range(0, len(xy), _CHUNK):  # in chunks that stay in the cache: about 2× faster on a whole image
         c = slice(s, s + _CHUNK)
         z[c], inside[c] = _sample_chunk(flat, depth.shape, xy[c, 0], xy[c, 1], block[c])
     return z, block, inside

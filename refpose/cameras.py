@@ -122,15 +122,15 @@ def sample_inverse_depth(depth: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray,
     outermost pixel centres takes the border block, clamped to its edge.
 
     Returns (z (N,) float64, NaN unless all four pixels of the block have a depth and the position is
-    finite; the block's depths (N, 4) float64, top-left, top-right, bottom-left, bottom-right, for
+    finite; the block's depths (4, N) float64, top-left, top-right, bottom-left, bottom-right, for
     the caller's own test of a depth edge; inside (N,) bool: the block needs no clamping, i.e. the
     position lies between the centres of the map's border pixels, the last ones excluded)."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    z, block, inside = np.empty(len(xy)), np.empty((len(xy), 4)), np.empty(len(xy), bool)
+    z, block, inside = np.empty(len(xy)), np.empty((4, len(xy))), np.empty(len(xy), bool)
     flat = depth.ravel()
     for s in range(0, len(xy), _CHUNK):  # in chunks that stay in the cache: about 2× faster on a whole image
         c = slice(s, s + _CHUNK)
-        z[c], inside[c] = _sample_chunk(flat, depth.shape, xy[c, 0], xy[c, 1], block[c])
+        z[c], inside[c] = _sample_chunk(flat, depth.shape, xy[c, 0], xy[c, 1], block[:, c])
     return z, block, inside
 
 
@@ -151,9 +151,9 @@ def _sample_chunk(flat, shape, x, y, block):
     gx, gy = 1 - fx, 1 - fy
     i = (y0 * W + x0).astype(np.intp)  # flat index of the block's top-left pixel
     for k, off in enumerate((0, 1, W, W + 1)):
-        block[:, k] = flat[i + off]
+        block[k] = np.take(flat, i + off)
     with np.errstate(invalid="ignore"):
-        valid = finite & (block > 0).all(1)
-    inv = 1.0 / np.where(valid[:, None], block, 1.0)
-    w = gx * gy * inv[:, 0] + fx * gy * inv[:, 1] + gx * fy * inv[:, 2] + fx * fy * inv[:, 3]
+        valid = finite & (block[0] > 0) & (block[1] > 0) & (block[2] > 0) & (block[3] > 0)
+    inv = 1.0 / np.where(valid, block, 1.0)
+    w = gx * gy * inv[0] + fx * gy * inv[1] + gx * fy * inv[2] + fx * fy * inv[3]
     return np.where(valid, 1.0 / w, np.nan), inside

@@ -66,7 +66,7 @@ def lift(keypoints: np.ndarray, depth: np.ndarray, camera, pose: Pose, max_depth
     kp = np.asarray(keypoints, np.float64).reshape(-1, 2)
     z, block, inside = sample_inverse_depth(depth, kp)
     with np.errstate(invalid="ignore"):
-        ok = inside & np.isfinite(z) & (block.max(1) <= block.min(1) * (1 + max_depth_jump))
+        ok = inside & np.isfinite(z) & (block.max(0) <= block.min(0) * (1 + max_depth_jump))
     X = pose.to_world(backproject(camera, kp + COLMAP_FROM_OPENCV, z))
     return X, ok
 

@@ -76,7 +76,7 @@ def test_inverse_depth_sampling_is_exact_on_a_plane():
     depth = _plane_depth(K, n, 7.0, 160, 120)  # float64: exact up to rounding
     xy = np.random.default_rng(3).uniform([0, 0], [159, 119], (2000, 2))  # OpenCV positions, inside
     z, block, inside = sample_inverse_depth(depth, xy)
-    assert inside.all() and block.shape == (2000, 4)
+    assert inside.all() and block.shape == (4, 2000)
     # the plane's depth on each position's ray, analytically (COLMAP position = OpenCV + 0.5)
     uv = xy + COLMAP_FROM_OPENCV
     r = np.c_[(uv - K[:2, 2]) / np.diag(K)[:2], np.ones(len(uv))]
@@ -95,7 +95,7 @@ def test_inverse_depth_sampling_blocks_borders_and_holes():
     xy = np.array([[0.0, 0.0], [1.5, 0.5], [2.5, 1.5], [-0.3, 0.0], [3.0, 0.0], [np.nan, 1.0], [1.0, 1.0]])
     z, block, inside = sample_inverse_depth(depth, xy)
     assert inside.tolist() == [True, True, True, False, False, False, True]
-    assert z[0] == 1.0 and block[0].tolist() == [1, 2, 5, 6]  # a pixel centre: that pixel's depth
+    assert z[0] == 1.0 and block[:, 0].tolist() == [1, 2, 5, 6]  # a pixel centre: that pixel's depth
     assert z[1] == pytest.approx(1 / np.mean(1 / np.array([2, 3, 6, 7.0])))  # the block's centre
     assert np.isnan(z[2]) and np.isnan(z[5])  # a block pixel without depth; no position
     assert z[3] == 1.0 and z[4] == 4.0  # beyond the border pixel centres: clamped to the edge

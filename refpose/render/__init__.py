@@ -125,7 +125,7 @@ class PyrenderRenderer:
         z, block, inside = sample_inverse_depth(depth, np.stack([(mx - dx).ravel(), (my - dy).ravel()], 1))
         with np.errstate(invalid="ignore", divide="ignore"):
             inv = 1.0 / block  # |second difference| of inverse depth over the block: 0 on a plane
-            planar = inside & (np.abs(inv[:, 0] + inv[:, 3] - inv[:, 1] - inv[:, 2]) <= 1e-3 * inv[:, 0])
+            planar = inside & (np.abs(inv[0] + inv[3] - inv[1] - inv[2]) <= 1e-3 * inv[0])
         return rgb, np.where(planar, z, np.nan).astype(np.float32).reshape(camera.height, camera.width)
 
     def close(self):

@@ -25,7 +25,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..cameras import COLMAP_FROM_OPENCV
 from ..config import Section
+from ..poses import to_world
 from . import stereo
 from .fusion import _project, backproject
 from .workspace import View
@@ -81,7 +83,7 @@ class Sweep:
         # only the cost in use is prepared (census codes of every source are the expensive part)
         self.census = stereo.Census(ref_gray, conf.census_radius) if self.use_census else None
         self.ncc = stereo.NCC(ref_gray, conf.ncc_window, conf.ncc_eps) if self.use_ncc else None
-        u, v = np.meshgrid(np.arange(self.W) + 0.5, np.arange(self.H) + 0.5)
+        u, v = np.meshgrid(np.arange(self.W) + COLMAP_FROM_OPENCV, np.arange(self.H) + COLMAP_FROM_OPENCV)
         pix = np.stack([u, v, np.ones_like(u)], 0).reshape(3, -1)  # COLMAP pixel coordinates
         self.rays = (np.linalg.inv(ref.K) @ pix).reshape(3, self.H, self.W).astype(np.float32)  # z = 1
         self.src = []
@@ -231,7 +233,7 @@ def splat_inverse_depth(ref: View, src: View, depth: np.ndarray) -> np.ndarray:
     ``ref``: every valid pixel projected forward, the nearest surface kept per pixel (z-buffer), and the
     one-pixel gaps that forward projection leaves filled from the nearest neighbour."""
     _, Xc = backproject(src, depth)
-    p, z = _project(ref, (Xc - src.t) @ src.R)
+    p, z = _project(ref, to_world(Xc, src.R, src.t))
     inv = np.zeros((ref.height, ref.width), np.float32)
     with np.errstate(invalid="ignore"):
         front = z > 1e-6

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..cameras import COLMAP_FROM_OPENCV  # keypoints are OpenCV pixels, pycolmap takes COLMAP pixels
 from ..poses import Pose, pose_difference
 from .conf import RefineConf
 from .geometry import effective_inliers, lift, reprojection_errors, solve_pose
@@ -100,8 +101,8 @@ class Refiner:
                  else (np.zeros((0, 3)), np.zeros(0, bool)))
         info = {"rendered_fraction": float(valid.mean()), "keypoints_rendered": 0 if feats is None else len(feats),
                 "matches": int(len(m)), "lifted": int(ok.sum())}
-        p2 = real.keypoints[m[ok, 0]].astype(np.float64) + 0.5  # COLMAP pixel convention
-        pr = feats.keypoints[m[ok, 1]].astype(np.float64) + 0.5 if len(m) else np.zeros((0, 2))
+        p2 = real.keypoints[m[ok, 0]].astype(np.float64) + COLMAP_FROM_OPENCV
+        pr = feats.keypoints[m[ok, 1]].astype(np.float64) + COLMAP_FROM_OPENCV if len(m) else np.zeros((0, 2))
         return Correspondences(rgb, {"render": t1 - t0, "extract": t2 - t1, "match": t3 - t2}, info, p2, X[ok], pr)
 
     def refine(self, image: np.ndarray, camera, initial_pose: Pose) -> RefineResult:

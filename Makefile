@@ -5,12 +5,13 @@ BIN    := $(VENV)/bin
 export PYOPENGL_PLATFORM ?= egl
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup demo test bench dry-run clean help
+.PHONY: setup demo test lint bench dry-run clean help
 
 help:
 	@echo "make setup    install system libraries (root), the pinned .venv and refpose"
 	@echo "make demo     setup, then snakemake --cores $(CORES) on the default dataset (synthtown)"
-	@echo "make test     setup, then the test suite (pytest)"
+	@echo "make test     setup, then make lint, then the test suite (pytest)"
+	@echo "make lint     setup, then ruff (check, format), snakefmt and snakemake --lint (all must be clean)"
 	@echo "make bench    setup, then the refinement benchmark (needs the default dataset's mesh: make demo)"
 	@echo "make dry-run  setup, then snakemake -n (what would run, and why)"
 	@echo "make clean    remove results/, logs/, benchmarks/ and generated synthetic datasets"
@@ -22,7 +23,13 @@ demo: setup
 	@echo "[demo] snakemake --cores $(CORES)"
 	@$(BIN)/snakemake --cores $(CORES) || { echo "[demo] FAILED: snakemake stopped; the failing rule's log is named above (logs/...)" >&2; exit 1; }
 
-test: setup
+lint: setup
+	@echo "[lint] ruff check, ruff format --check, snakefmt --check, snakemake --lint"
+	@$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/snakefmt --check Snakefile rules/ \
+		&& $(BIN)/snakemake --lint --cores 1 >logs/lint.log 2>&1 && ! grep -qE "^Lints for|warning" logs/lint.log \
+		|| { echo "[lint] FAILED (logs/lint.log for snakemake --lint); 'ruff format . && snakefmt Snakefile rules/' fixes the format" >&2; exit 1; }
+
+test: lint
 	@echo "[test] pytest"
 	@$(BIN)/python -m pytest -q tests || { echo "[test] FAILED: see the failures above" >&2; exit 1; }
 

@@ -21,6 +21,6 @@ include: "rules/gt.smk"
 
 
 rule all:
+    default_target: True
     input:
         all_targets(DS),
-    default_target: True

@@ -59,11 +59,23 @@ def run_case(dataset: str, mesh: str, renderer: str, features: str, n_queries: i
     except Exception:
         pass
     it_s, r_s, e_s = (float(np.median(v)) if v else None for v in (its, renders, extracts))
-    return {"renderer": renderer, "features": features, "mesh": mesh, "faces": F, "queries": len(names),
-            "image_size": [cams[names[0]].width, cams[names[0]].height] if names else None,
-            "iterations": len(its), "seconds_per_iteration": it_s, "seconds_render": r_s, "seconds_extract": e_s,
-            "overhead_ratio": it_s / (r_s + e_s) if its else None, "seconds_real_image_features": float(np.median(real_feats)) if real_feats else None,
-            "seconds_setup": setup, "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 ** 2, "threads": threads}
+    return {
+        "renderer": renderer,
+        "features": features,
+        "mesh": mesh,
+        "faces": F,
+        "queries": len(names),
+        "image_size": [cams[names[0]].width, cams[names[0]].height] if names else None,
+        "iterations": len(its),
+        "seconds_per_iteration": it_s,
+        "seconds_render": r_s,
+        "seconds_extract": e_s,
+        "overhead_ratio": it_s / (r_s + e_s) if its else None,
+        "seconds_real_image_features": float(np.median(real_feats)) if real_feats else None,
+        "seconds_setup": setup,
+        "peak_rss_gb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2,
+        "threads": threads,
+    }
 
 
 def decimated(mesh: str, faces: int, out: Path) -> str:
@@ -106,23 +118,43 @@ def bench(a: argparse.Namespace) -> int:
         return 1
     meshes = [str(mesh)]
     if a.small_faces:
-        meshes.append(decimated(str(mesh), a.small_faces, Path("benchmarks") / "bench_meshes" / f"{a.dataset}_{a.small_faces}.ply"))
+        meshes.append(
+            decimated(str(mesh), a.small_faces, Path("benchmarks") / "bench_meshes" / f"{a.dataset}_{a.small_faces}.ply")
+        )
     rows = []
     for m in meshes:
         for r in a.renderers:
             for f in a.features:
                 case = json.dumps({"mesh": m, "renderer": r, "features": f})
-                p = subprocess.run([sys.executable, "-m", "refpose.bench", "--dataset", a.dataset, "--queries", str(a.queries),
-                                    "--iterations", str(a.iterations), "--threads", str(a.threads), "--case", case],
-                                   capture_output=True, text=True)
+                p = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "refpose.bench",
+                        "--dataset",
+                        a.dataset,
+                        "--queries",
+                        str(a.queries),
+                        "--iterations",
+                        str(a.iterations),
+                        "--threads",
+                        str(a.threads),
+                        "--case",
+                        case,
+                    ],
+                    capture_output=True,
+                    text=True,
+                )
                 if p.returncode != 0:
                     log.error(f"{r} {f} {m}: failed\n{p.stderr[-2000:]}")
                     continue
                 row = json.loads(p.stdout.strip().splitlines()[-1])
                 rows.append(row)
-                log.info(f"{r:8s} {f:18s} {row['faces'] or 0:>9,d} faces: {row['seconds_per_iteration']:.3f} s/iteration "
-                         f"(render {row['seconds_render']:.3f}, extract {row['seconds_extract']:.3f}, ratio {row['overhead_ratio']:.2f}), "
-                         f"peak {row['peak_rss_gb']:.2f} GB")
+                log.info(
+                    f"{r:8s} {f:18s} {row['faces'] or 0:>9,d} faces: {row['seconds_per_iteration']:.3f} s/iteration "
+                    f"(render {row['seconds_render']:.3f}, extract {row['seconds_extract']:.3f}, ratio {row['overhead_ratio']:.2f}), "
+                    f"peak {row['peak_rss_gb']:.2f} GB"
+                )
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"dataset": a.dataset, "cpu_count": os.cpu_count(), "cases": rows}, indent=1))

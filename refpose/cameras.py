@@ -95,7 +95,9 @@ def pixel_grid(width: int, height: int) -> np.ndarray:
     return np.stack([u.ravel(), v.ravel()], axis=1)
 
 
-def undistortion_map(cam: pycolmap.Camera, K_pinhole: np.ndarray, rays: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def undistortion_map(
+    cam: pycolmap.Camera, K_pinhole: np.ndarray, rays: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """For every pixel of ``cam`` (distorted), the position in a pinhole image with ``K_pinhole``
     that shows the same ray, as maps in OpenCV's convention (integer = pixel centre):
     distorted = cv2.remap(pinhole, map_x.astype(np.float32), map_y.astype(np.float32)).

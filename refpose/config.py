@@ -68,8 +68,10 @@ def check_config(config: dict, schema_path: str | Path) -> None:
         ds = config["dataset"]
         if ds not in config["datasets"]:
             hint = difflib.get_close_matches(ds, list(config["datasets"]), n=1)
-            msgs.append(f"dataset '{ds}' is not one of datasets: {', '.join(config['datasets'])}"
-                        + (f" (did you mean '{hint[0]}'?)" if hint else ""))
+            msgs.append(
+                f"dataset '{ds}' is not one of datasets: {', '.join(config['datasets'])}"
+                + (f" (did you mean '{hint[0]}'?)" if hint else "")
+            )
     if msgs:
         raise ConfigError("invalid configuration:\n  - " + "\n  - ".join(msgs))
 

@@ -13,9 +13,16 @@ from . import io
 from .errors import InputError
 
 # key -> file name in data/<ds>/ (the one home of these names; rules/common.smk uses it too)
-LIST_FILES = {"db": "db_images.txt", "db_intrinsics": "db_intrinsics.txt", "extra": "extra_day_images.txt",
-              "sequences": "sequences.txt", "queries": "queries_with_intrinsics.txt", "pairs": "day_night_pairs.txt",
-              "initial": "initial_poses.txt", "scale_reference": "scale_reference.txt"}
+LIST_FILES = {
+    "db": "db_images.txt",
+    "db_intrinsics": "db_intrinsics.txt",
+    "extra": "extra_day_images.txt",
+    "sequences": "sequences.txt",
+    "queries": "queries_with_intrinsics.txt",
+    "pairs": "day_night_pairs.txt",
+    "initial": "initial_poses.txt",
+    "scale_reference": "scale_reference.txt",
+}
 IMAGES = "images"
 BASE_MODEL = "base_model"
 
@@ -117,21 +124,29 @@ def read_dataset(images: str | Path, files: dict, check_images: bool = True, req
                 raise InputError(f"night query {f[0]!r} is not in {LIST_FILES['queries']}", files["pairs"], lineno)
             if f[1] in ds.queries:
                 raise InputError(f"day image {f[1]!r} is a night query", files["pairs"], lineno)
-    for lineno, f in (io.records(files["initial"]) if ds.initial and ds.queries else []):
+    for lineno, f in io.records(files["initial"]) if ds.initial and ds.queries else []:
         if f[0] not in ds.queries:
             raise InputError(f"initial pose for {f[0]!r}, which is not in {LIST_FILES['queries']}", files["initial"], lineno)
-    for lineno, f in (io.records(files["scale_reference"]) if ds.scale_reference else []):
+    for lineno, f in io.records(files["scale_reference"]) if ds.scale_reference else []:
         if ds.db and f[0] not in day:
-            raise InputError(f"scale reference for {f[0]!r}, which is not a database, extra or sequence image",
-                             files["scale_reference"], lineno)
+            raise InputError(
+                f"scale reference for {f[0]!r}, which is not a database, extra or sequence image",
+                files["scale_reference"],
+                lineno,
+            )
     paired_days = {d for _, d in ds.pairs}
-    for lineno, f in (io.records(files["db_intrinsics"]) if ds.db_cameras else []):
+    for lineno, f in io.records(files["db_intrinsics"]) if ds.db_cameras else []:
         if day and f[0] not in day | paired_days:
-            raise InputError(f"intrinsics for {f[0]!r}, which is not a database, extra, sequence or paired day image",
-                             files["db_intrinsics"], lineno)
+            raise InputError(
+                f"intrinsics for {f[0]!r}, which is not a database, extra, sequence or paired day image",
+                files["db_intrinsics"],
+                lineno,
+            )
     overlap = set(ds.queries) & day
     if overlap:
-        raise InputError(f"{len(overlap)} image(s) are both queries and day images, e.g. {sorted(overlap)[0]!r}", files["queries"])
+        raise InputError(
+            f"{len(overlap)} image(s) are both queries and day images, e.g. {sorted(overlap)[0]!r}", files["queries"]
+        )
     if check_images:
         for key in ("db", "extra", "sequences", "queries"):
             if key in files:

@@ -14,8 +14,9 @@ from .io import read_image
 log = logging.getLogger(__name__)
 
 
-def sift_inliers(img_a: np.ndarray, img_b: np.ndarray, ratio: float = 0.8, n_features: int = 8000,
-                 threshold_px: float = 1.5) -> dict:
+def sift_inliers(
+    img_a: np.ndarray, img_b: np.ndarray, ratio: float = 0.8, n_features: int = 8000, threshold_px: float = 1.5
+) -> dict:
     """SIFT matches and F-matrix inliers between two grey images."""
     sift = cv2.SIFT_create(nfeatures=n_features)
     ka, da = sift.detectAndCompute(img_a, None)

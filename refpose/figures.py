@@ -65,9 +65,16 @@ def _blend(real_disp, render):
     return out.astype(np.uint8)
 
 
-def refinement_figure(real: np.ndarray, render_initial: np.ndarray | None, render_final: np.ndarray | None,
-                      matches_real: np.ndarray | None, matches_rendered: np.ndarray | None, title: str,
-                      panel_width: int = 720, gain: float = 10.0) -> np.ndarray:
+def refinement_figure(
+    real: np.ndarray,
+    render_initial: np.ndarray | None,
+    render_final: np.ndarray | None,
+    matches_real: np.ndarray | None,
+    matches_rendered: np.ndarray | None,
+    title: str,
+    panel_width: int = 720,
+    gain: float = 10.0,
+) -> np.ndarray:
     """The 2×2 verification sheet (RGB uint8). Match positions are COLMAP pixels of the real image."""
     import cv2
 
@@ -91,12 +98,16 @@ def refinement_figure(real: np.ndarray, render_initial: np.ndarray | None, rende
     wheel = colour_wheel()
     h, w = wheel.shape[:2]
     y0, x0 = br.shape[0] - h - 6, br.shape[1] - w - 6
-    roi = br[y0:y0 + h, x0:x0 + w].astype(np.float32)
+    roi = br[y0 : y0 + h, x0 : x0 + w].astype(np.float32)
     a = wheel[..., 3:4].astype(np.float32) / 255.0
-    br[y0:y0 + h, x0:x0 + w] = (a * wheel[..., :3] + (1 - a) * roi).astype(np.uint8)
+    br[y0 : y0 + h, x0 : x0 + w] = (a * wheel[..., :3] + (1 - a) * roi).astype(np.uint8)
     _label(tl, f"{title}: real image (contrast stretched)")
     _label(tr, "rendering at the initial pose" if render_initial is not None else "no rendering at the initial pose")
     _label(bl, "rendering at the refined pose" if render_final is not None else "not refined (failed)")
-    _label(br, f"{n} matches at the refined pose: offset real->rendered x{gain:g}, colour = direction"
-           if matches_real is not None else "no refined pose: no verification matches")
+    _label(
+        br,
+        f"{n} matches at the refined pose: offset real->rendered x{gain:g}, colour = direction"
+        if matches_real is not None
+        else "no refined pose: no verification matches",
+    )
     return np.vstack([np.hstack([tl, tr]), np.hstack([bl, br])])

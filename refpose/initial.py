@@ -18,7 +18,8 @@ SOURCES = ("given", "day_photo")
 @dataclass(frozen=True)
 class InitialConf(Section):
     """The ``initial`` config section."""
-    prefer: str = "given"   # the source used when a query has both a given pose and a day photo
+
+    prefer: str = "given"  # the source used when a query has both a given pose and a day photo
 
 
 def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
@@ -48,8 +49,12 @@ def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefe
             if im is not None and im.has_pose:
                 return _record(spec, f"day_photo:{day}", image_pose(im), f"day photo {day} registered in the extended model")
             if localized is not None and localized.get("status") == "localized":
-                return _record(spec, f"day_photo:{day}", Pose.from_record(localized["pose"]),
-                               f"day photo {day} localized against the extended model ({localized.get('reason', '')})")
+                return _record(
+                    spec,
+                    f"day_photo:{day}",
+                    Pose.from_record(localized["pose"]),
+                    f"day photo {day} localized against the extended model ({localized.get('reason', '')})",
+                )
             why = localized.get("reason") if localized else "not registered in the extended model"
             reasons.append(f"its day photo {day}: {why}")
     reason = "; ".join(reasons) or "no initial pose in initial_poses.txt and no day photo in day_night_pairs.txt"
@@ -57,8 +62,14 @@ def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefe
 
 
 def _record(spec, source, pose: Pose, reason) -> dict:
-    return {"query": spec["name"], "camera": spec.get("camera"), "status": "ok", "source": source,
-            "pose": pose.to_record(center=False), "reason": reason}
+    return {
+        "query": spec["name"],
+        "camera": spec.get("camera"),
+        "status": "ok",
+        "source": source,
+        "pose": pose.to_record(center=False),
+        "reason": reason,
+    }
 
 
 def collect(records: list[dict], prefer: str) -> tuple[dict[str, Pose], dict]:

@@ -117,7 +117,9 @@ def named_records(path, n_fields: int, layout: str, at_least: bool = False):
     seen = {}
     for lineno, f in records(path):
         if len(f) < n_fields if at_least else len(f) != n_fields:
-            raise InputError(f"expected {'at least ' if at_least else ''}{n_fields} fields '{layout}', got {len(f)}", path, lineno)
+            raise InputError(
+                f"expected {'at least ' if at_least else ''}{n_fields} fields '{layout}', got {len(f)}", path, lineno
+            )
         _check_name(f[0], path, lineno)
         if f[0] in seen:
             raise InputError(f"duplicate image name {f[0]!r} (first on line {seen[f[0]]})", path, lineno)
@@ -135,7 +137,9 @@ def read_poses(path: str | Path) -> dict[str, Pose]:
         v = _floats(f, path, lineno, "pose")
         q = np.array(v[:4])
         if abs(np.linalg.norm(q) - 1.0) > 1e-3:
-            raise InputError(f"quaternion ({', '.join(f[:4])}) is not a unit quaternion (norm {np.linalg.norm(q):.6g})", path, lineno)
+            raise InputError(
+                f"quaternion ({', '.join(f[:4])}) is not a unit quaternion (norm {np.linalg.norm(q):.6g})", path, lineno
+            )
         poses[name] = Pose(q, np.array(v[4:]))
     return poses
 
@@ -166,8 +170,13 @@ def read_camera_records(path: str | Path) -> dict[str, dict]:
             w, h = int(f[1]), int(f[2])
         except ValueError:
             raise InputError(f"image size {f[1]!r} x {f[2]!r} is not two integers", path, lineno) from None
-        out[name] = {"model": f[0], "width": w, "height": h, "params": _floats(f[3:], path, lineno, "camera parameters"),
-                     "line": lineno}
+        out[name] = {
+            "model": f[0],
+            "width": w,
+            "height": h,
+            "params": _floats(f[3:], path, lineno, "camera parameters"),
+            "line": lineno,
+        }
     return out
 
 
@@ -234,8 +243,10 @@ def write_image_list(path: str | Path, names, header: str | None = None) -> None
 
 
 def read_scale_reference(path: str | Path) -> dict[str, np.ndarray]:
-    return {name: np.array(_floats(f, path, lineno, "camera centre"))
-            for lineno, name, f in named_records(path, 4, "image_name x y z")}
+    return {
+        name: np.array(_floats(f, path, lineno, "camera centre"))
+        for lineno, name, f in named_records(path, 4, "image_name x y z")
+    }
 
 
 def write_scale_reference(path: str | Path, centers: dict, header: str | None = None) -> None:

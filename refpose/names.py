@@ -18,8 +18,9 @@ def to_wildcard(name: str) -> str:
     if name.startswith("/") or "//" in name or name.endswith("/"):
         raise ValueError(f"image name {name!r} must be a relative path without empty components")
     if "_/" in name or "/_" in name:
-        raise ValueError(f"image name {name!r} has a path component that starts or ends with '_', "
-                         "which would make its wildcard ambiguous")
+        raise ValueError(
+            f"image name {name!r} has a path component that starts or ends with '_', which would make its wildcard ambiguous"
+        )
     if "\\" in name:
         raise ValueError(f"image name {name!r} contains a backslash; use '/' as separator")
     return name.replace("/", SEP)

@@ -20,9 +20,9 @@ from .names import to_wildcard
 @dataclass(frozen=True)
 class QueryPlan:
     name: str
-    camera: dict | None = None   # its line of queries_with_intrinsics.txt (io.read_camera_records)
-    given: dict | None = None    # its pose in initial_poses.txt (Pose.to_record(center=False))
-    day: str | None = None       # its day photo in day_night_pairs.txt
+    camera: dict | None = None  # its line of queries_with_intrinsics.txt (io.read_camera_records)
+    given: dict | None = None  # its pose in initial_poses.txt (Pose.to_record(center=False))
+    day: str | None = None  # its day photo in day_night_pairs.txt
 
     def spec(self) -> dict:
         return {"name": self.name, "camera": self.camera, "given": self.given, "day": self.day}
@@ -30,12 +30,12 @@ class QueryPlan:
 
 @dataclass(frozen=True)
 class DatasetPlan:
-    queries: dict = field(default_factory=dict)   # name -> QueryPlan, in list order
+    queries: dict = field(default_factory=dict)  # name -> QueryPlan, in list order
     db: tuple = ()
     extra: tuple = ()
     sequences: tuple = ()
     day_cameras: dict = field(default_factory=dict)  # db_intrinsics.txt records by image name
-    from_lists: bool = True      # False: a synthetic dataset not generated yet (only query names known)
+    from_lists: bool = True  # False: a synthetic dataset not generated yet (only query names known)
 
     @property
     def model_images(self) -> set[str]:
@@ -70,14 +70,21 @@ def plan_dataset(root: str | Path) -> DatasetPlan:
             raise InputError(str(e), qpath, rec["line"]) from None
     pairs = dict(_optional(root, "pairs", io.read_pairs, []))
     given = _optional(root, "initial", io.read_poses, {})
-    queries = {n: QueryPlan(n, {k: v for k, v in c.items() if k != "line"},
-                            given[n].to_record(center=False) if n in given else None, pairs.get(n))
-               for n, c in cams.items()}
+    queries = {
+        n: QueryPlan(
+            n, {k: v for k, v in c.items() if k != "line"}, given[n].to_record(center=False) if n in given else None, pairs.get(n)
+        )
+        for n, c in cams.items()
+    }
     db = tuple(_optional(root, "db", read_image_names, []))
     day_cams = _optional(root, "db_intrinsics", io.read_camera_records, {})
-    return DatasetPlan(queries, db, tuple(_optional(root, "extra", io.read_image_list, [])),
-                       tuple(_optional(root, "sequences", io.read_image_list, [])),
-                       {n: {k: v for k, v in c.items() if k != "line"} for n, c in day_cams.items()})
+    return DatasetPlan(
+        queries,
+        db,
+        tuple(_optional(root, "extra", io.read_image_list, [])),
+        tuple(_optional(root, "sequences", io.read_image_list, [])),
+        {n: {k: v for k, v in c.items() if k != "line"} for n, c in day_cams.items()},
+    )
 
 
 def plan_names(query_names) -> DatasetPlan:

@@ -22,11 +22,13 @@ def quat_to_rotmat(q) -> np.ndarray:
     if not np.isfinite(n) or n < 1e-12:
         raise ValueError(f"quaternion {q.tolist()} has zero or non-finite norm")
     w, x, y, z = q / n
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def rotmat_to_quat(R) -> np.ndarray:
@@ -220,6 +222,7 @@ def perturb(pose: Pose, position: float, rotation_deg: float, rng: np.random.Gen
 
 
 # --- pycolmap reconstructions ---------------------------------------------------------------
+
 
 def image_pose(image) -> Pose:
     """Pose of a registered ``pycolmap.Image``."""

@@ -38,8 +38,15 @@ def window_camera(half_width: float, half_height: float, scale: float = 100.0):
     return make_camera("PINHOLE", w, h, [scale, scale, w / 2, h / 2])
 
 
-def views_seeing(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_depth: float = 0.1,
-                 max_dist: float = np.inf, max_incidence_deg: float = 90.0) -> np.ndarray:
+def views_seeing(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cameras: list,
+    scene,
+    min_depth: float = 0.1,
+    max_dist: float = np.inf,
+    max_incidence_deg: float = 90.0,
+) -> np.ndarray:
     """For each of ``points`` (N, 3; world frame, on the surface with unit ``normals``), the number of
     ``cameras`` ((pycolmap.Camera, Pose) pairs) that see it unoccluded (the module's tests) against the
     surface in ``scene`` (an Open3D ``RaycastingScene``). Returns (N,) int."""

@@ -177,8 +177,15 @@ def day_camera(w):
 
 def all_targets(ds):
     r = f"results/{ds}"
-    t = [f"{r}/dataset_check.json", f"{r}/sfm/base_report.json", f"{r}/sfm/extended_report.json",
-         f"{r}/sfm/stats.json", f"{r}/initial_poses.txt", f"{r}/mesh/stats.json", f"{r}/refined_poses.txt"]
+    t = [
+        f"{r}/dataset_check.json",
+        f"{r}/sfm/base_report.json",
+        f"{r}/sfm/extended_report.json",
+        f"{r}/sfm/stats.json",
+        f"{r}/initial_poses.txt",
+        f"{r}/mesh/stats.json",
+        f"{r}/refined_poses.txt",
+    ]
     if has_pairs(ds):
         t.append(f"{r}/scene/difficulty.json")
     if is_synthetic(ds):

@@ -9,14 +9,15 @@ rule check_dataset:
         unpack(lambda w: image_files(w.ds, [*plan(w.ds).model_images, *plan(w.ds).queries, *plan(w.ds).localized_day_photos()])),
     output:
         "results/{ds}/dataset_check.json",
-    params:
-        images=lambda w: image_root(w.ds),
     log:
         "logs/{ds}/check_dataset.log",
-    threads: 1
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 1
+    params:
+        images=lambda w: image_root(w.ds),
     script:
         "../scripts/check_dataset.py"
 
@@ -33,15 +34,16 @@ rule scene_difficulty:
             category="Dataset",
             labels={"dataset": "{ds}", "figure": "day-night SIFT inliers"},
         ),
-    params:
-        images=lambda w: image_root(w.ds),
     log:
         "logs/{ds}/scene_difficulty.log",
     benchmark:
         "benchmarks/{ds}/scene_difficulty.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        images=lambda w: image_root(w.ds),
     script:
         "../scripts/scene_difficulty.py"

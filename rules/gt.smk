@@ -13,10 +13,11 @@ rule gt_sfm:
         "results/{ds}/gt/sfm.json",
     log:
         "logs/{ds}/gt_sfm.log",
-    threads: 1
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 1
     script:
         "../scripts/gt_sfm.py"
 
@@ -34,10 +35,11 @@ rule gt_mesh:
         "logs/{ds}/gt_mesh.log",
     benchmark:
         "benchmarks/{ds}/gt_mesh.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
     script:
         "../scripts/gt_mesh.py"
 
@@ -51,9 +53,10 @@ rule gt_refine:
         "results/{ds}/gt/refine.json",
     log:
         "logs/{ds}/gt_refine.log",
-    threads: 1
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 1
     script:
         "../scripts/gt_refine.py"

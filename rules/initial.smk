@@ -10,20 +10,21 @@ rule localize_day_photo:
         database="results/{ds}/sfm/work_extended/database.db",
     output:
         "results/{ds}/localize/{image}.json",
+    log:
+        "logs/{ds}/localize/{image}.log",
+    wildcard_constraints:
+        image="[^/]+",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
     params:
         # the photo stays a param, so that a missing or broken one fails this photo's job only (with a reason)
         name=lambda w: from_wildcard(w.image),
         images=lambda w: image_root(w.ds),
         camera=day_camera,
         conf=lambda w: config["sfm"],
-    log:
-        "logs/{ds}/localize/{image}.log",
-    threads: 1
-    wildcard_constraints:
-        image="[^/]+",
-    shadow: SHADOW
-    conda:
-        "../envs/refpose.yaml"
     script:
         "../scripts/localize_day_photo.py"
 
@@ -33,18 +34,19 @@ rule initial_pose:
         unpack(initial_inputs),
     output:
         "results/{ds}/initial/{query}.json",
+    log:
+        "logs/{ds}/initial/{query}.log",
+    wildcard_constraints:
+        query="[^/]+",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
     params:
         name=lambda w: from_wildcard(w.query),
         spec=initial_spec,
         prefer=lambda w: config["initial"]["prefer"],
-    log:
-        "logs/{ds}/initial/{query}.log",
-    threads: 1
-    wildcard_constraints:
-        query="[^/]+",
-    shadow: SHADOW
-    conda:
-        "../envs/refpose.yaml"
     script:
         "../scripts/initial_pose.py"
 
@@ -55,13 +57,14 @@ rule initial_poses:
     output:
         poses="results/{ds}/initial_poses.txt",
         report="results/{ds}/initial_report.json",
-    params:
-        prefer=lambda w: config["initial"]["prefer"],
     log:
         "logs/{ds}/initial_poses.log",
-    threads: 1
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 1
+    params:
+        prefer=lambda w: config["initial"]["prefer"],
     script:
         "../scripts/initial_poses.py"

@@ -9,17 +9,18 @@ rule mvs_depth:
     output:
         work=directory("results/{ds}/mvs"),
         report="results/{ds}/mesh/depth_report.json",
-    params:
-        images=lambda w: image_root(w.ds),
-        conf=lambda w: mvs_params("depth"),
     log:
         "logs/{ds}/mvs_depth.log",
     benchmark:
         "benchmarks/{ds}/mvs_depth.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: mvs_params("depth"),
     script:
         "../scripts/mvs_depth.py"
 
@@ -31,16 +32,17 @@ rule mvs_fuse:
     output:
         fused="results/{ds}/mesh/fused.ply",
         report="results/{ds}/mesh/fusion_report.json",
-    params:
-        conf=lambda w: mvs_params("fuse"),
     log:
         "logs/{ds}/mvs_fuse.log",
     benchmark:
         "benchmarks/{ds}/mvs_fuse.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        conf=lambda w: mvs_params("fuse"),
     script:
         "../scripts/mvs_fuse.py"
 
@@ -52,15 +54,16 @@ rule mvs_mesh:
     output:
         mesh="results/{ds}/mesh/mesh.ply",
         stats="results/{ds}/mesh/stats.json",
-    params:
-        conf=lambda w: mvs_params("mesh"),
     log:
         "logs/{ds}/mvs_mesh.log",
     benchmark:
         "benchmarks/{ds}/mvs_mesh.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        conf=lambda w: mvs_params("mesh"),
     script:
         "../scripts/mvs_mesh.py"

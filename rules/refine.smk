@@ -17,21 +17,22 @@ rule refine_query:
             category=REFINE_FIGURE_CATEGORY,
             labels={"dataset": "{ds}", "query": "{query}"},
         ),
+    log:
+        "logs/{ds}/refine/{query}.log",
+    benchmark:
+        "benchmarks/{ds}/refine/{query}.tsv"
+    wildcard_constraints:
+        query="[^/]+",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
     params:
         # the image is an input where it exists, and its path a param: a missing or broken image fails
         # this query only (status and reason), and the query re-runs once the image is there
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         refine=lambda w: config["refine"],
-    log:
-        "logs/{ds}/refine/{query}.log",
-    benchmark:
-        "benchmarks/{ds}/refine/{query}.tsv"
-    threads: 1
-    wildcard_constraints:
-        query="[^/]+",
-    shadow: SHADOW
-    conda:
-        "../envs/refpose.yaml"
     script:
         "../scripts/refine_query.py"
 
@@ -44,9 +45,10 @@ rule refined_poses:
         summary="results/{ds}/refine_summary.json",
     log:
         "logs/{ds}/refined_poses.log",
-    threads: 1
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 1
     script:
         "../scripts/refined_poses.py"

@@ -6,22 +6,25 @@ rule sfm_base:
     input:
         unpack(lambda w: list_files(w.ds, "db", "db_intrinsics", "scale_reference")),
         unpack(lambda w: base_model(w.ds)),
-        unpack(lambda w: image_files(w.ds, plan(w.ds).db) if plan(w.ds).db or is_synthetic(w.ds) else {"images": image_root(w.ds)}),
+        unpack(
+            lambda w: image_files(w.ds, plan(w.ds).db) if plan(w.ds).db or is_synthetic(w.ds) else {"images": image_root(w.ds)}
+        ),
     output:
         model=directory("results/{ds}/sfm/base"),
         report="results/{ds}/sfm/base_report.json",
         database="results/{ds}/sfm/work_base/database.db",
-    params:
-        images=lambda w: image_root(w.ds),
-        conf=lambda w: config["sfm"],
     log:
         "logs/{ds}/sfm_base.log",
     benchmark:
         "benchmarks/{ds}/sfm_base.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: config["sfm"],
     script:
         "../scripts/sfm_base.py"
 
@@ -37,17 +40,18 @@ rule sfm_extend:
         report="results/{ds}/sfm/extended_report.json",
         # every model image's SIFT features: the day photos outside the model are localized against them
         database="results/{ds}/sfm/work_extended/database.db",
-    params:
-        images=lambda w: image_root(w.ds),
-        conf=lambda w: config["sfm"],
     log:
         "logs/{ds}/sfm_extend.log",
     benchmark:
         "benchmarks/{ds}/sfm_extend.tsv"
-    threads: 2
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: config["sfm"],
     script:
         "../scripts/sfm_extend.py"
 
@@ -62,9 +66,10 @@ rule sfm_reference:
         stats="results/{ds}/sfm/stats.json",
     log:
         "logs/{ds}/sfm_reference.log",
-    threads: 1
-    shadow: SHADOW
+    shadow:
+        SHADOW
     conda:
         "../envs/refpose.yaml"
+    threads: 1
     script:
         "../scripts/sfm_reference.py"

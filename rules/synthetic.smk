@@ -25,16 +25,16 @@ rule synthesize_scene:
             category="Dataset",
             labels={"dataset": "{ds}", "figure": "day / night contact sheet"},
         ),
-    params:
-        synthetic=lambda w: synthetic_params(w.ds),
     log:
         "logs/{ds}/synthesize_scene.log",
     benchmark:
         "benchmarks/{ds}/synthesize_scene.tsv"
-    threads: 2
     wildcard_constraints:
         ds="|".join(SYNTHETIC) if SYNTHETIC else "^$",
     conda:
         "../envs/refpose.yaml"
+    threads: 2
+    params:
+        synthetic=lambda w: synthetic_params(w.ds),
     script:
         "../scripts/synthesize_scene.py"

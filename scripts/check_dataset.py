@@ -1,8 +1,9 @@
 """Snakemake entry point of rule check_dataset: parse and cross-check every input file."""
+
 import logging
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from refpose import io
 from refpose.dataset import BASE_MODEL, LIST_FILES, read_dataset
@@ -10,13 +11,15 @@ from refpose.smk import rule_log
 
 log = logging.getLogger("refpose.dataset")
 
-with rule_log(snakemake):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with rule_log(snakemake):
+    inp = snakemake.input
     files = {k: inp[k] for k in (*LIST_FILES, BASE_MODEL) if k in inp.keys()}
-    ds = read_dataset(snakemake.params.images, files)  # noqa: F821
+    ds = read_dataset(snakemake.params.images, files)
     s = ds.summary()
     for k, v in s.items():
         log.info(f"{k}: {v if not isinstance(v, list) else len(v)}")
     if s["queries_without_initialisation"]:
-        log.warning(f"{len(s['queries_without_initialisation'])} queries have neither an initial pose nor a day photo; they will be skipped")
-    io.write_json(snakemake.output[0], s)  # noqa: F821
+        log.warning(
+            f"{len(s['queries_without_initialisation'])} queries have neither an initial pose nor a day photo; they will be skipped"
+        )
+    io.write_json(snakemake.output[0], s)

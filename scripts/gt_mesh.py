@@ -1,8 +1,9 @@
 """Snakemake entry point of rule gt_mesh (see refpose.gt.mesh)."""
+
 import logging
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
@@ -12,11 +13,17 @@ from refpose.smk import rule_log
 
 log = logging.getLogger("refpose.gt")
 
-with rule_log(snakemake):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with rule_log(snakemake):
+    inp = snakemake.input
     cams = io.read_cameras(inp.db_intrinsics) if "db_intrinsics" in inp.keys() else {}
-    rep = evaluate(Path(inp.gt_mesh), Path(inp.mesh), cams, io.read_poses(inp.gt_poses), io.read_image_list(inp.db),
-                   surface_classes=Path(inp.surface_classes) if "surface_classes" in inp.keys() else None)
+    rep = evaluate(
+        Path(inp.gt_mesh),
+        Path(inp.mesh),
+        cams,
+        io.read_poses(inp.gt_poses),
+        io.read_image_list(inp.db),
+        surface_classes=Path(inp.surface_classes) if "surface_classes" in inp.keys() else None,
+    )
     for k, v in rep.items():
         log.info(f"{k}: {v}")
-    io.write_json(snakemake.output[0], rep)  # noqa: F821
+    io.write_json(snakemake.output[0], rep)

@@ -1,8 +1,9 @@
 """Snakemake entry point of rule gt_refine (see refpose.gt.refine)."""
+
 import logging
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 import json
 from pathlib import Path
@@ -13,10 +14,10 @@ from refpose.smk import rule_log
 
 log = logging.getLogger("refpose.gt")
 
-with rule_log(snakemake):  # noqa: F821
-    summary = json.loads(Path(snakemake.input.summary).read_text())  # noqa: F821
-    rep = evaluate(summary, io.read_poses(snakemake.input.poses), io.read_poses(snakemake.input.gt_poses))  # noqa: F821
+with rule_log(snakemake):
+    summary = json.loads(Path(snakemake.input.summary).read_text())
+    rep = evaluate(summary, io.read_poses(snakemake.input.poses), io.read_poses(snakemake.input.gt_poses))
     for k, v in rep.items():
         if not isinstance(v, dict):
             log.info(f"{k}: {v}")
-    io.write_json(snakemake.output[0], rep)  # noqa: F821
+    io.write_json(snakemake.output[0], rep)

@@ -1,8 +1,9 @@
 """Snakemake entry point of rule gt_sfm (see refpose.gt.sfm)."""
+
 import logging
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 import json
 from pathlib import Path
@@ -15,14 +16,21 @@ from refpose.smk import rule_log
 
 log = logging.getLogger("refpose.gt")
 
-with rule_log(snakemake):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with rule_log(snakemake):
+    inp = snakemake.input
     names = lambda k: io.read_image_list(inp[k]) if k in inp.keys() else []  # noqa: E731
     info = json.loads(Path(inp.images).read_text()) if "images" in inp.keys() else None
-    rep = evaluate(io.read_poses(inp.gt_poses), pycolmap.Reconstruction(inp.extended), io.read_poses(inp.initial),
-                   db=names("db"), extra=names("extra"), sequences=names("sequences"),
-                   queries=list(io.read_camera_records(inp.queries)), info=info)
+    rep = evaluate(
+        io.read_poses(inp.gt_poses),
+        pycolmap.Reconstruction(inp.extended),
+        io.read_poses(inp.initial),
+        db=names("db"),
+        extra=names("extra"),
+        sequences=names("sequences"),
+        queries=list(io.read_camera_records(inp.queries)),
+        info=info,
+    )
     for k, v in rep.items():
         if not isinstance(v, dict):
             log.info(f"{k}: {v}")
-    io.write_json(snakemake.output[0], rep)  # noqa: F821
+    io.write_json(snakemake.output[0], rep)

@@ -1,8 +1,9 @@
 """Snakemake entry point of rule initial_pose: one night query's initial pose (see refpose.initial)."""
+
 import logging
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 import json
 from pathlib import Path
@@ -15,13 +16,15 @@ from refpose.smk import rule_log
 
 log = logging.getLogger("refpose.initial")
 
-with rule_log(snakemake):  # noqa: F821
-    inp, p = snakemake.input, snakemake.params  # noqa: F821
+with rule_log(snakemake):
+    inp, p = snakemake.input, snakemake.params
     spec = p.spec
     if spec is None:  # a synthetic dataset: the query's lines from the generated lists
         read = lambda k, reader, default: reader(inp[k]) if k in inp.keys() else default  # noqa: E731
-        spec = query_spec(p.name, io.read_camera_records(inp.queries), read("pairs", io.read_pairs, []), read("initial", io.read_poses, {}))
+        spec = query_spec(
+            p.name, io.read_camera_records(inp.queries), read("pairs", io.read_pairs, []), read("initial", io.read_poses, {})
+        )
     localized = json.loads(Path(inp.localized).read_text()) if "localized" in inp.keys() else None
     rec = initial_pose(spec, pycolmap.Reconstruction(inp.extended), localized, p.prefer)
     log.info(f"{p.name}: {rec['status']}: {rec['reason']}")
-    io.write_json(snakemake.output[0], rec)  # noqa: F821
+    io.write_json(snakemake.output[0], rec)

@@ -1,7 +1,8 @@
 """Snakemake entry point of rule mvs_mesh (see refpose.mvs.pipeline.run_mesh)."""
+
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
@@ -9,7 +10,12 @@ from refpose import io
 from refpose.mvs.pipeline import run_mesh
 from refpose.smk import rule_log
 
-with rule_log(snakemake):  # noqa: F821
-    stats = run_mesh(Path(snakemake.input.fused), Path(snakemake.output.mesh), snakemake.params.conf,  # noqa: F821
-                     [Path(p) for p in snakemake.input.reports], threads=snakemake.threads)  # noqa: F821
-    io.write_json(snakemake.output.stats, stats)  # noqa: F821
+with rule_log(snakemake):
+    stats = run_mesh(
+        Path(snakemake.input.fused),
+        Path(snakemake.output.mesh),
+        snakemake.params.conf,
+        [Path(p) for p in snakemake.input.reports],
+        threads=snakemake.threads,
+    )
+    io.write_json(snakemake.output.stats, stats)

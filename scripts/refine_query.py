@@ -1,8 +1,9 @@
 """Snakemake entry point of rule refine_query: one night query (see refpose.refine.run_query)."""
+
 import logging
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 import json
 from pathlib import Path
@@ -10,16 +11,16 @@ from pathlib import Path
 import torch
 
 from refpose import io
-from refpose.poses import Pose
 from refpose.errors import InputError
+from refpose.poses import Pose
 from refpose.refine import RefineConf, not_refined, run_query
 from refpose.smk import rule_log
 
-with rule_log(snakemake):  # noqa: F821
-    p = snakemake.params  # noqa: F821
-    torch.set_num_threads(snakemake.threads)  # noqa: F821
-    conf = RefineConf.from_conf({**p.refine, "num_threads": snakemake.threads})  # noqa: F821
-    init = json.loads(Path(snakemake.input.initial).read_text())  # noqa: F821
+with rule_log(snakemake):
+    p = snakemake.params
+    torch.set_num_threads(snakemake.threads)
+    conf = RefineConf.from_conf({**p.refine, "num_threads": snakemake.threads})
+    init = json.loads(Path(snakemake.input.initial).read_text())
     name, cam = init["query"], init["camera"]
     size = (cam["width"], cam["height"]) if cam and cam["width"] > 0 and cam["height"] > 0 else None
     try:
@@ -31,11 +32,12 @@ with rule_log(snakemake):  # noqa: F821
     elif camera is None:
         out, table, fig = not_refined(name, size, conf, "failed", why, Pose.from_record(init["pose"]))
     else:
-        logging.getLogger("refpose.refine").info(f"{name}: features {conf.features}, renderer {conf.renderer}, "
-                                                 f"initial pose from {init['source']}")
-        out, table, fig = run_query(name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf)  # noqa: F821
+        logging.getLogger("refpose.refine").info(
+            f"{name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}"
+        )
+        out, table, fig = run_query(name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf)
     out["initial_source"] = init["source"]
-    with io.atomic_path(snakemake.output.inliers) as tmp:  # noqa: F821
+    with io.atomic_path(snakemake.output.inliers) as tmp:
         table.to_parquet(tmp, index=False)
-    io.write_image(snakemake.output.figure, fig, quality=90)  # noqa: F821
-    io.write_json(snakemake.output.json, out)  # noqa: F821  last: its presence means the query is done
+    io.write_image(snakemake.output.figure, fig, quality=90)
+    io.write_json(snakemake.output.json, out)  # last: its presence means the query is done

@@ -1,7 +1,8 @@
 """Snakemake entry point of rule scene_difficulty: SIFT day/night inliers per pair."""
+
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
@@ -9,7 +10,7 @@ from refpose import io
 from refpose.difficulty import pair_difficulty
 from refpose.smk import rule_log
 
-with rule_log(snakemake):  # noqa: F821
-    pairs = io.read_pairs(snakemake.input.pairs) if "pairs" in snakemake.input.keys() else []  # noqa: F821
-    res = pair_difficulty(Path(snakemake.params.images), pairs, threads=snakemake.threads)  # noqa: F821
-    io.write_json(snakemake.output[0], res)  # noqa: F821
+with rule_log(snakemake):
+    pairs = io.read_pairs(snakemake.input.pairs) if "pairs" in snakemake.input.keys() else []
+    res = pair_difficulty(Path(snakemake.params.images), pairs, threads=snakemake.threads)
+    io.write_json(snakemake.output[0], res)

@@ -1,7 +1,8 @@
 """Snakemake entry point of rule sfm_base (see refpose.sfm.base)."""
+
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
@@ -9,10 +10,18 @@ from refpose import io
 from refpose.sfm.base import build_base
 from refpose.smk import rule_log
 
-with rule_log(snakemake):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with rule_log(snakemake):
+    inp = snakemake.input
     opt = {k: Path(inp[k]) for k in ("db", "db_intrinsics", "scale_reference", "base_model") if k in inp.keys()}
-    report = build_base(Path(snakemake.params.images), Path(snakemake.output.model), Path(snakemake.output.database).parent,  # noqa: F821
-                        snakemake.params.conf, db_list=opt.get("db"), db_intrinsics=opt.get("db_intrinsics"),  # noqa: F821
-                        scale_reference=opt.get("scale_reference"), base_model=opt.get("base_model"), threads=snakemake.threads)  # noqa: F821
-    io.write_json(snakemake.output.report, report)  # noqa: F821
+    report = build_base(
+        Path(snakemake.params.images),
+        Path(snakemake.output.model),
+        Path(snakemake.output.database).parent,
+        snakemake.params.conf,
+        db_list=opt.get("db"),
+        db_intrinsics=opt.get("db_intrinsics"),
+        scale_reference=opt.get("scale_reference"),
+        base_model=opt.get("base_model"),
+        threads=snakemake.threads,
+    )
+    io.write_json(snakemake.output.report, report)

@@ -1,7 +1,8 @@
 """Snakemake entry point of rule sfm_extend (see refpose.sfm.extend)."""
+
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
@@ -9,9 +10,17 @@ from refpose import io
 from refpose.sfm.extend import extend
 from refpose.smk import rule_log
 
-with rule_log(snakemake):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with rule_log(snakemake):
+    inp = snakemake.input
     opt = {k: Path(inp[k]) for k in ("extra", "sequences", "db_intrinsics") if k in inp.keys()}
-    report = extend(Path(snakemake.params.images), Path(inp.base), Path(inp.base_db), Path(snakemake.output.model),  # noqa: F821
-                    Path(snakemake.output.database).parent, snakemake.params.conf, **opt, threads=snakemake.threads)  # noqa: F821
-    io.write_json(snakemake.output.report, report)  # noqa: F821
+    report = extend(
+        Path(snakemake.params.images),
+        Path(inp.base),
+        Path(inp.base_db),
+        Path(snakemake.output.model),
+        Path(snakemake.output.database).parent,
+        snakemake.params.conf,
+        **opt,
+        threads=snakemake.threads,
+    )
+    io.write_json(snakemake.output.report, report)

@@ -1,7 +1,8 @@
 """Snakemake entry point of rule sfm_reference (see refpose.sfm.reference)."""
+
 import sys
 
-sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
@@ -10,8 +11,15 @@ from refpose.dataset import read_image_names
 from refpose.sfm.reference import write_reference
 from refpose.smk import rule_log
 
-with rule_log(snakemake):  # noqa: F821
-    inp = snakemake.input  # noqa: F821
+with rule_log(snakemake):
+    inp = snakemake.input
     names = lambda k, read=io.read_image_list: read(inp[k]) if k in inp.keys() else []  # noqa: E731
-    write_reference(Path(inp.base), Path(inp.extended), Path(snakemake.output.model), Path(snakemake.output.stats),  # noqa: F821
-                    db=names("db", read_image_names) or None, extra=names("extra"), sequences=names("sequences"))
+    write_reference(
+        Path(inp.base),
+        Path(inp.extended),
+        Path(snakemake.output.model),
+        Path(snakemake.output.stats),
+        db=names("db", read_image_names) or None,
+        extra=names("extra"),
+        sequences=names("sequences"),
+    )

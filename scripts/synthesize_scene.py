@@ -1,14 +1,15 @@
 """Snakemake entry point of rule synthesize_scene (see refpose.synthetic.scene)."""
+
 import sys
 
-sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # noqa: F821  refpose without installing it (conda envs)
+sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from pathlib import Path
 
 from refpose.smk import rule_log
 from refpose.synthetic.scene import synthesize
 
-with rule_log(snakemake):  # noqa: F821
-    p = snakemake.params.synthetic  # noqa: F821
-    out = Path(snakemake.output.gt_poses).parents[1]  # noqa: F821
+with rule_log(snakemake):
+    p = snakemake.params.synthetic
+    out = Path(snakemake.output.gt_poses).parents[1]
     synthesize(out, **p)  # the schema filled in the defaults; refpose.synthetic.scene.synthesize holds them

@@ -1,4 +1,5 @@
 """Camera models via pycolmap: distortion round trips, undistortion maps against projection."""
+
 import numpy as np
 import pytest
 
@@ -24,7 +25,7 @@ def test_undistortion_map_matches_projection():
     K = np.array([[250, 0, 170], [0, 250, 130], [0, 0, 1.0]])
     mx, my = undistortion_map(cam, K)
     # the pinhole pixel of distorted pixel (u, v) shows the ray that the distorted camera assigns to it
-    for (u, v) in [(0, 0), (319, 239), (160, 120), (10, 200)]:
+    for u, v in [(0, 0), (319, 239), (160, 120), (10, 200)]:
         x = (mx[v, u] + 0.5 - K[0, 2]) / K[0, 0]
         y = (my[v, u] + 0.5 - K[1, 2]) / K[1, 1]
         np.testing.assert_allclose(project(cam, [[x, y, 1.0]])[0], [u + 0.5, v + 0.5], atol=1e-6)

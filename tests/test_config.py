@@ -1,4 +1,5 @@
 """Configuration validation: a wrong or misspelled key is a clear error naming the key."""
+
 import copy
 from pathlib import Path
 
@@ -62,8 +63,13 @@ def _homes():
     from refpose.synthetic.scene import synthesize
 
     mvs = list(dict.fromkeys(c for confs in STEP_CONFS.values() for c in confs))
-    return {("sfm",): [SfmConf], ("mvs",): mvs, ("refine",): [RefineConf], ("initial",): [InitialConf],
-            ("datasets", "*", "synthetic"): [synthesize]}
+    return {
+        ("sfm",): [SfmConf],
+        ("mvs",): mvs,
+        ("refine",): [RefineConf],
+        ("initial",): [InitialConf],
+        ("datasets", "*", "synthetic"): [synthesize],
+    }
 
 
 # RefineConf.num_threads is set from the job's threads (scripts/refine_query.py), not from the config

@@ -1,4 +1,5 @@
 """The input layout check: every bad input is a clear error naming file, line and what is wrong."""
+
 import shutil
 
 import pytest
@@ -115,5 +116,7 @@ def test_plan_refuses_a_query_name_that_cannot_be_a_wildcard(ds):
     n = sum(1 for line in q.read_text().splitlines() if line.strip())
     with open(q, "a") as f:
         f.write("query/night/a__b.jpg SIMPLE_RADIAL 800 600 700 400 300 0\n")
-    with pytest.raises(InputError, match=rf"queries_with_intrinsics.txt:{n + 1}: image name 'query/night/a__b.jpg' contains '__'"):
+    with pytest.raises(
+        InputError, match=rf"queries_with_intrinsics.txt:{n + 1}: image name 'query/night/a__b.jpg' contains '__'"
+    ):
         plan_dataset(ds)

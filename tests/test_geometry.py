@@ -2,11 +2,11 @@
 algebra), back-projection and projection (round trip, distortion included), pixel rays of a pinhole,
 the inverse-depth sampler (exact on a plane, computed analytically), and the one visibility test on a
 hand-built scene (a wall in front of a point, a point in front of it, one outside the field of view)."""
+
 import numpy as np
 import pytest
 
-from refpose.cameras import (COLMAP_FROM_OPENCV, backproject, make_camera, pinhole_rays, pixel_rays, project,
-                             sample_inverse_depth)
+from refpose.cameras import COLMAP_FROM_OPENCV, backproject, make_camera, pinhole_rays, pixel_rays, project, sample_inverse_depth
 from refpose.poses import Pose, camera_center, directions_to_world, to_camera, to_world
 from refpose.visibility import OCCLUSION_EPS, views_seeing, window_camera
 
@@ -39,8 +39,14 @@ def test_world_camera_transforms_are_the_matrix_algebra():
     np.testing.assert_allclose(directions_to_world(d, R)[0], fwd, atol=1e-12)  # the optical axis looks at the target
 
 
-@pytest.mark.parametrize("model,params", [("PINHOLE", [300, 310, 160.3, 119.7]), ("SIMPLE_RADIAL", [350, 200, 150, -0.05]),
-                                          ("OPENCV", [320, 330, 161, 118, -0.1, 0.02, 0.001, -0.002])])
+@pytest.mark.parametrize(
+    "model,params",
+    [
+        ("PINHOLE", [300, 310, 160.3, 119.7]),
+        ("SIMPLE_RADIAL", [350, 200, 150, -0.05]),
+        ("OPENCV", [320, 330, 161, 118, -0.1, 0.02, 0.001, -0.002]),
+    ],
+)
 def test_project_of_backproject_is_the_pixel(model, params):
     cam = make_camera(model, 320, 240, params)
     rng = np.random.default_rng(1)
@@ -84,8 +90,12 @@ def test_inverse_depth_sampling_is_exact_on_a_plane():
     # interpolating depth (not its inverse) would be off by far more
     x0, y0 = np.floor(xy).astype(int).T
     fx, fy = (xy - np.floor(xy)).T
-    lin = (depth[y0, x0] * (1 - fx) * (1 - fy) + depth[y0, x0 + 1] * fx * (1 - fy) + depth[y0 + 1, x0] * (1 - fx) * fy
-           + depth[y0 + 1, x0 + 1] * fx * fy)
+    lin = (
+        depth[y0, x0] * (1 - fx) * (1 - fy)
+        + depth[y0, x0 + 1] * fx * (1 - fy)
+        + depth[y0 + 1, x0] * (1 - fx) * fy
+        + depth[y0 + 1, x0 + 1] * fx * fy
+    )
     assert np.abs(lin - 7.0 / (r @ n)).max() > 1e3 * np.abs(z - 7.0 / (r @ n)).max()
 
 
@@ -105,6 +115,7 @@ def test_inverse_depth_sampling_blocks_borders_and_holes():
 
 
 # --- visibility -----------------------------------------------------------------------------------
+
 
 def _scene(triangles):
     import open3d as o3d
@@ -128,10 +139,14 @@ def test_visibility_wall_front_and_field_of_view():
     pose = Pose.look_at([0, 0, 0], [1, 0, 0])
     sc = _scene(_quad(5, -1, 1, -1, 1) + _quad(10, -20, 20, -20, 20))
     n = np.tile([-1.0, 0, 0], (4, 1))
-    P = np.array([[10, 0.3, 0.2],    # on the back wall, behind the front wall: occluded
-                  [5, 0.5, -0.4],    # on the front wall: seen
-                  [10, 5.0, 0.0],    # on the back wall, beside the front wall, in view: seen
-                  [10, 0.0, 12.0]])  # on the back wall, 50° above the axis: outside the field of view
+    P = np.array(
+        [
+            [10, 0.3, 0.2],  # on the back wall, behind the front wall: occluded
+            [5, 0.5, -0.4],  # on the front wall: seen
+            [10, 5.0, 0.0],  # on the back wall, beside the front wall, in view: seen
+            [10, 0.0, 12.0],
+        ]
+    )  # on the back wall, 50° above the axis: outside the field of view
     assert views_seeing(P, n, [(cam, pose)], sc).tolist() == [0, 1, 1, 0]
     # a second camera 4 m to the side sees the first point past the front wall's edge; distance and
     # incidence limits (from it: P[0] 10.7 m, 20°; P[1] 6.1 m, 35°; P[2] 10.0 m, 6°)

@@ -1,4 +1,5 @@
 """File formats: round trips and errors that name file, line and problem."""
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -34,13 +35,16 @@ def test_pose_file_comments_and_blank_lines(tmp_path):
     np.testing.assert_array_equal(poses["q/a.jpg"].t, [1, 2, 3])
 
 
-@pytest.mark.parametrize("line, problem", [
-    ("a.jpg 1 0 0 0 1 2", "expected 8 fields"),
-    ("a.jpg 1 0 0 x 1 2 3", "'x' is not a number"),
-    ("a.jpg 2 0 0 0 1 2 3", "not a unit quaternion"),
-    ("a.jpg 1 0 0 0 1 nan 3", "not finite"),
-    ("/abs.jpg 1 0 0 0 1 2 3", "relative path"),
-])
+@pytest.mark.parametrize(
+    "line, problem",
+    [
+        ("a.jpg 1 0 0 0 1 2", "expected 8 fields"),
+        ("a.jpg 1 0 0 x 1 2 3", "'x' is not a number"),
+        ("a.jpg 2 0 0 0 1 2 3", "not a unit quaternion"),
+        ("a.jpg 1 0 0 0 1 nan 3", "not finite"),
+        ("/abs.jpg 1 0 0 0 1 2 3", "relative path"),
+    ],
+)
 def test_malformed_pose_line_names_file_and_line(tmp_path, line, problem):
     p = tmp_path / "poses.txt"
     p.write_text("# comment\nok.jpg 1 0 0 0 0 0 0\n" + line + "\n")

@@ -1,6 +1,7 @@
 """One day photo localized against a fixed model (refpose.sfm.localize) on the tiny synthetic preset:
 the extra day photos (not in the base model) against the ground truth, photos of nothing or of
 something else, missing files, and the model's database left untouched."""
+
 import hashlib
 import shutil
 
@@ -32,8 +33,16 @@ def model(tiny_dataset, tmp_path_factory):
     from refpose.sfm.base import build_base
 
     tmp = tmp_path_factory.mktemp("localize")
-    build_base(tiny_dataset / "images", tmp / "base", tmp / "work", {}, db_list=tiny_dataset / "db_images.txt",
-               db_intrinsics=tiny_dataset / "db_intrinsics.txt", scale_reference=tiny_dataset / "scale_reference.txt", threads=2)
+    build_base(
+        tiny_dataset / "images",
+        tmp / "base",
+        tmp / "work",
+        {},
+        db_list=tiny_dataset / "db_images.txt",
+        db_intrinsics=tiny_dataset / "db_intrinsics.txt",
+        scale_reference=tiny_dataset / "scale_reference.txt",
+        threads=2,
+    )
     images = tmp / "images"
     shutil.copytree(tiny_dataset / "images", images)
     day = cv2.imread(str(images / "extra" / "day" / "0001.jpg"))
@@ -42,9 +51,14 @@ def model(tiny_dataset, tmp_path_factory):
     cv2.imwrite(str(images / "other" / "black.jpg"), np.zeros_like(day))
     cv2.imwrite(str(images / "other" / "noise.jpg"), np.random.default_rng(0).integers(0, 255, day.shape, dtype=np.uint8))
     (images / "other" / "corrupt.jpg").write_bytes(b"not a jpeg at all")
-    return {"root": tiny_dataset, "base": tmp / "base", "db": tmp / "work" / "database.db", "images": images,
-            "cameras": io.read_cameras(tiny_dataset / "db_intrinsics.txt"),
-            "gt": io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")}
+    return {
+        "root": tiny_dataset,
+        "base": tmp / "base",
+        "db": tmp / "work" / "database.db",
+        "images": images,
+        "cameras": io.read_cameras(tiny_dataset / "db_intrinsics.txt"),
+        "gt": io.read_poses(tiny_dataset / "ground_truth" / "poses.txt"),
+    }
 
 
 def _run(model, name, camera="given", **conf):
@@ -99,13 +113,16 @@ def test_a_model_image_is_not_matched_against_itself(model):
     assert _error(model, rec, "db/0001.jpg")[0] < MAX_POSITION_M
 
 
-@pytest.mark.parametrize("name, reason", [
-    ("other/flipped.jpg", r"^\d+ (inliers among \d+ 2D-3D matches \(needs at least 30\)|2D-3D matches, needs at least 30)$"),
-    ("other/noise.jpg", r"^\d+ 2D-3D matches, needs at least 30$"),
-    ("other/black.jpg", r"^no SIFT features in the photo"),
-    ("other/corrupt.jpg", r"^unreadable image: COLMAP could not read"),
-    ("other/missing.jpg", r"^no image file .*other/missing\.jpg$"),
-])
+@pytest.mark.parametrize(
+    "name, reason",
+    [
+        ("other/flipped.jpg", r"^\d+ (inliers among \d+ 2D-3D matches \(needs at least 30\)|2D-3D matches, needs at least 30)$"),
+        ("other/noise.jpg", r"^\d+ 2D-3D matches, needs at least 30$"),
+        ("other/black.jpg", r"^no SIFT features in the photo"),
+        ("other/corrupt.jpg", r"^unreadable image: COLMAP could not read"),
+        ("other/missing.jpg", r"^no image file .*other/missing\.jpg$"),
+    ],
+)
 def test_bad_photos_fail_with_a_reason(model, name, reason):
     import re
 

@@ -1,5 +1,6 @@
 """refpose's log messages: in a rule's log file in the one format, once, and in a library user's own
 logging configuration otherwise."""
+
 import logging
 import os
 import re
@@ -28,8 +29,10 @@ def test_rule_log_writes_refpose_messages_to_the_log_file_once(tmp_path, caplog)
     assert lines[2:] == ["a print", "a C++ library's line"]
     parsed = [re.fullmatch(LINE, x) for x in lines[:2]]
     assert all(parsed), lines
-    assert [m.group("level", "tag", "message") for m in parsed] == [("INFO", "x", "iteration 1: 12 matches"),
-                                                                    ("WARNING", "mvs", "photometric 1/3")]
+    assert [m.group("level", "tag", "message") for m in parsed] == [
+        ("INFO", "x", "iteration 1: 12 matches"),
+        ("WARNING", "mvs", "photometric 1/3"),
+    ]
     # the root handler did not see them during the rule, and sees refpose's messages again afterwards
     assert [r.getMessage() for r in caplog.records] == ["after the rule"]
     assert not logging.getLogger("refpose").handlers and logging.getLogger("refpose").propagate
@@ -48,8 +51,13 @@ def test_rule_log_logs_a_refpose_error_and_exits_1(tmp_path, capsys):
 
 
 def test_the_tag_is_the_stage_below_refpose():
-    assert [tag(n) for n in ("refpose.refine.loop", "refpose.refine", "refpose.mvs.pipeline", "refpose", "other.mod")] == \
-        ["refine", "refine", "mvs", "refpose", "other.mod"]
+    assert [tag(n) for n in ("refpose.refine.loop", "refpose.refine", "refpose.mvs.pipeline", "refpose", "other.mod")] == [
+        "refine",
+        "refine",
+        "mvs",
+        "refpose",
+        "other.mod",
+    ]
 
 
 def test_importing_refpose_configures_no_logging():

@@ -1,5 +1,6 @@
 """Dense reconstruction: depth estimation against analytic geometry and real stereo ground truth,
 consistency filtering, Poisson trimming, and the bad-input paths."""
+
 import numpy as np
 import pytest
 
@@ -51,8 +52,13 @@ def _render_slanted_plane(v: View):
 
 @pytest.fixture(scope="module")
 def plane_scene():
-    views = [_view("ref", [0, 0, 0], [0, 0, 8]), _view("a", [0.6, 0, 0], [0, 0, 8]), _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
-             _view("c", [0, -0.5, 0.2], [0, 0, 8]), _view("e", [0.4, 0.4, -0.2], [0, 0, 8])]
+    views = [
+        _view("ref", [0, 0, 0], [0, 0, 8]),
+        _view("a", [0.6, 0, 0], [0, 0, 8]),
+        _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
+        _view("c", [0, -0.5, 0.2], [0, 0, 8]),
+        _view("e", [0.4, 0.4, -0.2], [0, 0, 8]),
+    ]
     imgs, depths = {}, {}
     for v in views:
         imgs[v.name], depths[v.name] = _render_slanted_plane(v)
@@ -113,8 +119,14 @@ def test_propagation_fills_a_hole_from_other_views_and_nearby_planes(plane_scene
     rel = np.abs(D[filled] - depths["ref"][filled]) / depths["ref"][filled]
     assert np.median(rel) < 0.003 and np.mean(rel < 0.01) > 0.95
     # from another view's map alone (a wrong map elsewhere is not taken where the image disagrees)
-    D, won = dp.propagate(ref, imgs["ref"], sources, own, [(views[1], depths["a"]), (views[2], depths["b"] * 1.3)],
-                          dp.StereoConf(propagation_iterations=0))
+    D, won = dp.propagate(
+        ref,
+        imgs["ref"],
+        sources,
+        own,
+        [(views[1], depths["a"]), (views[2], depths["b"] * 1.3)],
+        dp.StereoConf(propagation_iterations=0),
+    )
     filled = hole & np.isfinite(D)
     assert filled.sum() > 0.85 * hole.sum() and won["views"] > 0
     rel = np.abs(D[filled] - depths["ref"][filled]) / depths["ref"][filled]
@@ -176,8 +188,14 @@ def test_two_view_middlebury_motorcycle():
     est = known & np.isfinite(D)
     density = est.sum() / known.sum()
     bad2 = float(np.mean(np.abs(D[est] - gt[est]) > 2.0))
-    sgbm = cv2.StereoSGBM_create(0, 96, 5, P1=8 * 3 * 25, P2=32 * 3 * 25, disp12MaxDiff=1, uniquenessRatio=10,
-                                 speckleWindowSize=100, speckleRange=2).compute(left, right).astype(np.float32) / 16
+    sgbm = (
+        cv2.StereoSGBM_create(
+            0, 96, 5, P1=8 * 3 * 25, P2=32 * 3 * 25, disp12MaxDiff=1, uniquenessRatio=10, speckleWindowSize=100, speckleRange=2
+        )
+        .compute(left, right)
+        .astype(np.float32)
+        / 16
+    )
     s_est = known & (sgbm >= 0)
     s_bad2 = float(np.mean(np.abs(sgbm[s_est] - gt[s_est]) > 2.0))
     print(f"refpose: bad-2.0 {bad2:.3f} at density {density:.3f}; SGBM: {s_bad2:.3f} at {s_est.sum() / known.sum():.3f}")
@@ -335,8 +353,12 @@ def test_weak_texture_matches_with_a_low_flatness_threshold():
     n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
     ex, ey = np.array([1.0, 0, 0]), np.cross(n, [1.0, 0, 0])
     origin = n * 8.0 - 6 * ex - 6 * ey
-    views = [_view("ref", [0, 0, 0], [0, 0, 8]), _view("a", [0.6, 0, 0], [0, 0, 8]), _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
-             _view("c", [0, -0.5, 0.2], [0, 0, 8])]
+    views = [
+        _view("ref", [0, 0, 0], [0, 0, 8]),
+        _view("a", [0.6, 0, 0], [0, 0, 8]),
+        _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
+        _view("c", [0, -0.5, 0.2], [0, 0, 8]),
+    ]
     rng = np.random.default_rng(0)
     imgs = {}
     for v in views:
@@ -374,7 +396,9 @@ def test_fusion_drops_a_surface_that_other_views_see_through(plane_scene):
     assert len(kept) < 0.06 * false["ref"].size  # measured 3.8 %: where b and c do not see it
     lenient, _, _ = fu.fuse_view(vs[0], false["ref"], rgb, others, fu.FusionConf(max_violations_ratio=2.0))
     assert len(lenient) > 0.5 * false["ref"].size  # only the free-space test removed them
-    true_pts, _, _ = fu.fuse_view(vs[0], depths["ref"], rgb, {k: (vs[i + 1], depths[k]) for i, k in enumerate("abc")}, fu.FusionConf())
+    true_pts, _, _ = fu.fuse_view(
+        vs[0], depths["ref"], rgb, {k: (vs[i + 1], depths[k]) for i, k in enumerate("abc")}, fu.FusionConf()
+    )
     assert len(true_pts) > 0.9 * depths["ref"].size and np.abs(true_pts @ n - 8.0).max() < 0.05
 
 
@@ -392,8 +416,10 @@ def test_grazing_gain_confirms_a_street_within_its_normal_tolerance():
         s[~(s > 0) | (s > 40)] = np.nan
         return s.astype(np.float32)
 
-    cases = {"street": (np.array([0.0, 1.0, 0.0]), 1.6, [0, 1.6, 20]),   # y is down: the ground 1.6 m below
-             "wall": (np.array([0.0, 0.0, 1.0]), 10.0, [0, 0, 10])}
+    cases = {
+        "street": (np.array([0.0, 1.0, 0.0]), 1.6, [0, 1.6, 20]),  # y is down: the ground 1.6 m below
+        "wall": (np.array([0.0, 0.0, 1.0]), 10.0, [0, 0, 10]),
+    }
     kept = {}
     for case, (n, d, target) in cases.items():
         ref, src = _view("ref", [0, 0, 0], target), _view("src", [0.8, 0, 0.5], target)
@@ -403,8 +429,13 @@ def test_grazing_gain_confirms_a_street_within_its_normal_tolerance():
         rgb = np.zeros((ref.height, ref.width, 3), np.uint8)
         far = np.isfinite(D) & (true_ref > 8)
         for gain in (1.0, 4.0):
-            pts, _, _ = fu.fuse_view(ref, np.where(far, D, np.nan), rgb, {"src": (src, true_src)},
-                                     fu.FusionConf(max_grazing_gain=gain, free_space_margin=1.0))
+            pts, _, _ = fu.fuse_view(
+                ref,
+                np.where(far, D, np.nan),
+                rgb,
+                {"src": (src, true_src)},
+                fu.FusionConf(max_grazing_gain=gain, free_space_margin=1.0),
+            )
             kept[case, gain] = len(pts) / far.sum()
     assert kept["street", 1.0] < 0.2 and kept["street", 4.0] > 0.9  # measured: 0.11, 0.94
     assert kept["wall", 1.0] < 0.01 and kept["wall", 4.0] < 0.01  # measured: 0, 0
@@ -422,8 +453,14 @@ def test_grazing_gain_confirms_a_street_within_its_normal_tolerance():
     by_normal = {}
     for label, ns in (("true", up), ("tilted", tilted)):
         normals = {"src": np.broadcast_to(ns, (src.height, src.width, 3)).astype(np.float32)}
-        pts, _, _ = fu.fuse_view(ref, np.where(far, D, np.nan), rgb, {"src": (src, true_src)},
-                                 fu.FusionConf(max_grazing_gain=4.0, free_space_margin=1.0), normals)
+        pts, _, _ = fu.fuse_view(
+            ref,
+            np.where(far, D, np.nan),
+            rgb,
+            {"src": (src, true_src)},
+            fu.FusionConf(max_grazing_gain=4.0, free_space_margin=1.0),
+            normals,
+        )
         by_normal[label] = len(pts) / far.sum()
     assert by_normal["true"] > 0.9 and by_normal["tilted"] < 0.2, by_normal  # measured: 0.94, 0.11
 
@@ -436,8 +473,14 @@ def test_near_sources_include_the_view_beside_the_camera():
 
     from refpose.mvs.workspace import select_sources
 
-    centres = {"ref": [0, 0, 0], "beside": [1.0, 0, 0.2], "left": [-8.0, 0, 5.0], "right": [9.0, 0, 4.0],
-               "far": [12.0, 0, 2.0], "back": [0.5, 0, 2.0]}
+    centres = {
+        "ref": [0, 0, 0],
+        "beside": [1.0, 0, 0.2],
+        "left": [-8.0, 0, 5.0],
+        "right": [9.0, 0, 4.0],
+        "far": [12.0, 0, 2.0],
+        "back": [0.5, 0, 2.0],
+    }
     views = {n: _view(n, c, [c[0], 0, 60]) for n, c in centres.items()}
     views["back"] = _view("back", centres["back"], [0.5, 0, -60])  # looks the other way
     ids = {n: i for i, n in enumerate(views, 1)}
@@ -463,7 +506,9 @@ def test_matching_cost_is_lowest_at_the_true_depth(plane_scene):
     # at the true depth the windows match (1 − NCC ≈ 0), 5 % off they do not
     inner = np.s_[20:-20, 20:-20]
     assert np.median(costs[0][inner]) < 0.02
-    assert np.median(costs[1][inner]) > 5 * np.median(costs[0][inner]) and np.median(costs[2][inner]) > 5 * np.median(costs[0][inner])
+    assert np.median(costs[1][inner]) > 5 * np.median(costs[0][inner]) and np.median(costs[2][inner]) > 5 * np.median(
+        costs[0][inner]
+    )
 
 
 def test_a_pixel_that_only_one_source_sees_gets_that_source_s_cost(plane_scene):
@@ -513,14 +558,26 @@ def test_coverage_picks_the_sources_that_see_the_edge_of_the_image():
 
     from refpose.mvs.workspace import select_sources
 
-    centres = {"ref": [0, 0, 0], "a": [2, 0, 0], "b": [-2, 0, 0], "c": [0, 2, 0], "d": [0, -2, 0], "e": [3, 1, 0], "f": [-3, 1, 0]}
+    centres = {
+        "ref": [0, 0, 0],
+        "a": [2, 0, 0],
+        "b": [-2, 0, 0],
+        "c": [0, 2, 0],
+        "d": [0, -2, 0],
+        "e": [3, 1, 0],
+        "f": [-3, 1, 0],
+    }
     views = {n: _view(n, c, [c[0], c[1], 20]) for n, c in centres.items()}
     ids = {n: i for i, n in enumerate(views, 1)}
     rng = np.random.default_rng(0)
     pts = {}
     for k in range(260):
         middle = k < 200
-        X = np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), 20.0]) if middle else np.array([rng.uniform(8, 10), rng.uniform(-3, 3), 20.0])
+        X = (
+            np.array([rng.uniform(-3, 3), rng.uniform(-3, 3), 20.0])
+            if middle
+            else np.array([rng.uniform(8, 10), rng.uniform(-3, 3), 20.0])
+        )
         seen = ["ref"] + (["a", "b", "c", "d"] if middle else ["e", "f"])
         pts[k] = NS(xyz=X, track=NS(elements=[NS(image_id=ids[n]) for n in seen]))
     rec = NS(images={i: NS(image_id=i, name=n) for n, i in ids.items()}, points3D=pts)

@@ -5,7 +5,8 @@ from hypothesis import strategies as st
 from refpose.names import from_wildcard, to_wildcard
 
 component = st.text(alphabet="abcXYZ019-._", min_size=1, max_size=8).filter(
-    lambda s: "__" not in s and not s.startswith("_") and not s.endswith("_"))
+    lambda s: "__" not in s and not s.startswith("_") and not s.endswith("_")
+)
 
 
 @given(st.lists(component, min_size=1, max_size=4))

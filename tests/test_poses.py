@@ -1,4 +1,5 @@
 """Pose algebra, checked against independent computations (scipy, pycolmap, quaternion algebra)."""
+
 import numpy as np
 import pycolmap
 import pytest
@@ -6,8 +7,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from refpose.poses import (Pose, image_pose, perturb, pose_difference, quat_to_rotmat,
-                           reconstruction_poses, rotmat_to_quat, set_image_pose)
+from refpose.poses import (
+    Pose,
+    image_pose,
+    perturb,
+    pose_difference,
+    quat_to_rotmat,
+    reconstruction_poses,
+    rotmat_to_quat,
+    set_image_pose,
+)
 
 quats = st.lists(st.floats(-1, 1, allow_nan=False), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1)
 vecs = st.lists(st.floats(-100, 100, allow_nan=False), min_size=3, max_size=3)

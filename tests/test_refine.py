@@ -1,5 +1,6 @@
 """The refinement's geometry against independent computations, its acceptance and failure paths, and
 the feature registry."""
+
 import json
 
 import numpy as np
@@ -10,8 +11,8 @@ from refpose.cameras import make_camera
 from refpose.poses import Pose, perturb, pose_difference
 from refpose.refine import RefineConf, Refiner, effective_inliers, lift, run_query, solve_pose
 
-
 # --- effective inliers ---------------------------------------------------------------------------
+
 
 def test_effective_inliers_counts_cells_not_points():
     assert effective_inliers(np.zeros((0, 2))) == 0
@@ -27,6 +28,7 @@ def test_effective_inliers_counts_cells_not_points():
 
 
 # --- lifting through rendered depth ----------------------------------------------------------------
+
 
 def plane_depth(camera, n_cam, d):
     """z-depth at every pixel centre of the plane n·X = d (camera frame), computed per ray."""
@@ -57,7 +59,7 @@ def test_lift_puts_points_on_the_rendered_plane():
 def test_lift_skips_invalid_pixels_and_depth_edges():
     cam = make_camera("PINHOLE", 100, 80, [90, 90, 50, 40])
     depth = np.full((80, 100), 5.0, np.float32)
-    depth[:, 60:] = 9.0          # a depth edge between columns 59 and 60
+    depth[:, 60:] = 9.0  # a depth edge between columns 59 and 60
     depth[10:20, 10:20] = np.nan  # no surface
     kp = np.array([[30.2, 40.0], [59.5, 40.0], [70.0, 40.0], [15.0, 15.0], [9.5, 9.5], [-0.5, 3], [99.5, 3]])
     X, ok = lift(kp, depth, cam, Pose.identity())
@@ -77,6 +79,7 @@ def test_lift_with_distortion_matches_the_ray_plane_intersection():
 
 # --- pose from correspondences ----------------------------------------------------------------------
 
+
 def test_solve_pose_recovers_a_known_pose_from_synthetic_correspondences():
     cam = make_camera("SIMPLE_RADIAL", 800, 600, [700, 400, 300, 0.01])
     truth = Pose.look_at([3, -4, 1.6], [0, 5, 2])
@@ -92,6 +95,7 @@ def test_solve_pose_recovers_a_known_pose_from_synthetic_correspondences():
 
 
 # --- the loop on the tiny preset, rendered from the true geometry ----------------------------------
+
 
 class TruthMesh:
     """The renderer interface over the generator's true town (textured, day lighting): an
@@ -145,8 +149,12 @@ def test_acceptance_threshold_decides_the_status(tiny_dataset, truth_refiner):
     gt = io.read_poses(tiny_dataset / "ground_truth" / "poses.txt")
     q, cam = next(iter(io.read_cameras(tiny_dataset / "queries_with_intrinsics.txt").items()))
     img = io.read_image(tiny_dataset / "images" / q)
-    strict = Refiner(truth_refiner.renderer, truth_refiner.extractor, truth_refiner.matcher,
-                     RefineConf(min_effective_inliers=10_000, num_iterations=1))
+    strict = Refiner(
+        truth_refiner.renderer,
+        truth_refiner.extractor,
+        truth_refiner.matcher,
+        RefineConf(min_effective_inliers=10_000, num_iterations=1),
+    )
     res = strict.refine(img, cam, gt[q])
     assert res.status == "failed" and "needs > 10000" in res.reason
     assert res.pose is res.initial_pose and res.inliers is None
@@ -172,6 +180,7 @@ def test_fallback_configuration_is_tried_when_the_first_fails(tiny_dataset, trut
 
 # --- bad input ends one query with a status and a reason ------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def small_mesh(tmp_path_factory):
     """A textured wall (vertex colours from a real photo) 6 m in front of the origin camera."""
@@ -183,8 +192,12 @@ def small_mesh(tmp_path_factory):
     u, v = np.meshgrid(np.linspace(-4, 4, n), np.linspace(-3, 3, n))
     V = np.stack([u.ravel(), v.ravel(), np.full(u.size, 6.0)], 1)
     idx = np.arange(n * n).reshape(n, n)
-    F = np.concatenate([np.stack([idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:]], -1).reshape(-1, 3),
-                        np.stack([idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 3)])
+    F = np.concatenate(
+        [
+            np.stack([idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:]], -1).reshape(-1, 3),
+            np.stack([idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 3),
+        ]
+    )
     rows, cols = np.meshgrid(np.linspace(0, 511, n).astype(int), np.linspace(0, 511, n).astype(int), indexing="ij")
     C = tex[rows.ravel(), cols.ravel()] / 255.0  # vertex (i, j) takes texel (i, j) of the photo
     m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F))
@@ -244,6 +257,7 @@ def test_refinement_on_a_textured_wall_recovers_the_pose(small_mesh):
 
 # --- feature registry ---------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("name", ["xfeat", "xfeat+lighterglue", "sift", "aliked+lightglue", "disk+lightglue"])
 def test_every_configuration_matches_an_image_with_a_shifted_copy(name):
     """Each configuration loads its weights from the installed packages (nothing downloads) and finds
@@ -298,7 +312,7 @@ def test_d2net_architecture_and_detection_with_random_weights():
     dense[2] = 5 * np.exp(-((y - 10.3) ** 2 + (x - 12.0) ** 2) / 4.0)
     dense[5] = 4 * np.exp(-((y - 20.0) ** 2 + (x - 30.4) ** 2) / 4.0)
     dense[6] = 3 * np.exp(-((y - 5.0) ** 2) / 2.0 - ((x - 33.0) ** 2) / 400.0)  # elongated: an edge
-    dense[7] = 0.5 * np.exp(-((y - 10.0) ** 2 + (x - 12.0) ** 2) / 4.0)      # below channel 2 there
+    dense[7] = 0.5 * np.exp(-((y - 10.0) ** 2 + (x - 12.0) ** 2) / 4.0)  # below channel 2 there
     pos, scores, _ = detect(torch.from_numpy(dense)[None])
     assert len(pos) == 2
     order = np.argsort(-scores)

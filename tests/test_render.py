@@ -1,4 +1,5 @@
 """The two renderer backends of the refinement (refpose.render): same mesh, same pose, same depth."""
+
 import numpy as np
 import pytest
 

@@ -1,4 +1,6 @@
 """Base SfM with pycolmap on the tiny synthetic preset and on real photos."""
+
+import os
 from pathlib import Path
 
 import numpy as np
@@ -7,8 +9,6 @@ import pytest
 from refpose import io
 from refpose.poses import Pose, pose_difference
 from refpose.sfm import align, features, mapping, matching
-
-import os
 
 # the project's shared folder sits beside the checkout (as in CI); REFPOSE_SHARED overrides
 SHARED = Path(os.environ.get("REFPOSE_SHARED", Path(__file__).resolve().parents[2] / "shared"))
@@ -112,8 +112,12 @@ def _base_files(root):
     from refpose.dataset import dataset_paths
 
     f = dataset_paths(root)
-    return {"db_list": f.get("db"), "db_intrinsics": f.get("db_intrinsics"), "scale_reference": f.get("scale_reference"),
-            "base_model": f.get("base_model")}
+    return {
+        "db_list": f.get("db"),
+        "db_intrinsics": f.get("db_intrinsics"),
+        "scale_reference": f.get("scale_reference"),
+        "base_model": f.get("base_model"),
+    }
 
 
 def _extend_files(root):
@@ -129,9 +133,15 @@ def colmap_threads(monkeypatch):
     import pycolmap
 
     seen = {}
-    for name, option in (("extract_features", "extraction_options"), ("match_exhaustive", "matching_options"),
-                         ("match_image_pairs", "matching_options"), ("incremental_mapping", "options"),
-                         ("triangulate_points", "options"), ("VocabTreePairGenerator", 0)):
+    for name, option in (
+        ("extract_features", "extraction_options"),
+        ("match_exhaustive", "matching_options"),
+        ("match_image_pairs", "matching_options"),
+        ("incremental_mapping", "options"),
+        ("triangulate_points", "options"),
+        ("VocabTreePairGenerator", 0),
+    ):
+
         def spy(*a, _real=getattr(pycolmap, name), _name=name, _option=option, **kw):
             seen.setdefault(_name, []).append((a[_option] if isinstance(_option, int) else kw[_option]).num_threads)
             return _real(*a, **kw)
@@ -146,9 +156,20 @@ def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads)
     from refpose.sfm.base import build_base
 
     root = _tiny_copy(tiny_dataset, tmp_path / "ds")
-    rep = build_base(root / "images", tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8, "retrieval_num_images": 8},
-                     **_base_files(root), threads=3)
-    assert colmap_threads == {"extract_features": [3], "VocabTreePairGenerator": [3], "match_image_pairs": [3], "incremental_mapping": [3]}
+    rep = build_base(
+        root / "images",
+        tmp_path / "base",
+        tmp_path / "work",
+        {"exhaustive_max_images": 8, "retrieval_num_images": 8},
+        **_base_files(root),
+        threads=3,
+    )
+    assert colmap_threads == {
+        "extract_features": [3],
+        "VocabTreePairGenerator": [3],
+        "match_image_pairs": [3],
+        "incremental_mapping": [3],
+    }
     assert rep["matching"]["pairs"] == "retrieval (vocabulary tree)"
     assert rep["matching"]["num_pairs"] < 16 * 15 // 2
     assert rep["registered_fraction"] >= 0.9 and rep["alignment"]["residual_median_m"] < 0.02
@@ -170,8 +191,9 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
     given.write_text(str(root / "base_model"))
     for f in ("db_images.txt", "db_intrinsics.txt", "scale_reference.txt"):
         (root / f).unlink()
-    rep = build_base(root / "images", tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8}, **_base_files(root),
-                     threads=3)
+    rep = build_base(
+        root / "images", tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8}, **_base_files(root), threads=3
+    )
     assert colmap_threads == {"extract_features": [3], "match_image_pairs": [3], "triangulate_points": [3]}
     assert rep["retriangulation"]["pairs"] == "covisible in base_model/"
     assert rep["registered"] == made["registered"] and rep["stats"]["points"] > 0.8 * made["stats"]["points"]
@@ -180,8 +202,21 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
         b = base.find_image_with_name(im.name)
         assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(b.cam_from_world().params)), im.name
     colmap_threads.clear()
-    ext = extend(root / "images", tmp_path / "base", tmp_path / "work" / "database.db", tmp_path / "ext", tmp_path / "work_ext",
-                 {"exhaustive_max_images": 8}, **_extend_files(root), threads=3)
-    assert colmap_threads == {"extract_features": [3], "VocabTreePairGenerator": [3], "match_image_pairs": [3], "incremental_mapping": [3]}
+    ext = extend(
+        root / "images",
+        tmp_path / "base",
+        tmp_path / "work" / "database.db",
+        tmp_path / "ext",
+        tmp_path / "work_ext",
+        {"exhaustive_max_images": 8},
+        **_extend_files(root),
+        threads=3,
+    )
+    assert colmap_threads == {
+        "extract_features": [3],
+        "VocabTreePairGenerator": [3],
+        "match_image_pairs": [3],
+        "incremental_mapping": [3],
+    }
     assert ext["extra_registered_fraction"] == 1.0 and ext["sequence_registered"] >= 3
     assert ext["matching"]["pairs"] == "retrieval"

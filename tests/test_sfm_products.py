@@ -1,5 +1,6 @@
 """The reference model, the initial poses and the SfM ground-truth evaluation, on synthetic COLMAP
 reconstructions (pycolmap.synthesize_dataset) and hand-made datasets."""
+
 import numpy as np
 import pycolmap
 import pytest
@@ -8,7 +9,7 @@ from refpose import io
 from refpose.gt import sfm as gt_sfm
 from refpose.initial import collect, initial_pose
 from refpose.poses import Pose, image_pose, perturb
-from refpose.sfm import mapping, reference
+from refpose.sfm import reference
 
 
 @pytest.fixture()
@@ -40,6 +41,7 @@ def test_reference_subset_keeps_poses_and_cuts_tracks(rec):
                 assert np.allclose(uv, p2.xy, atol=1e-6)
     # written and read back, bit for bit
     import tempfile
+
     with tempfile.TemporaryDirectory() as d:
         sub.write_binary(d)
         back = pycolmap.Reconstruction(d)
@@ -51,8 +53,15 @@ CAMERA = {"model": "SIMPLE_PINHOLE", "width": 640, "height": 480, "params": [500
 
 def _specs(pairs, given):
     day = dict(pairs)
-    return [{"name": f"query/{i}.jpg", "camera": CAMERA, "day": day.get(f"query/{i}.jpg"),
-             "given": given[f"query/{i}.jpg"].to_record(center=False) if f"query/{i}.jpg" in given else None} for i in range(4)]
+    return [
+        {
+            "name": f"query/{i}.jpg",
+            "camera": CAMERA,
+            "day": day.get(f"query/{i}.jpg"),
+            "given": given[f"query/{i}.jpg"].to_record(center=False) if f"query/{i}.jpg" in given else None,
+        }
+        for i in range(4)
+    ]
 
 
 def test_initial_pose_precedence_and_skips(rec):
@@ -96,8 +105,9 @@ def test_gt_sfm_errors_match_known_perturbations(rec, tmp_path):
     qtruth = {f"query/{i}.jpg": Pose.look_at([i, 0, 1], [0, 5, 1]) for i in range(4)}
     initial = {q: perturb(p, 0.4, 2.0, rng) for q, p in list(qtruth.items())[:3]}  # one query without
     io.write_poses(tmp_path / "poses.txt", {**truth, **qtruth})  # through the file, as the rule reads it
-    rep = gt_sfm.evaluate(io.read_poses(tmp_path / "poses.txt"), rec, initial, db=names[:6], extra=names[6:], sequences=[],
-                          queries=list(qtruth))
+    rep = gt_sfm.evaluate(
+        io.read_poses(tmp_path / "poses.txt"), rec, initial, db=names[:6], extra=names[6:], sequences=[], queries=list(qtruth)
+    )
     db_pos = [offs[n][0] for n in names[:6]]
     assert rep["db_registered_fraction"] == 1.0
     assert rep["db_position_error_median_m"] == pytest.approx(np.median(db_pos), abs=1e-9)

@@ -1,4 +1,5 @@
 """The synthetic day/night dataset: ground truth checked independently of the generator."""
+
 import hashlib
 
 import numpy as np

@@ -1,4 +1,5 @@
 """The Snakemake workflow as a user runs it, in a copy of the repository's tracked files."""
+
 import json
 import os
 import shutil
@@ -15,8 +16,13 @@ REPO = Path(__file__).resolve().parents[1]
 
 def tracked_files():
     try:
-        out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=REPO,
-                             capture_output=True, text=True, check=True).stdout.split()
+        out = subprocess.run(
+            ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.split()
         return [f for f in out if (REPO / f).is_file()]
     except (subprocess.CalledProcessError, FileNotFoundError):
         skip = {".venv", "data", "results", "logs", "benchmarks", ".snakemake", ".git"}
@@ -37,17 +43,39 @@ def snakemake(cwd, *args, timeout=900, shadow=False):
     """``snakemake --cores 2 args`` in ``cwd``; with ``shadow`` every job runs in a shadow directory that
     holds only its declared inputs (rules/common.smk: REFPOSE_SHADOW), so an undeclared read fails."""
     env = dict(os.environ, PYOPENGL_PLATFORM="egl", REFPOSE_SHADOW="minimal" if shadow else "")
-    return subprocess.run([sys.executable, "-m", "snakemake", "--cores", "2", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "snakemake", "--cores", "2", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def test_dry_run_lists_jobs(checkout):
     r = snakemake(checkout, "-n")
     assert r.returncode == 0, r.stdout + r.stderr
     out = r.stdout + r.stderr
-    for rule in ("synthesize_scene", "check_dataset", "scene_difficulty", "sfm_base", "sfm_extend", "sfm_reference",
-                 "initial_pose", "initial_poses", "gt_sfm", "mvs_depth", "mvs_fuse", "mvs_mesh", "gt_mesh", "refine_query",
-                 "refined_poses", "gt_refine", "all"):
+    for rule in (
+        "synthesize_scene",
+        "check_dataset",
+        "scene_difficulty",
+        "sfm_base",
+        "sfm_extend",
+        "sfm_reference",
+        "initial_pose",
+        "initial_poses",
+        "gt_sfm",
+        "mvs_depth",
+        "mvs_fuse",
+        "mvs_mesh",
+        "gt_mesh",
+        "refine_query",
+        "refined_poses",
+        "gt_refine",
+        "all",
+    ):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
     # the static DAG: on fresh results the dry run lists every query's jobs (no checkpoint)
@@ -106,8 +134,9 @@ def test_tiny_preset_end_to_end(checkout):
     ref = pycolmap.Reconstruction(str(res / "sfm" / "reference"))
     assert {im.name for im in ref.images.values()} == {im.name for im in base.images.values() if im.has_pose}
     for im in ref.images.values():
-        assert np.array_equal(np.asarray(im.cam_from_world().params),
-                              np.asarray(base.find_image_with_name(im.name).cam_from_world().params)), im.name
+        assert np.array_equal(
+            np.asarray(im.cam_from_world().params), np.asarray(base.find_image_with_name(im.name).cam_from_world().params)
+        ), im.name
     # no model the workflow writes holds a night query
     queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
     for model in (base, extended, ref):
@@ -121,9 +150,16 @@ def test_tiny_preset_end_to_end(checkout):
     init = io.read_poses(res / "initial_poses.txt")
     assert sorted(init) == sorted(io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt"))
     gt = json.loads((res / "gt" / "sfm.json").read_text())
-    for key in ("db_registered_fraction", "db_position_error_median_m", "db_position_error_p90_m", "db_rotation_error_median_deg",
-                "extra_registered_fraction", "extra_position_error_median_m", "initial_position_error_median_m",
-                "initial_rotation_error_median_deg"):
+    for key in (
+        "db_registered_fraction",
+        "db_position_error_median_m",
+        "db_position_error_p90_m",
+        "db_rotation_error_median_deg",
+        "extra_registered_fraction",
+        "extra_position_error_median_m",
+        "initial_position_error_median_m",
+        "initial_rotation_error_median_deg",
+    ):
         assert isinstance(gt[key], float), key
     assert gt["db_registered_fraction"] >= 0.9 and gt["db_position_error_median_m"] < 0.02
     # the initial poses of the paired queries are those of their day photos, < 0.5 m / 4 deg from the truth
@@ -165,9 +201,20 @@ def test_tiny_preset_end_to_end(checkout):
         assert (res / "figures" / f"{w}.jpg").stat().st_size > 20_000
         assert "iteration 1:" in (checkout / "logs" / "synthtown_tiny" / "refine" / f"{w}.log").read_text()
     gt_ref = json.loads((res / "gt" / "refine.json").read_text())
-    for key in ("n_queries", "accepted_fraction", "initial_position_error_median_m", "initial_rotation_error_median_deg",
-                "position_error_median_m", "position_error_p90_m", "rotation_error_median_deg", "within_0.25m_1deg",
-                "within_0.25m_2deg", "within_0.5m_5deg", "within_5m_10deg", "improved_fraction"):
+    for key in (
+        "n_queries",
+        "accepted_fraction",
+        "initial_position_error_median_m",
+        "initial_rotation_error_median_deg",
+        "position_error_median_m",
+        "position_error_p90_m",
+        "rotation_error_median_deg",
+        "within_0.25m_1deg",
+        "within_0.25m_2deg",
+        "within_0.5m_5deg",
+        "within_5m_10deg",
+        "improved_fraction",
+    ):
         assert key in gt_ref, key
     assert gt_ref["n_queries"] == 3 and gt_ref["accepted_fraction"] >= 2 / 3
     assert gt_ref["position_error_median_m"] < gt_ref["initial_position_error_median_m"]
@@ -206,8 +253,10 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     root = checkout / "data" / "tinycopy"
     shutil.copytree(tiny_dataset, root, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg"))
     query, day = "query/night/0002.jpg", "extra/day/0002.jpg"
-    lists = {f: (root / f).read_text() for f in ("queries_with_intrinsics.txt", "day_night_pairs.txt", "extra_day_images.txt",
-                                                  "db_intrinsics.txt")}
+    lists = {
+        f: (root / f).read_text()
+        for f in ("queries_with_intrinsics.txt", "day_night_pairs.txt", "extra_day_images.txt", "db_intrinsics.txt")
+    }
     for f, text in lists.items():
         (root / f).write_text("".join(line for line in text.splitlines(True) if not line.startswith((query, day))))
     hidden = tmp_path / "hidden"
@@ -232,9 +281,20 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     assert dry.returncode == 0, dry.stdout[-3000:] + dry.stderr[-3000:]
     planned = _rules_run(dry.stdout + dry.stderr)
     assert sorted(r for r in planned if r in ("localize_day_photo", "initial_pose", "refine_query")) == [
-        "initial_pose", "localize_day_photo", "refine_query"], planned
-    assert set(planned) <= {"check_dataset", "scene_difficulty", "localize_day_photo", "initial_pose", "initial_poses",
-                            "refine_query", "refined_poses", "all"}, planned
+        "initial_pose",
+        "localize_day_photo",
+        "refine_query",
+    ], planned
+    assert set(planned) <= {
+        "check_dataset",
+        "scene_difficulty",
+        "localize_day_photo",
+        "initial_pose",
+        "initial_poses",
+        "refine_query",
+        "refined_poses",
+        "all",
+    }, planned
     assert "results/tinycopy/localize/extra__day__0002.jpg.json" in dry.stdout + dry.stderr
     r = snakemake(checkout, "--configfile", str(cfg), shadow=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]

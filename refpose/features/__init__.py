@@ -38,8 +38,7 @@ CONFS: dict[str, dict] = {
     },
     "d2net": {
         # the paper's feature, single scale; weights: D2-Net's d2_tf.pth (refine.d2net_weights)
-        "extractor": {"name": "d2net", "weights": None, "max_keypoints": 4096, "resize_max": 1600,
-                      "preprocessing": "caffe"},
+        "extractor": {"name": "d2net", "weights": None, "max_keypoints": 4096, "resize_max": 1600, "preprocessing": "caffe"},
         "matcher": {"name": "mnn", "min_similarity": 0.0},
     },
 }

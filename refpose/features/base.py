@@ -13,10 +13,10 @@ from ..errors import ConfigError
 
 @dataclass
 class Features:
-    keypoints: np.ndarray     # (N, 2) float32, OpenCV pixel convention of the image given to the extractor
-    descriptors: np.ndarray   # (N, D) float32
-    scores: np.ndarray        # (N,) float32
-    image_size: tuple         # (width, height)
+    keypoints: np.ndarray  # (N, 2) float32, OpenCV pixel convention of the image given to the extractor
+    descriptors: np.ndarray  # (N, D) float32
+    scores: np.ndarray  # (N,) float32
+    image_size: tuple  # (width, height)
     extra: dict | None = None  # e.g. scales/orientations (SIFT), for matchers that use them
 
     def __len__(self) -> int:
@@ -52,8 +52,13 @@ class Extractor:
         if s != 1.0:  # pixel centres map through (x + 0.5) / s - 0.5
             sx, sy = w / rgb.shape[1], h / rgb.shape[0]
             kp = (kp + 0.5) * np.array([sx, sy], np.float32) - 0.5
-        return Features(np.asarray(kp, np.float32).reshape(-1, 2), np.asarray(desc, np.float32),
-                        np.asarray(scores, np.float32).reshape(-1), (w, h), extra)
+        return Features(
+            np.asarray(kp, np.float32).reshape(-1, 2),
+            np.asarray(desc, np.float32),
+            np.asarray(scores, np.float32).reshape(-1),
+            (w, h),
+            extra,
+        )
 
     def _extract(self, rgb: np.ndarray):
         raise NotImplementedError
@@ -79,8 +84,10 @@ def weights_file(distribution: str, relative: str) -> Path:
     try:
         dist = importlib.metadata.distribution(distribution)
     except importlib.metadata.PackageNotFoundError:
-        raise ConfigError(f"the weights of this feature come from the PyPI package {distribution!r}, which is "
-                          f"not installed (scripts/setup.sh installs requirements-weights.txt)") from None
+        raise ConfigError(
+            f"the weights of this feature come from the PyPI package {distribution!r}, which is "
+            f"not installed (scripts/setup.sh installs requirements-weights.txt)"
+        ) from None
     path = Path(dist.locate_file(relative))
     if not path.is_file():
         raise ConfigError(f"package {distribution!r} is installed but has no file {relative!r}")

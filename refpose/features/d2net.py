@@ -26,9 +26,21 @@ def dense_network():
     def conv(cin, cout, dilation=1):
         return [nn.Conv2d(cin, cout, 3, padding=dilation, dilation=dilation), nn.ReLU(inplace=True)]
 
-    layers = (conv(3, 64) + conv(64, 64) + [nn.MaxPool2d(2, 2)] + conv(64, 128) + conv(128, 128) + [nn.MaxPool2d(2, 2)]
-              + conv(128, 256) + conv(256, 256) + conv(256, 256) + [nn.AvgPool2d(2, stride=1)]
-              + conv(256, 512, 2) + conv(512, 512, 2) + [nn.Conv2d(512, 512, 3, padding=2, dilation=2)])
+    layers = (
+        conv(3, 64)
+        + conv(64, 64)
+        + [nn.MaxPool2d(2, 2)]
+        + conv(64, 128)
+        + conv(128, 128)
+        + [nn.MaxPool2d(2, 2)]
+        + conv(128, 256)
+        + conv(256, 256)
+        + conv(256, 256)
+        + [nn.AvgPool2d(2, stride=1)]
+        + conv(256, 512, 2)
+        + conv(512, 512, 2)
+        + [nn.Conv2d(512, 512, 3, padding=2, dilation=2)]
+    )
     return nn.Sequential(*layers)
 
 
@@ -47,16 +59,16 @@ def detect(dense, edge_threshold: float = 5.0):
 
     x = dense[0]
     C, h, w = x.shape
-    ch_max, ch_arg = x.max(0)                                         # (h, w)
-    loc_max = F.max_pool2d(x[None], 3, stride=1, padding=1)[0]       # (C, h, w)
-    sel = ch_arg[None]                                                # the detection's channel at each pixel
+    ch_max, ch_arg = x.max(0)  # (h, w)
+    loc_max = F.max_pool2d(x[None], 3, stride=1, padding=1)[0]  # (C, h, w)
+    sel = ch_arg[None]  # the detection's channel at each pixel
     is_loc = torch.gather(x == loc_max, 0, sel)[0]
-    m = torch.gather(x, 0, sel)[0]                                   # = ch_max
+    m = torch.gather(x, 0, sel)[0]  # = ch_max
     # derivatives on the detection's channel (central differences, zero outside)
     p = F.pad(x[None], (1, 1, 1, 1), mode="replicate")[0]
 
     def at(di, dj):
-        return torch.gather(p[:, 1 + di:1 + di + h, 1 + dj:1 + dj + w], 0, sel)[0]
+        return torch.gather(p[:, 1 + di : 1 + di + h, 1 + dj : 1 + dj + w], 0, sel)[0]
 
     c = m
     dii = at(-1, 0) - 2 * c + at(1, 0)
@@ -84,13 +96,15 @@ def load_weights(net, path):
     import torch
 
     if path is None or not Path(path).is_file():
-        raise ConfigError(f"refine.d2net_weights: D2-Net weights {'not set' if path is None else f'file {str(path)!r} not found'}. "
-                          "D2-Net ships no weights on PyPI; put its released d2_tf.pth (github.com/mihaidusmanu/d2-net) "
-                          "on disk and give its path in refine.d2net_weights")
+        raise ConfigError(
+            f"refine.d2net_weights: D2-Net weights {'not set' if path is None else f'file {str(path)!r} not found'}. "
+            "D2-Net ships no weights on PyPI; put its released d2_tf.pth (github.com/mihaidusmanu/d2-net) "
+            "on disk and give its path in refine.d2net_weights"
+        )
     ckpt = torch.load(str(path), map_location="cpu")
     sd = ckpt.get("model", ckpt) if isinstance(ckpt, dict) else ckpt
     prefix = "dense_feature_extraction.model."
-    sd = {k[len(prefix):] if k.startswith(prefix) else k: v for k, v in sd.items() if not k.startswith("detection")}
+    sd = {k[len(prefix) :] if k.startswith(prefix) else k: v for k, v in sd.items() if not k.startswith("detection")}
     try:
         net.load_state_dict(sd)
     except RuntimeError as e:
@@ -100,8 +114,15 @@ def load_weights(net, path):
 class D2NetExtractor(Extractor):
     name = "d2net"
 
-    def __init__(self, weights=None, max_keypoints: int = 4096, resize_max: int | None = 1600,
-                 preprocessing: str = "caffe", edge_threshold: float = 5.0, random_weights: bool = False):
+    def __init__(
+        self,
+        weights=None,
+        max_keypoints: int = 4096,
+        resize_max: int | None = 1600,
+        preprocessing: str = "caffe",
+        edge_threshold: float = 5.0,
+        random_weights: bool = False,
+    ):
         super().__init__(max_keypoints, resize_max)
         if preprocessing not in ("caffe", "torch"):
             raise ValueError("d2net preprocessing must be 'caffe' or 'torch'")

@@ -61,8 +61,13 @@ _LIGHTGLUE_WEIGHTS = {
 class LightGlueMatcher(Matcher):
     name = "lightglue"
 
-    def __init__(self, features: str = "disk", filter_threshold: float = 0.1, depth_confidence: float | None = None,
-                 width_confidence: float | None = None):
+    def __init__(
+        self,
+        features: str = "disk",
+        filter_threshold: float = 0.1,
+        depth_confidence: float | None = None,
+        width_confidence: float | None = None,
+    ):
         import torch
         from kornia.feature import LightGlue
 
@@ -76,10 +81,14 @@ class LightGlueMatcher(Matcher):
             arch["width_confidence"] = width_confidence
         self.net = LightGlue(None, **arch)
         sd = torch.load(weights_file(*_LIGHTGLUE_WEIGHTS[features]), map_location="cpu")
-        sd = {k[len("matcher."):] if k.startswith("matcher.") else k: v for k, v in sd.items() if not k.startswith("extractor.")}
+        sd = {k[len("matcher.") :] if k.startswith("matcher.") else k: v for k, v in sd.items() if not k.startswith("extractor.")}
         for i in range(self.net.conf.n_layers):  # the released checkpoints' older layer names
-            sd = {k.replace(f"self_attn.{i}", f"transformers.{i}.self_attn").replace(f"cross_attn.{i}", f"transformers.{i}.cross_attn"): v
-                  for k, v in sd.items()}
+            sd = {
+                k.replace(f"self_attn.{i}", f"transformers.{i}.self_attn").replace(
+                    f"cross_attn.{i}", f"transformers.{i}.cross_attn"
+                ): v
+                for k, v in sd.items()
+            }
         missing = self.net.load_state_dict(sd, strict=False).missing_keys
         params = dict(self.net.named_parameters())
         if any(m in params for m in missing):
@@ -90,8 +99,11 @@ class LightGlueMatcher(Matcher):
         import torch
 
         def side(f):
-            return {"keypoints": torch.from_numpy(f.keypoints)[None], "descriptors": torch.from_numpy(f.descriptors)[None],
-                    "image_size": torch.tensor([f.image_size], dtype=torch.float32)}
+            return {
+                "keypoints": torch.from_numpy(f.keypoints)[None],
+                "descriptors": torch.from_numpy(f.descriptors)[None],
+                "image_size": torch.tensor([f.image_size], dtype=torch.float32),
+            }
 
         with torch.inference_mode():
             out = self.net({"image0": side(f0), "image1": side(f1)})

@@ -18,8 +18,15 @@ def _scene(mesh) -> "o3d.t.geometry.RaycastingScene":
     return sc
 
 
-def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_views: int = 2, max_dist: float = 1e9,
-            max_incidence_deg: float = 84.0) -> np.ndarray:
+def seen_by(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cameras: list,
+    scene,
+    min_views: int = 2,
+    max_dist: float = 1e9,
+    max_incidence_deg: float = 84.0,
+) -> np.ndarray:
     """Mask of the points seen by at least ``min_views`` of ``cameras`` ((pycolmap.Camera, Pose)): in the
     image, in front, unoccluded (ray cast against the true surface), nearer than ``max_dist`` and less
     than ``max_incidence_deg`` off the surface normal (:func:`refpose.visibility.views_seeing`, the test
@@ -27,8 +34,16 @@ def seen_by(points: np.ndarray, normals: np.ndarray, cameras: list, scene, min_v
     return views_seeing(points, normals, cameras, scene, max_dist=max_dist, max_incidence_deg=max_incidence_deg) >= min_views
 
 
-def evaluate(truth_path: Path, mesh_path: Path, db_cameras: dict, truth_poses: dict, db_names: list[str],
-             surface_classes: Path | None = None, n_samples: int = 300_000, seed: int = 0) -> dict:
+def evaluate(
+    truth_path: Path,
+    mesh_path: Path,
+    db_cameras: dict,
+    truth_poses: dict,
+    db_names: list[str],
+    surface_classes: Path | None = None,
+    n_samples: int = 300_000,
+    seed: int = 0,
+) -> dict:
     """Accuracy (reconstructed samples to the true surface) and completeness (true samples that at
     least two database images see, to the reconstruction) of the mesh ``mesh_path`` against the true
     mesh ``truth_path``; the database images' cameras ({name: pycolmap.Camera}) and true poses decide
@@ -36,7 +51,13 @@ def evaluate(truth_path: Path, mesh_path: Path, db_cameras: dict, truth_poses: d
     truth = o3d.io.read_triangle_mesh(str(truth_path))
     rec = o3d.io.read_triangle_mesh(str(mesh_path))
     if len(rec.triangles) == 0:
-        return {"n_faces": 0, "accuracy_median_m": None, "accuracy_p90_m": None, "completeness_5cm": 0.0, "completeness_10cm": 0.0}
+        return {
+            "n_faces": 0,
+            "accuracy_median_m": None,
+            "accuracy_p90_m": None,
+            "completeness_5cm": 0.0,
+            "completeness_10cm": 0.0,
+        }
     o3d.utility.random.seed(seed)
     truth.compute_triangle_normals()
     s_rec = np.asarray(rec.sample_points_uniformly(n_samples).points)

@@ -12,8 +12,7 @@ def evaluate(summary: dict, refined: dict[str, Pose], truth: dict[str, Pose]) ->
     """Over all night queries of ``summary`` (refine_summary.json); a failed query counts with the
     pose it kept (its initial one); a query without any pose counts as outside every threshold."""
     queries = list(summary["queries"])
-    initial = {q: Pose.from_record(s["initial_pose"])
-               for q, s in summary["queries"].items() if s.get("initial_pose")}
+    initial = {q: Pose.from_record(s["initial_pose"]) for q, s in summary["queries"].items() if s.get("initial_pose")}
     e0 = errors(initial, truth, queries)
     e1 = errors(refined, truth, queries)
     accepted = [q for q in queries if summary["queries"][q]["status"] == "accepted"]
@@ -36,8 +35,10 @@ def evaluate(summary: dict, refined: dict[str, Pose], truth: dict[str, Pose]) ->
         out[f"within_{pos:g}m_{rot:g}deg"] = within(e1, queries, pos, rot)
         out[f"initial_within_{pos:g}m_{rot:g}deg"] = within(e0, queries, pos, rot)
     out["improved_fraction"] = fraction(len(improved), len(queries))
-    out["per_query"] = {q: {"status": summary["queries"][q]["status"],
-                            "initial_error_m_deg": e0.get(q), "error_m_deg": e1.get(q)} for q in queries}
+    out["per_query"] = {
+        q: {"status": summary["queries"][q]["status"], "initial_error_m_deg": e0.get(q), "error_m_deg": e1.get(q)}
+        for q in queries
+    }
     # accepted poses that are wrong (false accepts) and failed queries whose pose was right
     out["accepted_but_outside_0.5m_5deg"] = sorted(q for q in accepted if q in e1 and not (e1[q][0] <= 0.5 and e1[q][1] <= 5))
     return out

@@ -6,8 +6,17 @@ from ..poses import Pose, reconstruction_poses
 from .common import errors, fraction, median, p90, within
 
 
-def evaluate(truth: dict[str, Pose], extended, initial: dict[str, Pose], db, extra, sequences, queries,
-             info: dict | None = None, outlier_m: float = 1.0) -> dict:
+def evaluate(
+    truth: dict[str, Pose],
+    extended,
+    initial: dict[str, Pose],
+    db,
+    extra,
+    sequences,
+    queries,
+    info: dict | None = None,
+    outlier_m: float = 1.0,
+) -> dict:
     """Errors of the registered database, extra and sequence images (names) of the extended model (in
     its metric frame, no re-alignment: this is the absolute accuracy a benchmark would publish) and of
     the night queries' initial poses. ``info``: ground_truth/images.json (regions), where present."""
@@ -34,7 +43,8 @@ def evaluate(truth: dict[str, Pose], extended, initial: dict[str, Pose], db, ext
     regions = sorted({info.get(n, {}).get("region", "unknown") for n in q})
     if len(regions) > 1:
         out["initial_position_error_median_m_by_region"] = {
-            r: median(v[0] for n, v in e.items() if info.get(n, {}).get("region", "unknown") == r) for r in regions}
+            r: median(v[0] for n, v in e.items() if info.get(n, {}).get("region", "unknown") == r) for r in regions
+        }
     out["outlier_threshold_m"] = outlier_m
     as_dict = lambda errs: {n: {"position_error_m": v[0], "rotation_error_deg": v[1]} for n, v in sorted(errs.items())}  # noqa: E731
     out["per_image"] = as_dict(errors(est, truth, list(db) + list(extra) + list(sequences)))

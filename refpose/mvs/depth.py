@@ -37,28 +37,31 @@ from .workspace import View
 class StereoConf(Section):
     """A view's depth map from its sources (``mvs`` settings of the depth step, with
     :class:`refpose.mvs.pipeline.WorkspaceConf` and :class:`refpose.mvs.pipeline.BackendConf`)."""
+
     coarse_planes: int = 96
-    family_planes: int = 64     # planes of each dominant-direction family
-    coarse_scale: float = 0.5   # resolution of the coarse sweeps (fraction of the view's)
+    family_planes: int = 64  # planes of each dominant-direction family
+    coarse_scale: float = 0.5  # resolution of the coarse sweeps (fraction of the view's)
     plane_families: bool = True  # sweep the dominant directions too (else fronto-parallel only)
-    fine_steps: int = 8         # hypotheses on each side of the coarse estimate
-    fine_span: float = 2.0      # the fine window covers ± this many coarse plane steps
+    fine_steps: int = 8  # hypotheses on each side of the coarse estimate
+    fine_span: float = 2.0  # the fine window covers ± this many coarse plane steps
     census_radius: int = 3
-    cost: str = "ncc"           # ncc | census | both (the mean of the two)
+    cost: str = "ncc"  # ncc | census | both (the mean of the two)
     ncc_window: int = 7
     ncc_eps: float = stereo.NCC_EPS  # windows whose std product is below this are flat (no cost)
-    best_k: int = 2             # sources that count at each pixel and hypothesis (the best ones)
-    single_source_penalty: float = 0.05  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
-    p1: float = 0.1             # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
+    best_k: int = 2  # sources that count at each pixel and hypothesis (the best ones)
+    single_source_penalty: float = (
+        0.05  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
+    )
+    p1: float = 0.1  # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
     p2: float = 1.0
     paths: int = 4
-    max_cost: float = 0.3       # reject pixels whose best-k cost is higher
+    max_cost: float = 0.3  # reject pixels whose best-k cost is higher
     # second pass, once every view has a depth map (:func:`propagate`)
     propagation: bool = True
     propagation_iterations: int = 2
-    propagation_passes: int = 1   # passes over all views; each starts from the previous pass's maps
-    propagation_offsets: tuple[int, ...] = (4, 16, 64)   # pixels: plane hypotheses from the depths this far away
-    propagation_max_cost: float = 0.45         # a propagated depth is kept at or below this cost
+    propagation_passes: int = 1  # passes over all views; each starts from the previous pass's maps
+    propagation_offsets: tuple[int, ...] = (4, 16, 64)  # pixels: plane hypotheses from the depths this far away
+    propagation_max_cost: float = 0.45  # a propagated depth is kept at or below this cost
 
 
 def scaled(v: View, gray: np.ndarray, scale: float) -> tuple[View, np.ndarray]:
@@ -90,10 +93,15 @@ class Sweep:
         for sv, g in sources:
             R = sv.R @ ref.R.T
             t = sv.t - R @ ref.t
-            a = (sv.K @ R @ np.linalg.inv(ref.K) @ pix).astype(np.float32).reshape(3, self.H, self.W)  # x_s ∝ a + w·b, w = 1/depth
+            a = (
+                (sv.K @ R @ np.linalg.inv(ref.K) @ pix).astype(np.float32).reshape(3, self.H, self.W)
+            )  # x_s ∝ a + w·b, w = 1/depth
             b = (sv.K @ t).astype(np.float32)
-            code = (stereo.census_code(g, conf.census_radius).view(np.uint16).reshape(g.shape[0], g.shape[1], 4)
-                    if self.use_census else None)
+            code = (
+                stereo.census_code(g, conf.census_radius).view(np.uint16).reshape(g.shape[0], g.shape[1], 4)
+                if self.use_census
+                else None
+            )
             self.src.append((a, b, code, g.astype(np.float32), g.shape))
         self.k = min(conf.best_k, len(self.src))
 
@@ -267,12 +275,20 @@ def plane_hypothesis(w: np.ndarray, dx: int, dy: int, window: int = 9, min_suppo
     pred = np.where((n >= min_support) & (w > 0), w - dx * gx - dy * gy, 0).astype(np.float32)
     out = np.zeros_like(w)
     # out[y, x] = pred[y + dy, x + dx]
-    out[max(0, -dy):H - max(0, dy), max(0, -dx):W - max(0, dx)] = pred[max(0, dy):H - max(0, -dy), max(0, dx):W - max(0, -dx)]
+    out[max(0, -dy) : H - max(0, dy), max(0, -dx) : W - max(0, dx)] = pred[
+        max(0, dy) : H - max(0, -dy), max(0, dx) : W - max(0, -dx)
+    ]
     return np.maximum(out, 0)
 
 
-def propagate(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndarray]], depth: np.ndarray,
-              neighbours: list[tuple[View, np.ndarray]], conf: StereoConf = StereoConf()) -> tuple[np.ndarray, dict]:
+def propagate(
+    ref: View,
+    ref_gray: np.ndarray,
+    sources: list[tuple[View, np.ndarray]],
+    depth: np.ndarray,
+    neighbours: list[tuple[View, np.ndarray]],
+    conf: StereoConf = StereoConf(),
+) -> tuple[np.ndarray, dict]:
     """The second pass over ``ref``'s depth map ``depth`` (NaN where none), once its neighbours
     (``neighbours``: (View, depth map)) have theirs: each pixel keeps the hypothesis of lowest matching
     cost among its own depth, the depths the neighbours see there (their maps projected into ``ref``) and,
@@ -283,7 +299,7 @@ def propagate(ref: View, ref_gray: np.ndarray, sources: list[tuple[View, np.ndar
     for whole maps at once: a correct depth found in one view, or at one place of a surface, spreads to
     the views and places whose own sweep missed it, weak walls and grazing streets above all, and is kept
     only where the image agrees. Returns (depth, {"own" | "views" | "planes": pixels whose final depth
-    is of that kind}).""" 
+    is of that kind})."""
     sw = Sweep(ref, ref_gray, sources, conf)
     own = np.isfinite(depth) & (depth > 0)
     best_w = np.where(own, 1.0 / np.where(own, depth, 1.0), 0).astype(np.float32)

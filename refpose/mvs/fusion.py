@@ -15,12 +15,13 @@ from .workspace import View
 @dataclass(frozen=True)
 class FusionConf(Section):
     """Which depths the views confirm, and the fused cloud's resolution (``mvs`` settings of the fusion step)."""
-    min_consistent: int = 1        # views (of the neighbours) that must agree with a pixel's depth
-    max_reproj_px: float = 2.0     # forward-backward reprojection error (COLMAP's default)
-    max_rel_depth: float = 0.01    # relative depth difference (COLMAP's default)
-    voxel: float = 0.03            # metres: the fused cloud's resolution
-    stride: int = 1                # use every stride-th pixel of each depth map
-    neighbours: int = 12           # views that may confirm a view's depths (best covisibility first)
+
+    min_consistent: int = 1  # views (of the neighbours) that must agree with a pixel's depth
+    max_reproj_px: float = 2.0  # forward-backward reprojection error (COLMAP's default)
+    max_rel_depth: float = 0.01  # relative depth difference (COLMAP's default)
+    voxel: float = 0.03  # metres: the fused cloud's resolution
+    stride: int = 1  # use every stride-th pixel of each depth map
+    neighbours: int = 12  # views that may confirm a view's depths (best covisibility first)
     free_space_margin: float = 0.02  # a view whose depth is this much (relative) behind a point sees through it
     max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
     max_grazing_gain: float = 1.0  # tolerances × 1/cos(incidence on the source's surface), at most this (1: COLMAP's fixed ones)
@@ -82,8 +83,14 @@ def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     return directions_to_world(n, v.R)
 
 
-def fuse_view(v: View, depth: np.ndarray, rgb: np.ndarray, others: dict[str, tuple[View, np.ndarray]], conf: FusionConf,
-              normals: dict[str, np.ndarray] | None = None):
+def fuse_view(
+    v: View,
+    depth: np.ndarray,
+    rgb: np.ndarray,
+    others: dict[str, tuple[View, np.ndarray]],
+    conf: FusionConf,
+    normals: dict[str, np.ndarray] | None = None,
+):
     """Points of ``v``'s depth map that ``conf.min_consistent`` of its source views confirm (depth and
     reprojection agree), each averaged with its confirmations: (points (N, 3), colours (N, 3) in 0..1,
     normals (N, 3)), world frame. With ``conf.max_grazing_gain`` > 1 the tolerances grow by 1 / cos θ, up

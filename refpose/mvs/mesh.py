@@ -13,20 +13,22 @@ from ..config import Section
 @dataclass(frozen=True)
 class MeshConf(Section):
     """The surface from the fused cloud (``mvs`` settings of the meshing step)."""
+
     poisson_depth: int = 11
-    density_quantile: float = 0.02   # drop vertices whose Poisson density is in this lowest quantile
-    trim_distance: float = 0.10      # metres: drop vertices farther than this from every fused point
-    max_faces: int = 2_000_000       # decimate (quadric) above this
+    density_quantile: float = 0.02  # drop vertices whose Poisson density is in this lowest quantile
+    trim_distance: float = 0.10  # metres: drop vertices farther than this from every fused point
+    max_faces: int = 2_000_000  # decimate (quadric) above this
 
 
-def poisson_mesh(pcd: "o3d.geometry.PointCloud", conf: MeshConf = MeshConf(), threads: int = 1):
+def poisson_mesh(pcd, conf: MeshConf = MeshConf(), threads: int = 1):
     """(mesh, stats) from an oriented, coloured point cloud; Poisson and the nearest-point queries run
     on ``threads`` threads."""
     import open3d as o3d  # here, not above: the workflow imports MeshConf to know the meshing step's keys
     from scipy.spatial import cKDTree
 
-    mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=conf.poisson_depth, linear_fit=False,
-                                                                           n_threads=threads)
+    mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
+        pcd, depth=conf.poisson_depth, linear_fit=False, n_threads=threads
+    )
     dens = np.asarray(dens)
     stats = {"poisson_vertices": len(mesh.vertices), "poisson_faces": len(mesh.triangles)}
     pts = np.asarray(pcd.points)

@@ -6,9 +6,9 @@ count, the job's ``threads``."""
 
 from __future__ import annotations
 
-import logging
 import contextlib
 import json
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class BackendConf(Section):
     """Which dense reconstruction computes the depth maps; their fusion follows it."""
+
     backend: str = "auto"  # auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep | cpu | colmap
 
 
@@ -38,10 +39,11 @@ class BackendConf(Section):
 class WorkspaceConf(Section):
     """The views the CPU stereo works on (:mod:`refpose.mvs.workspace`): their size, their source views
     and their depth ranges."""
-    max_image_size: int = 512      # long side of the undistorted views
-    num_sources: int = 6           # source views per view ...
-    near_sources: int = 3          # ... of which this many are the nearest ones looking the same way (0: covisibility only)
-    source_coverage: bool = True   # ... and the others are chosen for what they add to the coverage of the view's sparse points
+
+    max_image_size: int = 512  # long side of the undistorted views
+    num_sources: int = 6  # source views per view ...
+    near_sources: int = 3  # ... of which this many are the nearest ones looking the same way (0: covisibility only)
+    source_coverage: bool = True  # ... and the others are chosen for what they add to the coverage of the view's sparse points
     min_plane_distance: float = 1.0  # metres: the nearest plane of a dominant-direction family
 
 
@@ -70,7 +72,10 @@ def backend(b: str) -> str:
     if b == "auto":
         return "colmap" if pycolmap.has_cuda else "cpu"
     if b == "colmap" and not pycolmap.has_cuda:
-        raise InputError("mvs.backend is 'colmap' but this pycolmap has no CUDA (COLMAP's PatchMatch stereo needs it); use 'cpu' or 'auto'", "config.yaml")
+        raise InputError(
+            "mvs.backend is 'colmap' but this pycolmap has no CUDA (COLMAP's PatchMatch stereo needs it); use 'cpu' or 'auto'",
+            "config.yaml",
+        )
     return b
 
 
@@ -134,8 +139,10 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None,
             report["seconds_per_view"][name] = round(report["seconds_per_view"].get(name, 0.0) + dt, 2)
             if extra:
                 report.setdefault(key, {})[name] = extra
-            log.info(f"{label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
-                     + (f" (own {extra['own']} px, from other views {extra['views']}, from planes {extra['planes']})" if extra else ""))
+            log.info(
+                f"{label} {i}/{len(todo)} {name}: {frac:.0%} of pixels, {dt:.1f} s"
+                + (f" (own {extra['own']} px, from other views {extra['views']}, from planes {extra['planes']})" if extra else "")
+            )
     report["seconds"] = round(time.perf_counter() - t0, 1)
     if len(report["skipped"]) == len(views):
         raise RefposeError(f"no view has a depth map: {next(iter(report['skipped'].values()))}")
@@ -177,8 +184,16 @@ def _opencv_threads(n: int):
 
 def _save_depth(path: Path, v, D: np.ndarray) -> None:
     with io.atomic_path(path) as tmp:
-        np.savez_compressed(tmp, depth=D.astype(np.float32), K=v.K, R=v.R, t=v.t, families=len(v.families),
-                            sources=np.array(v.sources), depth_range=np.array(v.depth_range))
+        np.savez_compressed(
+            tmp,
+            depth=D.astype(np.float32),
+            K=v.K,
+            R=v.R,
+            t=v.t,
+            families=len(v.families),
+            sources=np.array(v.sources),
+            depth_range=np.array(v.depth_range),
+        )
 
 
 def _depth_job(job):
@@ -237,8 +252,13 @@ def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int
         log.info(f"cropped to the sparse model's extent: {before - len(pcd.points)} of {before} points outside")
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_point_cloud(str(tmp), pcd)
-    report = {"consistent_points": n_raw, "points": len(pcd.points), "voxel_m": fconf.voxel,
-              "points_per_view": per_view, "seconds": round(time.perf_counter() - t0, 1)}
+    report = {
+        "consistent_points": n_raw,
+        "points": len(pcd.points),
+        "voxel_m": fconf.voxel,
+        "points_per_view": per_view,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     log.info(f"fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels")
     return report
 
@@ -268,7 +288,9 @@ def skip_reason(v) -> str | None:
     return None
 
 
-_FUSING = None  # (views, {name: (view, depth map)}, read_rgb, FusionConf, normal maps) of fuse_all, which its forked workers inherit
+_FUSING = (
+    None  # (views, {name: (view, depth map)}, read_rgb, FusionConf, normal maps) of fuse_all, which its forked workers inherit
+)
 
 
 def _fuse_job(name: str):
@@ -302,8 +324,10 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf, threads: 
         _FUSING = None
     P = np.concatenate(pts) if pts else np.zeros((0, 3))
     if len(P) == 0:
-        raise RefposeError("the fused point cloud is empty: no depth is confirmed by enough source views "
-                           f"(mvs.min_consistent={fconf.min_consistent}); too few overlapping views?")
+        raise RefposeError(
+            "the fused point cloud is empty: no depth is confirmed by enough source views "
+            f"(mvs.min_consistent={fconf.min_consistent}); too few overlapping views?"
+        )
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
     pcd.colors = o3d.utility.Vector3dVector(np.concatenate(cols))
     pcd.normals = o3d.utility.Vector3dVector(np.concatenate(nrms))

@@ -81,7 +81,7 @@ def census_code(img: np.ndarray, radius: int = 3) -> np.ndarray:
         for dx in range(-radius, radius + 1):
             if dy == 0 and dx == 0:
                 continue
-            bit = (pad[radius + dy: radius + dy + H, radius + dx: radius + dx + W] < img).astype(np.uint32)
+            bit = (pad[radius + dy : radius + dy + H, radius + dx : radius + dx + W] < img).astype(np.uint32)
             code[:, :, k // 32] |= bit << np.uint32(k % 32)
             k += 1
     return code
@@ -106,12 +106,12 @@ def _path(C, dy, dx, p1, p2):
     L = np.empty_like(C)
     if dy == 0:  # horizontal: march over columns
         prev = None
-        for x in (range(W) if dx > 0 else range(W - 1, -1, -1)):
+        for x in range(W) if dx > 0 else range(W - 1, -1, -1):
             L[:, x, :] = C[:, x, :] if prev is None else _step(C[:, x, :], prev, p1, p2)
             prev = L[:, x, :]
         return L
     prev = None
-    for y in (range(H) if dy > 0 else range(H - 1, -1, -1)):
+    for y in range(H) if dy > 0 else range(H - 1, -1, -1):
         cur = C[y]
         if prev is None:
             L[y] = cur
@@ -160,9 +160,19 @@ def winner_take_all(cost: np.ndarray, uniqueness: float = 0.0) -> tuple[np.ndarr
     return sub.astype(np.float32), c0, ok
 
 
-def disparity_two_view(left: np.ndarray, right: np.ndarray, max_disp: int, min_disp: int = 0, cost: str = "census",
-                       window: int = 7, p1: float = 0.1, p2: float = 1.0, paths: int = 8, uniqueness: float = 0.05,
-                       lr_max_diff: float = 1.0) -> np.ndarray:
+def disparity_two_view(
+    left: np.ndarray,
+    right: np.ndarray,
+    max_disp: int,
+    min_disp: int = 0,
+    cost: str = "census",
+    window: int = 7,
+    p1: float = 0.1,
+    p2: float = 1.0,
+    paths: int = 8,
+    uniqueness: float = 0.05,
+    lr_max_diff: float = 1.0,
+) -> np.ndarray:
     """Disparity of a rectified pair (left reference, grayscale or RGB) with the same costs and
     aggregation as the multi-view case; NaN where the left-right check or uniqueness fails."""
     gl = _gray(left)

@@ -18,14 +18,14 @@ from ..poses import camera_center, to_camera
 @dataclass
 class View:
     name: str
-    K: np.ndarray            # 3×3, COLMAP pixel convention (pixel centres at +0.5)
-    R: np.ndarray            # world → camera
+    K: np.ndarray  # 3×3, COLMAP pixel convention (pixel centres at +0.5)
+    R: np.ndarray  # world → camera
     t: np.ndarray
     width: int
     height: int
     depth_range: tuple[float, float] | None = None
     sources: list[str] = field(default_factory=list)
-    families: list = field(default_factory=list)   # (camera-frame unit normal n, δ0, δ1): planes n·X = δ to sweep
+    families: list = field(default_factory=list)  # (camera-frame unit normal n, δ0, δ1): planes n·X = δ to sweep
 
     @property
     def center(self) -> np.ndarray:
@@ -40,8 +40,9 @@ def undistort(model: Path, images: Path, out: Path, names: list[str], max_image_
     out.mkdir(parents=True)
     opts = pycolmap.UndistortCameraOptions()
     opts.max_image_size = max_image_size
-    pycolmap.undistort_images(str(out), str(model), str(images), image_names=list(names), undistort_options=opts,
-                              num_threads=num_threads)
+    pycolmap.undistort_images(
+        str(out), str(model), str(images), image_names=list(names), undistort_options=opts, num_threads=num_threads
+    )
 
 
 def load_views(workspace: Path) -> tuple[dict[str, View], "pycolmap.Reconstruction"]:
@@ -52,14 +53,24 @@ def load_views(workspace: Path) -> tuple[dict[str, View], "pycolmap.Reconstructi
             continue
         cam = rec.cameras[im.camera_id]
         M = im.cam_from_world().matrix()
-        views[im.name] = View(im.name, np.asarray(cam.calibration_matrix(), float), M[:, :3].copy(), M[:, 3].copy(),
-                              cam.width, cam.height)
+        views[im.name] = View(
+            im.name, np.asarray(cam.calibration_matrix(), float), M[:, :3].copy(), M[:, 3].copy(), cam.width, cam.height
+        )
     return views, rec
 
 
-def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float = 3.0, max_angle_deg: float = 45.0,
-                   min_shared: int = 20, near: int = 0, max_axis_angle_deg: float = 45.0, min_baseline: float = 0.3,
-                   coverage: bool = False) -> None:
+def select_sources(
+    rec,
+    views: dict[str, View],
+    n: int = 4,
+    min_angle_deg: float = 3.0,
+    max_angle_deg: float = 45.0,
+    min_shared: int = 20,
+    near: int = 0,
+    max_axis_angle_deg: float = 45.0,
+    min_baseline: float = 0.3,
+    coverage: bool = False,
+) -> None:
     """Source views of every view: the ``n`` views with the highest score Σ over shared sparse points of
     a weight that favours triangulation angles between ``min_angle_deg`` and ``max_angle_deg`` (COLMAP's
     and MVSNet's heuristic); fewer than ``min_shared`` shared points do not count.
@@ -90,7 +101,7 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
             for b in range(a + 1, len(ids)):
                 i, j = ids[a], ids[b]
                 ang = np.arccos(np.clip(rays[i] @ rays[j], -1, 1))
-                w = 1.0 if lo <= ang <= hi else (ang / lo) ** 2 if ang < lo else np.exp(-((ang - hi) / lo) ** 2)
+                w = 1.0 if lo <= ang <= hi else (ang / lo) ** 2 if ang < lo else np.exp(-(((ang - hi) / lo) ** 2))
                 score[(i, j)] = score.get((i, j), 0.0) + w
                 count[(i, j)] = count.get((i, j), 0) + 1
                 if coverage:
@@ -106,12 +117,16 @@ def select_sources(rec, views: dict[str, View], n: int = 4, min_angle_deg: float
             views[name].sources = ranked[:n]
             continue
         v = views[name]
-        dist = {m: float(np.linalg.norm(o.center - v.center)) for m, o in views.items()
-                if m != name and o.R[2] @ v.R[2] > np.cos(np.radians(max_axis_angle_deg))}
-        chosen = sorted((m for m, d in dist.items() if d >= min_baseline), key=lambda m: (dist[m], m))[:min(near, n)]
+        dist = {
+            m: float(np.linalg.norm(o.center - v.center))
+            for m, o in views.items()
+            if m != name and o.R[2] @ v.R[2] > np.cos(np.radians(max_axis_angle_deg))
+        }
+        chosen = sorted((m for m, d in dist.items() if d >= min_baseline), key=lambda m: (dist[m], m))[: min(near, n)]
         if coverage:
-            chosen += _greedy_cover(i, [id_of[m] for m in chosen], [id_of[m] for m in ranked if m not in chosen],
-                                    shared, n - len(chosen), name_of)
+            chosen += _greedy_cover(
+                i, [id_of[m] for m in chosen], [id_of[m] for m in ranked if m not in chosen], shared, n - len(chosen), name_of
+            )
         else:
             chosen += [m for m in ranked if m not in chosen][: n - len(chosen)]
         v.sources = chosen
@@ -121,6 +136,7 @@ def _greedy_cover(i: int, chosen: list[int], cands: list[int], shared: dict, k: 
     """Up to ``k`` of ``cands`` (image ids, best score first), each the one that adds most to the
     coverage of ``i``'s shared points: a point's weight counts for its first two views, a tenth of it
     for each further one (see :func:`select_sources`; ``shared`` is keyed by ordered id pairs)."""
+
     def points(c):
         return shared.get((min(i, c), max(i, c)), ())
 
@@ -141,9 +157,17 @@ def _greedy_cover(i: int, chosen: list[int], cands: list[int], shared: dict, k: 
     return out
 
 
-def depth_ranges(rec, views: dict[str, View], near: float = 0.5, far: float = 1.5, min_depth: float = 1.0,
-                 min_points: int = 10, directions: np.ndarray | None = None, min_family_pixels: float = 0.1,
-                 min_plane_distance: float = 1.0) -> None:
+def depth_ranges(
+    rec,
+    views: dict[str, View],
+    near: float = 0.5,
+    far: float = 1.5,
+    min_depth: float = 1.0,
+    min_points: int = 10,
+    directions: np.ndarray | None = None,
+    min_family_pixels: float = 0.1,
+    min_plane_distance: float = 1.0,
+) -> None:
     """Depth range of each view from the depths of the sparse points it observes: from ``near`` × the
     1st percentile (weakly textured surfaces in front have no sparse points; at least ``min_depth``) to
     ``far`` × the 99th. With ``directions`` (world unit vectors, :func:`dominant_directions`), also the

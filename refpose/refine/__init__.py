@@ -18,6 +18,20 @@ from .geometry import effective_inliers, lift, reprojection_errors, solve_pose
 from .job import INLIER_COLUMNS, make_refiner, not_refined, run_query
 from .loop import Correspondences, Kept, Refiner, RefineResult
 
-__all__ = ["RefineConf", "conf_dict", "effective_inliers", "lift", "solve_pose", "reprojection_errors", "Correspondences",
-           "Kept", "Refiner", "RefineResult", "INLIER_COLUMNS", "run_query", "not_refined", "make_refiner",
-           "collect"]
+__all__ = [
+    "RefineConf",
+    "conf_dict",
+    "effective_inliers",
+    "lift",
+    "solve_pose",
+    "reprojection_errors",
+    "Correspondences",
+    "Kept",
+    "Refiner",
+    "RefineResult",
+    "INLIER_COLUMNS",
+    "run_query",
+    "not_refined",
+    "make_refiner",
+    "collect",
+]

@@ -22,14 +22,26 @@ def collect(json_paths) -> tuple[dict, dict]:
         its = r.get("iterations", [])
         sel = r.get("selected_iteration")
         totals = [i["seconds"]["total"] for i in its if "total" in i.get("seconds", {})]
-        queries[q] = {"status": r["status"], "reason": r["reason"], "initial_source": r.get("initial_source"),
-                      "initial_pose": r.get("initial_pose"), "pose": r.get("pose"), "iterations": len(its),
-                      "selected_iteration": sel,
-                      "effective_inliers": its[sel - 1 if sel else -1].get("effective_inliers") if its else None,
-                      "seconds_per_iteration": float(np.median(totals)) if totals else None}
+        queries[q] = {
+            "status": r["status"],
+            "reason": r["reason"],
+            "initial_source": r.get("initial_source"),
+            "initial_pose": r.get("initial_pose"),
+            "pose": r.get("pose"),
+            "iterations": len(its),
+            "selected_iteration": sel,
+            "effective_inliers": its[sel - 1 if sel else -1].get("effective_inliers") if its else None,
+            "seconds_per_iteration": float(np.median(totals)) if totals else None,
+        }
     n_acc = sum(s["status"] == "accepted" for s in queries.values())
     n_skip = sum(s["status"] == "skipped" for s in queries.values())
-    summary = {"n_queries": len(queries), "accepted": n_acc, "failed": len(queries) - n_acc - n_skip, "skipped": n_skip,
-               "kept_initial": sum(s["status"] != "accepted" and s["pose"] is not None for s in queries.values()),
-               "without_pose": sum(s["pose"] is None for s in queries.values()), "queries": queries}
+    summary = {
+        "n_queries": len(queries),
+        "accepted": n_acc,
+        "failed": len(queries) - n_acc - n_skip,
+        "skipped": n_skip,
+        "kept_initial": sum(s["status"] != "accepted" and s["pose"] is not None for s in queries.values()),
+        "without_pose": sum(s["pose"] is None for s in queries.values()),
+        "queries": queries,
+    }
     return poses, summary

@@ -7,17 +7,17 @@ from dataclasses import asdict, dataclass, fields
 
 @dataclass(frozen=True)
 class RefineConf:
-    features: str = "xfeat"            # refpose.features.CONFS
-    renderer: str = "pyrender"         # refpose.render.BACKENDS
+    features: str = "xfeat"  # refpose.features.CONFS
+    renderer: str = "pyrender"  # refpose.render.BACKENDS
     num_iterations: int = 5
-    min_effective_inliers: int = 10    # accepted with more than this many
+    min_effective_inliers: int = 10  # accepted with more than this many
     cell_px: int = 50
     ransac_max_error_px: float = 6.0
     min_matches: int = 6
-    max_depth_jump: float = 0.03       # lift only where the 2×2 depth block varies less than this (relative)
-    stop_position_m: float = 0.002     # stop when an iteration moves the camera less than this ...
-    stop_rotation_deg: float = 0.02    # ... and rotates it less than this
-    select: str = "best"               # the final pose: "best" (most effective inliers) or "last" iteration
+    max_depth_jump: float = 0.03  # lift only where the 2×2 depth block varies less than this (relative)
+    stop_position_m: float = 0.002  # stop when an iteration moves the camera less than this ...
+    stop_rotation_deg: float = 0.02  # ... and rotates it less than this
+    select: str = "best"  # the final pose: "best" (most effective inliers) or "last" iteration
     fallback_features: str | None = None  # a second configuration tried when the first fails (None: none)
     refine_focal_length: bool = False
     refine_extra_params: bool = False

@@ -44,8 +44,9 @@ def solve_pose(points2D, points3D, camera, conf: RefineConf):
     ref.refine_focal_length = conf.refine_focal_length
     ref.refine_extra_params = conf.refine_extra_params
     cam = copy.deepcopy(camera)  # refinement of intrinsics must not change the caller's camera
-    ans = pycolmap.estimate_and_refine_absolute_pose(np.asarray(points2D, np.float64), np.asarray(points3D, np.float64),
-                                                     cam, est, ref)
+    ans = pycolmap.estimate_and_refine_absolute_pose(
+        np.asarray(points2D, np.float64), np.asarray(points3D, np.float64), cam, est, ref
+    )
     if ans is None:
         return None
     return Pose.from_rigid3d(ans["cam_from_world"]), np.asarray(ans["inlier_mask"], bool), cam

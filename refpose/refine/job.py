@@ -16,8 +16,9 @@ log = logging.getLogger(__name__)
 INLIER_COLUMNS = ("u", "v", "X", "Y", "Z")
 
 
-def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_path, conf: RefineConf,
-              refiner: Refiner | None = None):
+def run_query(
+    name: str, image_path, camera, initial_pose: Pose | None, mesh_path, conf: RefineConf, refiner: Refiner | None = None
+):
     """Refine one query; never raises for bad input of this query (missing or unreadable image, no
     initial pose, a mesh that does not load, nothing rendered): the result then has status 'failed'
     (or 'skipped' without an initial pose) and a reason. Returns (json dict, inliers table (pandas), figure RGB)."""
@@ -33,15 +34,23 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
         return not_refined(name, (camera.width, camera.height), conf, "failed", reason, pose, real, exc_info)
 
     if initial_pose is None:
-        return not_refined(name, (camera.width, camera.height), conf, "skipped",
-                           "no initial pose (neither given in initial_poses.txt nor from a day photo; see initial_report.json)")
+        return not_refined(
+            name,
+            (camera.width, camera.height),
+            conf,
+            "skipped",
+            "no initial pose (neither given in initial_poses.txt nor from a day photo; see initial_report.json)",
+        )
     try:
         real = read_image(image_path)
     except Exception as e:  # missing or unreadable: this query only
         return failed(f"query image {image_path}: {e}", initial_pose)
     if (real.shape[1], real.shape[0]) != (camera.width, camera.height):
-        return failed(f"query image {image_path} is {real.shape[1]}x{real.shape[0]} but its intrinsics say "
-                      f"{camera.width}x{camera.height}", initial_pose, real)
+        return failed(
+            f"query image {image_path} is {real.shape[1]}x{real.shape[0]} but its intrinsics say {camera.width}x{camera.height}",
+            initial_pose,
+            real,
+        )
     if refiner is None:
         from ..render import make_renderer
 
@@ -54,8 +63,7 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
     try:
         res = refiner.refine(real, camera, initial_pose)
         if res.status == "failed" and conf.fallback_features and not res.nothing_rendered:
-            attempts.append({"features": conf.features, "status": res.status, "reason": res.reason,
-                             "iterations": res.iterations})
+            attempts.append({"features": conf.features, "status": res.status, "reason": res.reason, "iterations": res.iterations})
             log.info(f"{name}: {conf.features} failed ({res.reason}); trying {conf.fallback_features}")
             fallback = Refiner(refiner.renderer, *_features(conf.fallback_features, conf), conf)
             res = fallback.refine(real, camera, initial_pose)
@@ -66,13 +74,18 @@ def run_query(name: str, image_path, camera, initial_pose: Pose | None, mesh_pat
     log.info(f"{name}: {res.status}: {res.reason}")
     table = pd.DataFrame(res.inliers) if res.inliers is not None else empty
     v = res.verification or {}
-    fig = refinement_figure(real, res.renders.get("initial"), res.renders.get("final"), v.get("real"), v.get("rendered"),
-                            f"{name} {res.status} ({base['features']})")
+    fig = refinement_figure(
+        real,
+        res.renders.get("initial"),
+        res.renders.get("final"),
+        v.get("real"),
+        v.get("rendered"),
+        f"{name} {res.status} ({base['features']})",
+    )
     return out, table, fig
 
 
-def not_refined(name: str, size, conf: RefineConf, status: str, reason: str, pose: Pose | None = None, real=None,
-                exc_info=False):
+def not_refined(name: str, size, conf: RefineConf, status: str, reason: str, pose: Pose | None = None, real=None, exc_info=False):
     """The record, empty inlier table and figure of a query that was not refined: ``status`` 'skipped'
     (no initial pose) or 'failed' (bad input of this query); ``size`` (width, height) of the figure when
     there is no image to show (None: 640 × 480). A failed query with an initial pose keeps it."""
@@ -81,13 +94,27 @@ def not_refined(name: str, size, conf: RefineConf, status: str, reason: str, pos
     from ..figures import refinement_figure
 
     log.warning(f"{name}: {status}: {reason}", exc_info=exc_info)
-    out = {"query": name, "features": conf.features, "renderer": conf.renderer, "settings": conf_dict(conf),
-           "status": status, "reason": reason, "iterations": [], "num_iterations": 0}
+    out = {
+        "query": name,
+        "features": conf.features,
+        "renderer": conf.renderer,
+        "settings": conf_dict(conf),
+        "status": status,
+        "reason": reason,
+        "iterations": [],
+        "num_iterations": 0,
+    }
     if pose is not None:
         out["initial_pose"] = out["pose"] = pose.to_record()
     w, h = size if size else (640, 480)
-    fig = refinement_figure(real if real is not None else np.zeros((h, w, 3), np.uint8), None, None, None, None,
-                            f"{name} {status.upper()}: {reason}"[:90])
+    fig = refinement_figure(
+        real if real is not None else np.zeros((h, w, 3), np.uint8),
+        None,
+        None,
+        None,
+        None,
+        f"{name} {status.upper()}: {reason}"[:90],
+    )
     return out, pd.DataFrame({c: np.zeros(0) for c in INLIER_COLUMNS}), fig
 
 

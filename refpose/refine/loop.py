@@ -19,12 +19,12 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class RefineResult:
-    status: str                     # accepted | failed
+    status: str  # accepted | failed
     reason: str
     initial_pose: Pose
-    pose: Pose                      # the accepted pose, or the initial one when failed
+    pose: Pose  # the accepted pose, or the initial one when failed
     iterations: list = field(default_factory=list)
-    inliers: dict | None = None     # u, v (COLMAP pixels of the real image), X, Y, Z of the final inliers
+    inliers: dict | None = None  # u, v (COLMAP pixels of the real image), X, Y, Z of the final inliers
     camera_params: list | None = None
     verification: dict | None = None
     seconds_real_features: float = 0.0
@@ -37,10 +37,17 @@ class RefineResult:
         return bool(self.iterations) and self.iterations[-1]["rendered_fraction"] == 0
 
     def to_json(self, name: str) -> dict:
-        out = {"query": name, "status": self.status, "reason": self.reason, "initial_pose": self.initial_pose.to_record(),
-               "pose": self.pose.to_record(), "num_iterations": len(self.iterations), "selected_iteration": self.selected_iteration,
-               "iterations": self.iterations,
-               "seconds_real_features": round(self.seconds_real_features, 4)}
+        out = {
+            "query": name,
+            "status": self.status,
+            "reason": self.reason,
+            "initial_pose": self.initial_pose.to_record(),
+            "pose": self.pose.to_record(),
+            "num_iterations": len(self.iterations),
+            "selected_iteration": self.selected_iteration,
+            "iterations": self.iterations,
+            "seconds_real_features": round(self.seconds_real_features, 4),
+        }
         if self.camera_params is not None:
             out["camera_params"] = self.camera_params
         if self.verification is not None:
@@ -51,22 +58,24 @@ class RefineResult:
 @dataclass
 class Correspondences:
     """What one rendering at a pose gives: keypoints in COLMAP pixels, row i of each array the same match."""
-    rgb: np.ndarray          # the rendering
-    seconds: dict            # render, extract, match
-    info: dict               # rendered_fraction, keypoints_rendered, matches, lifted
-    points2D: np.ndarray     # (N, 2) real-image keypoints of the lifted matches
-    points3D: np.ndarray     # (N, 3) their world points, through the rendered depth
-    rendered2D: np.ndarray   # (N, 2) the matched rendered keypoints
+
+    rgb: np.ndarray  # the rendering
+    seconds: dict  # render, extract, match
+    info: dict  # rendered_fraction, keypoints_rendered, matches, lifted
+    points2D: np.ndarray  # (N, 2) real-image keypoints of the lifted matches
+    points3D: np.ndarray  # (N, 3) their world points, through the rendered depth
+    rendered2D: np.ndarray  # (N, 2) the matched rendered keypoints
 
 
 @dataclass
 class Kept:
     """The iteration whose pose is kept so far: its pose, inliers, camera and history record."""
+
     pose: Pose
-    points2D: np.ndarray     # (N, 2) inlier real-image keypoints (COLMAP pixels)
-    points3D: np.ndarray     # (N, 3) their world points
-    camera: object           # the camera the pose was solved with (refined intrinsics, where refined)
-    record: dict             # the iteration's entry of RefineResult.iterations
+    points2D: np.ndarray  # (N, 2) inlier real-image keypoints (COLMAP pixels)
+    points3D: np.ndarray  # (N, 3) their world points
+    camera: object  # the camera the pose was solved with (refined intrinsics, where refined)
+    record: dict  # the iteration's entry of RefineResult.iterations
     view: Correspondences | None = None  # the rendering at this pose, where a later iteration made it
 
     @property
@@ -97,10 +106,17 @@ class Refiner:
         t2 = time.perf_counter()
         m = self.matcher(real, feats) if feats is not None else np.zeros((0, 2), np.int64)
         t3 = time.perf_counter()
-        X, ok = (lift(feats.keypoints[m[:, 1]], depth, camera, pose, self.conf.max_depth_jump) if len(m)
-                 else (np.zeros((0, 3)), np.zeros(0, bool)))
-        info = {"rendered_fraction": float(valid.mean()), "keypoints_rendered": 0 if feats is None else len(feats),
-                "matches": int(len(m)), "lifted": int(ok.sum())}
+        X, ok = (
+            lift(feats.keypoints[m[:, 1]], depth, camera, pose, self.conf.max_depth_jump)
+            if len(m)
+            else (np.zeros((0, 3)), np.zeros(0, bool))
+        )
+        info = {
+            "rendered_fraction": float(valid.mean()),
+            "keypoints_rendered": 0 if feats is None else len(feats),
+            "matches": int(len(m)),
+            "lifted": int(ok.sum()),
+        }
         p2 = real.keypoints[m[ok, 0]].astype(np.float64) + COLMAP_FROM_OPENCV
         pr = feats.keypoints[m[ok, 1]].astype(np.float64) + COLMAP_FROM_OPENCV if len(m) else np.zeros((0, 2))
         return Correspondences(rgb, {"render": t1 - t0, "extract": t2 - t1, "match": t3 - t2}, info, p2, X[ok], pr)
@@ -132,20 +148,30 @@ class Refiner:
             sol = solve_pose(p2, X, cam, c) if len(p2) >= max(4, c.min_matches) else None
             secs["solve"] = time.perf_counter() - t_s
             if sol is None:
-                res.reason = (f"iteration {it}: too few lifted matches ({len(p2)})" if len(p2) < max(4, c.min_matches)
-                              else f"iteration {it}: LO-RANSAC found no pose from {len(p2)} matches")
+                res.reason = (
+                    f"iteration {it}: too few lifted matches ({len(p2)})"
+                    if len(p2) < max(4, c.min_matches)
+                    else f"iteration {it}: LO-RANSAC found no pose from {len(p2)} matches"
+                )
                 rec["seconds"] = _rounded(secs)
                 break
             new_pose, inl, cam_new = sol
             err = reprojection_errors(p2[inl], X[inl], cam_new, new_pose)
             dpos, drot = pose_difference(pose, new_pose)
             secs["total"] = time.perf_counter() - t_it
-            rec.update(pose=new_pose.to_record(center=False), inliers=int(inl.sum()),
-                       effective_inliers=effective_inliers(p2[inl], c.cell_px),
-                       mean_reprojection_error_px=float(err.mean()) if len(err) else None,
-                       change_position_m=dpos, change_rotation_deg=drot, seconds=_rounded(secs))
-            log.info(f"  iteration {it}: {info['matches']} matches, {rec['inliers']} inliers "
-                     f"({rec['effective_inliers']} effective), moved {dpos:.3f} m / {drot:.3f} deg, {secs['total']:.2f} s")
+            rec.update(
+                pose=new_pose.to_record(center=False),
+                inliers=int(inl.sum()),
+                effective_inliers=effective_inliers(p2[inl], c.cell_px),
+                mean_reprojection_error_px=float(err.mean()) if len(err) else None,
+                change_position_m=dpos,
+                change_rotation_deg=drot,
+                seconds=_rounded(secs),
+            )
+            log.info(
+                f"  iteration {it}: {info['matches']} matches, {rec['inliers']} inliers "
+                f"({rec['effective_inliers']} effective), moved {dpos:.3f} m / {drot:.3f} deg, {secs['total']:.2f} s"
+            )
             # "best": a later iteration replaces the kept one unless it has fewer effective inliers (an
             # iteration that loses matches and jumps away from a converged pose does not get the last word)
             if kept is None or c.select == "last" or rec["effective_inliers"] >= kept.effective_inliers:
@@ -157,8 +183,10 @@ class Refiner:
             res.selected_iteration = kept.iteration
             if kept.effective_inliers > c.min_effective_inliers:
                 res.status, res.pose = "accepted", kept.pose
-                res.reason = (f"{kept.effective_inliers} effective inliers (> {c.min_effective_inliers}) "
-                              f"at iteration {kept.iteration} of {len(res.iterations)}")
+                res.reason = (
+                    f"{kept.effective_inliers} effective inliers (> {c.min_effective_inliers}) "
+                    f"at iteration {kept.iteration} of {len(res.iterations)}"
+                )
                 uv, X = kept.points2D, kept.points3D
                 res.inliers = {"u": uv[:, 0], "v": uv[:, 1], "X": X[:, 0], "Y": X[:, 1], "Z": X[:, 2]}
                 if c.refines_intrinsics:
@@ -179,9 +207,15 @@ class Refiner:
         off = v.points2D - v.rendered2D
         close = np.linalg.norm(off, axis=1) <= self.conf.ransac_max_error_px
         d = off[close]
-        return {"rgb": v.rgb, "real": v.points2D[close], "rendered": v.rendered2D[close], **v.info, "consistent": int(close.sum()),
-                "median_offset_px": float(np.median(np.linalg.norm(d, axis=1))) if len(d) else None,
-                "mean_offset_px": d.mean(0).tolist() if len(d) else None}
+        return {
+            "rgb": v.rgb,
+            "real": v.points2D[close],
+            "rendered": v.rendered2D[close],
+            **v.info,
+            "consistent": int(close.sum()),
+            "median_offset_px": float(np.median(np.linalg.norm(d, axis=1))) if len(d) else None,
+            "mean_offset_px": d.mean(0).tolist() if len(d) else None,
+        }
 
 
 def _rounded(seconds: dict) -> dict:

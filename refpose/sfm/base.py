@@ -98,8 +98,9 @@ def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
         for im in db.read_all_images():
             g = given.find_image_with_name(im.name)
             rec.add_camera_with_trivial_rig(db.read_camera(im.camera_id))
-            rec.add_image_with_trivial_frame(pycolmap.Image(name=im.name, camera_id=im.camera_id, image_id=im.image_id),
-                                             g.cam_from_world())
+            rec.add_image_with_trivial_frame(
+                pycolmap.Image(name=im.name, camera_id=im.camera_id, image_id=im.image_id), g.cam_from_world()
+            )
     finally:
         db.close()
     log.info("triangulating with the given poses fixed")
@@ -111,9 +112,17 @@ def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
     return tri, {**how, "given_pose_roundoff_max": roundoff, "given_points": int(given.num_points3D())}
 
 
-def build_base(images: Path, out: Path, work: Path, conf: dict | None = None, db_list: Path | None = None,
-               db_intrinsics: Path | None = None, scale_reference: Path | None = None, base_model: Path | None = None,
-               threads: int = 1) -> dict:
+def build_base(
+    images: Path,
+    out: Path,
+    work: Path,
+    conf: dict | None = None,
+    db_list: Path | None = None,
+    db_intrinsics: Path | None = None,
+    scale_reference: Path | None = None,
+    base_model: Path | None = None,
+    threads: int = 1,
+) -> dict:
     """Write the base model (COLMAP binary) to ``out`` and its SIFT features to ``work/database.db``;
     return the report written beside it. The model is ``base_model`` (a COLMAP model, re-triangulated
     with refpose's features) where given, else built from the images of ``db_list`` (db_images.txt) with
@@ -138,14 +147,18 @@ def build_base(images: Path, out: Path, work: Path, conf: dict | None = None, db
         features.extract(work / "database.db", images, db, db_cameras or None, conf.sift(threads))
         report["matching"] = match_database_images(work / "database.db", db, work, conf, threads)
         log.info("incremental mapping")
-        rec, sizes = mapping.incremental(work / "database.db", images, work / "models",
-                                         refine_intrinsics=conf.refine_intrinsics or not db_cameras,
-                                         num_threads=threads, image_names=db)
+        rec, sizes = mapping.incremental(
+            work / "database.db",
+            images,
+            work / "models",
+            refine_intrinsics=conf.refine_intrinsics or not db_cameras,
+            num_threads=threads,
+            image_names=db,
+        )
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
         if centres:
-            report["alignment"] = align.align_to_centres(rec, centres, conf.align_max_error_m,
-                                                         source=str(scale_reference))
+            report["alignment"] = align.align_to_centres(rec, centres, conf.align_max_error_m, source=str(scale_reference))
             removed = report["alignment"]["outliers"] if conf.remove_alignment_outliers else []
             for name in removed:
                 # an image registered metres away from where it was taken: wrongly registered (e.g. on

@@ -12,11 +12,11 @@ from .features import SiftConf
 @dataclass(frozen=True)
 class SfmConf(Section):
     max_num_features: int = SiftConf.max_num_features  # SIFT features per image
-    exhaustive_max_images: int = 150       # match all pairs up to this many database images; retrieval pairs above
-    retrieval_num_images: int = 30         # images matched with each image above exhaustive_max_images
-    refine_intrinsics: bool = False        # refine focal length and distortion of known cameras in bundle adjustment
-    align_max_error_m: float = 0.5         # RANSAC threshold of the Sim3 onto scale_reference.txt
-    sequence_overlap: int = 5              # sequence frames are matched with this many successors
+    exhaustive_max_images: int = 150  # match all pairs up to this many database images; retrieval pairs above
+    retrieval_num_images: int = 30  # images matched with each image above exhaustive_max_images
+    refine_intrinsics: bool = False  # refine focal length and distortion of known cameras in bundle adjustment
+    align_max_error_m: float = 0.5  # RANSAC threshold of the Sim3 onto scale_reference.txt
+    sequence_overlap: int = 5  # sequence frames are matched with this many successors
     remove_alignment_outliers: bool = True  # de-register database images farther than align_max_error_m from their known centre
 
     def sift(self, threads: int = 1) -> SiftConf:

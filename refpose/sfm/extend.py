@@ -18,8 +18,18 @@ from .conf import SfmConf
 log = logging.getLogger(__name__)
 
 
-def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, conf: dict | None = None,
-           extra: Path | None = None, sequences: Path | None = None, db_intrinsics: Path | None = None, threads: int = 1) -> dict:
+def extend(
+    images: Path,
+    base_dir: Path,
+    base_db: Path,
+    out: Path,
+    work: Path,
+    conf: dict | None = None,
+    extra: Path | None = None,
+    sequences: Path | None = None,
+    db_intrinsics: Path | None = None,
+    threads: int = 1,
+) -> dict:
     """Register the images of ``extra`` (extra_day_images.txt) and ``sequences`` (sequences.txt) into
     the base model (COLMAP binary in ``base_dir``, built from ``base_db``): each new image is matched
     against every base image, sequence frames also against their ``sequence_overlap`` successors (above
@@ -53,8 +63,9 @@ def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, c
         if len(base_names) <= n_max:
             pairs = [(n, b) for n in new for b in base_names]
         else:  # retrieval: the most similar images (base or new) of each new image
-            pairs = retrieval.pairs(work / "database.db", work / "vocab_tree.bin", new, base_names + new,
-                                    conf.retrieval_num_images, threads)
+            pairs = retrieval.pairs(
+                work / "database.db", work / "vocab_tree.bin", new, base_names + new, conf.retrieval_num_images, threads
+            )
         pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
         how = "new x base" if len(base_names) <= n_max else "retrieval"
         report["matching"] = {"pairs": how, "num_pairs": len(pairs)}
@@ -62,12 +73,18 @@ def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, c
         matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", threads)
         log.info("registering new images into the base model (base frames fixed)")
         try:
-            rec, _ = mapping.incremental(work / "database.db", images, work / "models",
-                                         refine_intrinsics=conf.refine_intrinsics,
-                                         num_threads=threads, seed=None, input_path=base_dir,
-                                         # not the database images the base step left out (unregistered, or
-                                         # removed as alignment outliers): the base model is final
-                                         image_names=base_names + new)
+            rec, _ = mapping.incremental(
+                work / "database.db",
+                images,
+                work / "models",
+                refine_intrinsics=conf.refine_intrinsics,
+                num_threads=threads,
+                seed=None,
+                input_path=base_dir,
+                # not the database images the base step left out (unregistered, or
+                # removed as alignment outliers): the base model is final
+                image_names=base_names + new,
+            )
         except mapping.NothingRegistered:
             raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir) from None
         # the base frames were held fixed: write back their exact values so they are bit-identical
@@ -80,6 +97,8 @@ def extend(images: Path, base_dir: Path, base_db: Path, out: Path, work: Path, c
     report["stats"] = mapping.model_stats(rec)
     report["seconds"] = round(time.perf_counter() - t0, 1)
     mapping.write_model(rec, out)
-    log.info(f"extended model: {report['extra_registered']}/{len(extra_names)} extra, "
-          f"{report['sequence_registered']}/{len(seq)} sequence images registered")
+    log.info(
+        f"extended model: {report['extra_registered']}/{len(extra_names)} extra, "
+        f"{report['sequence_registered']}/{len(seq)} sequence images registered"
+    )
     return report

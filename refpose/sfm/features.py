@@ -16,6 +16,7 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class SiftConf:
     """COLMAP's SIFT extraction (the workflow's: :meth:`refpose.sfm.conf.SfmConf.sift`)."""
+
     max_num_features: int = 2048
     max_image_size: int = 1600
     num_threads: int = 2
@@ -35,14 +36,23 @@ def extract(database: Path, images: Path, names: list[str], cameras: dict | None
     opts.num_threads = conf.num_threads
     opts.max_image_size = conf.max_image_size
     opts.sift.max_num_features = conf.max_num_features
-    pycolmap.extract_features(database, images, image_names=list(names), camera_mode=pycolmap.CameraMode.PER_IMAGE,
-                              extraction_options=opts, device=pycolmap.Device.cpu)
+    pycolmap.extract_features(
+        database,
+        images,
+        image_names=list(names),
+        camera_mode=pycolmap.CameraMode.PER_IMAGE,
+        extraction_options=opts,
+        device=pycolmap.Device.cpu,
+    )
     db = pycolmap.Database.open(str(database))
     try:
         found = {im.name: im for im in db.read_all_images()}
         unreadable = [n for n in names if n not in found]
         if unreadable:
-            raise InputError(f"COLMAP could not read {len(unreadable)} image(s), e.g. {unreadable[0]!r} (corrupt or not an image)", images / unreadable[0])
+            raise InputError(
+                f"COLMAP could not read {len(unreadable)} image(s), e.g. {unreadable[0]!r} (corrupt or not an image)",
+                images / unreadable[0],
+            )
         for n in names:
             if db.num_keypoints_for_image(found[n].image_id) == 0:
                 log.warning(f"no SIFT features in {n}")

@@ -14,7 +14,7 @@ import sqlite3
 import tempfile
 import time
 from collections import Counter
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,12 +33,12 @@ from .conf import SfmConf
 @dataclass(frozen=True)
 class LocalizeConf:
     sift: features.SiftConf = features.SiftConf()  # the model's SIFT settings (same features on both sides)
-    num_candidates: int = 20          # most similar model images matched (the paper's baselines use 20)
-    num_covisible: int = 10           # then the images sharing most 3D points with those (0: none)
+    num_candidates: int = 20  # most similar model images matched (the paper's baselines use 20)
+    num_covisible: int = 10  # then the images sharing most 3D points with those (0: none)
     exhaustive_max_images: int = 150  # up to this many model images: ranked by matching all; above: vocabulary tree
-    max_ratio: float = 0.8            # Lowe's ratio, both directions (COLMAP's SIFT matcher default)
-    min_inliers: int = 30             # accepted with at least this many inliers (COLMAP's abs_pose_min_num_inliers)
-    max_error_px: float = 12.0        # RANSAC reprojection threshold (COLMAP's abs_pose_max_error)
+    max_ratio: float = 0.8  # Lowe's ratio, both directions (COLMAP's SIFT matcher default)
+    min_inliers: int = 30  # accepted with at least this many inliers (COLMAP's abs_pose_min_num_inliers)
+    max_error_px: float = 12.0  # RANSAC reprojection threshold (COLMAP's abs_pose_max_error)
 
     @classmethod
     def from_sfm(cls, sfm: dict | SfmConf | None = None, threads: int = 1) -> "LocalizeConf":
@@ -48,8 +48,15 @@ class LocalizeConf:
         return cls(sift=sfm.sift(threads), exhaustive_max_images=sfm.exhaustive_max_images)
 
 
-def localize(model_dir: Path, database: Path, images: Path, name: str, camera: pycolmap.Camera | None = None,
-             conf: LocalizeConf = LocalizeConf(), threads: int = 1) -> dict:
+def localize(
+    model_dir: Path,
+    database: Path,
+    images: Path,
+    name: str,
+    camera: pycolmap.Camera | None = None,
+    conf: LocalizeConf = LocalizeConf(),
+    threads: int = 1,
+) -> dict:
     """Localize ``images/name`` against the model in ``model_dir`` whose SIFT features are in ``database``
     (image names as in the model); return the record: ``status`` "localized" | "failed", ``reason`` (a
     sentence), ``pose`` (``Pose.to_record()``, None unless localized), ``num_inliers``, ``num_correspondences``
@@ -66,8 +73,18 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
     t0 = time.perf_counter()
     rec = read_model(model_dir)  # its images need not be on disk: their features are in the database
     model = _model_features(database, rec, exclude=name)
-    record = {"name": name, "status": "failed", "reason": None, "pose": None, "num_inliers": 0, "num_correspondences": 0,
-              "candidates": [], "retrieval": None, "camera": None, "camera_source": None}
+    record = {
+        "name": name,
+        "status": "failed",
+        "reason": None,
+        "pose": None,
+        "num_inliers": 0,
+        "num_correspondences": 0,
+        "candidates": [],
+        "retrieval": None,
+        "camera": None,
+        "camera_source": None,
+    }
 
     def done(reason: str) -> dict:
         record["reason"] = reason
@@ -81,9 +98,12 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
         feats, cam = photo
         record["camera"] = camera_to_line(cam)
         guessed = camera is None
-        record["camera_source"] = ("given, fixed" if not guessed else
-                                   f"guessed by COLMAP ({cam.model.name}, focal length {cam.focal_length:.1f} "
-                                   f"{'from EXIF' if cam.has_prior_focal_length else '= 1.2 × max(width, height)'}), refined")
+        record["camera_source"] = (
+            "given, fixed"
+            if not guessed
+            else f"guessed by COLMAP ({cam.model.name}, focal length {cam.focal_length:.1f} "
+            f"{'from EXIF' if cam.has_prior_focal_length else '= 1.2 × max(width, height)'}), refined"
+        )
         if len(feats) == 0:
             return done("no SIFT features in the photo (blank or unreadable content)")
         matcher = RatioTest(conf.max_ratio)
@@ -95,7 +115,7 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
             pool = {}
             ranked = _retrieve(Path(tmp) / "photo.db", name, model, conf.num_candidates, threads)
             record["retrieval"] = f"vocabulary tree over {len(model)} model images"
-        cands = ranked[:conf.num_candidates]
+        cands = ranked[: conf.num_candidates]
         cands += _covisible(rec, cands, conf.num_covisible, exclude=name)
         record["candidates"] = cands
         kp_idx, p3d = _correspondences({n: pool[n] if n in pool else matcher(feats, model[n].features) for n in cands}, model)
@@ -125,9 +145,9 @@ def localize(model_dir: Path, database: Path, images: Path, name: str, camera: p
 
 @dataclass
 class _ModelImage:
-    keypoints: np.ndarray     # (N, 2) float32 SIFT keypoints (COLMAP pixel convention, as the model's points2D)
-    descriptors: np.ndarray   # (N, 128) uint8 SIFT descriptors, as COLMAP stores them
-    point3D_ids: np.ndarray   # per keypoint, the model's 3D point id (0: none)
+    keypoints: np.ndarray  # (N, 2) float32 SIFT keypoints (COLMAP pixel convention, as the model's points2D)
+    descriptors: np.ndarray  # (N, 128) uint8 SIFT descriptors, as COLMAP stores them
+    point3D_ids: np.ndarray  # per keypoint, the model's 3D point id (0: none)
 
     @property
     def features(self) -> Features:
@@ -155,11 +175,17 @@ def _model_features(database: Path, rec, exclude: str) -> dict[str, _ModelImage]
                     raise InputError(f"registered image {im.name!r} of the model has no features in the database", database)
                 (n, c, kp), (nd, cd, desc) = kp, desc
                 if n != len(im.points2D) or nd != n or cd != 128 or len(desc) != n * 128 or len(kp) != n * c * 4:
-                    raise InputError(f"image {im.name!r}: {n} keypoints and {nd} descriptors of length {cd} in the database, "
-                                     f"{len(im.points2D)} points in the model: not this model's SIFT database", database)
+                    raise InputError(
+                        f"image {im.name!r}: {n} keypoints and {nd} descriptors of length {cd} in the database, "
+                        f"{len(im.points2D)} points in the model: not this model's SIFT database",
+                        database,
+                    )
                 ids3d = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
-                out[im.name] = _ModelImage(np.frombuffer(kp, np.float32).reshape(n, c)[:, :2].copy(),
-                                           np.frombuffer(desc, np.uint8).reshape(n, 128), ids3d)
+                out[im.name] = _ModelImage(
+                    np.frombuffer(kp, np.float32).reshape(n, c)[:, :2].copy(),
+                    np.frombuffer(desc, np.uint8).reshape(n, 128),
+                    ids3d,
+                )
         finally:
             con.close()
     except sqlite3.Error as e:

@@ -15,8 +15,16 @@ class NothingRegistered(RefposeError):
     pass
 
 
-def incremental(database: Path, images: Path, workdir: Path, refine_intrinsics: bool = False, num_threads: int = 2,
-                seed: int | None = 0, input_path: Path | None = None, image_names: list[str] | None = None):
+def incremental(
+    database: Path,
+    images: Path,
+    workdir: Path,
+    refine_intrinsics: bool = False,
+    num_threads: int = 2,
+    seed: int | None = 0,
+    input_path: Path | None = None,
+    image_names: list[str] | None = None,
+):
     """Run COLMAP's incremental mapper; return (largest reconstruction, {model index: size}).
     With ``input_path`` it continues that model with its frames fixed; ``image_names`` restricts it to
     those images of the database."""
@@ -32,11 +40,14 @@ def incremental(database: Path, images: Path, workdir: Path, refine_intrinsics: 
     if image_names:
         opts.image_names = list(image_names)
     workdir.mkdir(parents=True, exist_ok=True)
-    recs = pycolmap.incremental_mapping(database, images, workdir, options=opts,
-                                        input_path="" if input_path is None else str(input_path))
+    recs = pycolmap.incremental_mapping(
+        database, images, workdir, options=opts, input_path="" if input_path is None else str(input_path)
+    )
     sizes = {int(k): r.num_reg_images() for k, r in recs.items()}
     if not recs:
-        raise NothingRegistered(f"COLMAP's mapper registered no images (database {database}); too few matches between the images?")
+        raise NothingRegistered(
+            f"COLMAP's mapper registered no images (database {database}); too few matches between the images?"
+        )
     best = max(recs.values(), key=lambda r: r.num_reg_images())
     return best, sizes
 

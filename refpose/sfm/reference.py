@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import logging
+
 import pycolmap
 
 from . import mapping
@@ -35,15 +36,18 @@ def subset(rec, keep: set[str], min_track_length: int = 2):
 
 def kinds(rec, db: set[str], extra: set[str], sequences: set[str]) -> dict:
     reg = mapping.registered_names(rec)
-    return {"db": len(reg & db), "extra": len(reg & extra), "sequence": len(reg & sequences),
-            "other": len(reg - db - extra - sequences)}
+    return {
+        "db": len(reg & db),
+        "extra": len(reg & extra),
+        "sequence": len(reg & sequences),
+        "other": len(reg - db - extra - sequences),
+    }
 
 
 def max_pose_difference(a, b, names) -> float:
     """The largest absolute difference of pose parameters (quaternion, translation) of ``names``
     between two reconstructions (0.0 when bit-identical)."""
-    return max((mapping.pose_param_difference(a.find_image_with_name(n), b.find_image_with_name(n)) for n in names),
-               default=0.0)
+    return max((mapping.pose_param_difference(a.find_image_with_name(n), b.find_image_with_name(n)) for n in names), default=0.0)
 
 
 def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), sequences=()) -> dict:
@@ -60,13 +64,19 @@ def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), 
     kept = mapping.registered_names(ref)
     moved = max_pose_difference(base, ref, kept & mapping.registered_names(base))
     if moved != 0.0:
-        raise RefposeError(f"database poses differ between the base and the reference model (by up to {moved:g}); the extension must keep them fixed")
+        raise RefposeError(
+            f"database poses differ between the base and the reference model (by up to {moved:g}); the extension must keep them fixed"
+        )
     groups = (db, set(extra), set(sequences))
-    stats = {name: {**mapping.model_stats(r), "registered_by_kind": kinds(r, *groups)}
-             for name, r in (("base", base), ("extended", extended), ("reference", ref))}
+    stats = {
+        name: {**mapping.model_stats(r), "registered_by_kind": kinds(r, *groups)}
+        for name, r in (("base", base), ("extended", extended), ("reference", ref))
+    }
     stats["reference"]["db_pose_max_difference_from_base"] = moved
     mapping.write_model(ref, out)
     io.write_json(stats_path, stats)
-    log.info(f"reference model: {stats['reference']['images']} database images, {stats['reference']['points']} points "
-          f"(extended: {stats['extended']['images']} images, {stats['extended']['points']} points)")
+    log.info(
+        f"reference model: {stats['reference']['images']} database images, {stats['reference']['points']} points "
+        f"(extended: {stats['extended']['images']} images, {stats['extended']['points']} points)"
+    )
     return stats

@@ -13,8 +13,7 @@ import pycolmap
 log = logging.getLogger(__name__)
 
 
-def build_tree(database: Path, out: Path, names: list[str], num_threads: int = 2, max_train: int = 200_000,
-               seed: int = 0) -> int:
+def build_tree(database: Path, out: Path, names: list[str], num_threads: int = 2, max_train: int = 200_000, seed: int = 0) -> int:
     """Train a vocabulary on the descriptors of ``names`` and write it to ``out``; return the number of
     visual words (about one per 50 training descriptors, 256 to 65536)."""
     db = pycolmap.Database.open(str(database))
@@ -38,7 +37,9 @@ def build_tree(database: Path, out: Path, names: list[str], num_threads: int = 2
     return words
 
 
-def pairs(database: Path, tree: Path, queries: list[str], names: list[str], k: int = 30, num_threads: int = 2) -> list[tuple[str, str]]:
+def pairs(
+    database: Path, tree: Path, queries: list[str], names: list[str], k: int = 30, num_threads: int = 2
+) -> list[tuple[str, str]]:
     """The ``k`` most similar images of every query (any image of the database), as name pairs."""
     words = build_tree(database, tree, names, num_threads)
     log.info(f"vocabulary tree: {words} visual words from {len(names)} images")

@@ -37,7 +37,9 @@ class TruthRenderer:
         self.town = town
         V, F, _ = town.mesh_arrays()
         self.V, self.F = V, F
-        self.ray_scene = o3d.t.geometry.RaycastingScene(nthreads=1)  # a deterministic BVH: ties at shared edges resolve alike in every run
+        self.ray_scene = o3d.t.geometry.RaycastingScene(
+            nthreads=1
+        )  # a deterministic BVH: ties at shared edges resolve alike in every run
         self.ray_scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
         el, az = np.radians(sun_elevation_deg), np.radians(sun_azimuth_deg)
         self.sun = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
@@ -73,17 +75,25 @@ class TruthRenderer:
             key = id(image)
             tex = self._tex_cache.get(key)
             if tex is None:
-                sampler = pyrender.Sampler(wrapS=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE,
-                                           wrapT=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE)
+                sampler = pyrender.Sampler(
+                    wrapS=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE,
+                    wrapT=pyrender.GLTF.REPEAT if repeat else pyrender.GLTF.CLAMP_TO_EDGE,
+                )
                 # RGBA: 4-byte texels keep every row aligned (pyrender leaves GL_UNPACK_ALIGNMENT at 4,
                 # which shears RGB textures whose rows are not a multiple of 4 bytes and reads past
                 # their end)
                 rgba = np.concatenate([image[..., :3], np.full(image.shape[:2] + (1,), 255, np.uint8)], axis=2)
                 tex = pyrender.Texture(source=np.ascontiguousarray(rgba, dtype=np.uint8), source_channels="RGBA", sampler=sampler)
                 self._tex_cache[key] = tex
-            mat = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False)
-            prim = pyrender.Primitive(positions=part.V.astype(np.float32), indices=part.F.astype(np.uint32),
-                                      texcoord_0=part.UV.astype(np.float32), material=mat)
+            mat = pyrender.MetallicRoughnessMaterial(
+                baseColorTexture=tex, baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False
+            )
+            prim = pyrender.Primitive(
+                positions=part.V.astype(np.float32),
+                indices=part.F.astype(np.uint32),
+                texcoord_0=part.UV.astype(np.float32),
+                material=mat,
+            )
         else:
             c = [v / 255.0 for v in color] + [1.0]
             mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=c, doubleSided=False)
@@ -164,7 +174,9 @@ class TruthRenderer:
             cos_s = np.clip(n @ self.sun, 0, 1)
             sun = 1.7 * cos_s * lit
             amb = 0.36 * (0.6 + 0.4 * np.clip(n[..., 2], 0, 1))
-            irr = (sun + amb)[..., None] * np.array([1.0, 0.97, 0.92], np.float32) + amb[..., None] * np.array([-0.03, 0.0, 0.06], np.float32)
+            irr = (sun + amb)[..., None] * np.array([1.0, 0.97, 0.92], np.float32) + amb[..., None] * np.array(
+                [-0.03, 0.0, 0.06], np.float32
+            )
             radiance = albedo * irr
         elif mode == "night":
             glow_rgba, _ = self._raster("glow", K, w, h, pose)

@@ -8,9 +8,9 @@ assembled in a temporary folder beside ``out`` and moved into place only when co
 
 from __future__ import annotations
 
-import logging
 import argparse
 import json
+import logging
 import shutil
 import sys
 import time
@@ -21,7 +21,6 @@ import cv2
 import numpy as np
 
 from .. import io
-from ..cameras import camera_to_line
 from . import sensor
 from .render import TruthRenderer
 from .shots import plan_shots
@@ -40,8 +39,9 @@ def log(msg: str) -> None:
     _log.info(msg)
 
 
-def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_depth: bool = False,
-               overrides: dict | None = None) -> dict:
+def synthesize(
+    out: str | Path, preset: str = "default", seed: int = 0, save_depth: bool = False, overrides: dict | None = None
+) -> dict:
     """Generate the dataset into ``out``; returns the summary written to ``out/scene.json``."""
     t_start = time.perf_counter()
     out = Path(out)
@@ -54,12 +54,18 @@ def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_dep
 
     t0 = time.perf_counter()
     town = build_town(town_spec, _rng(seed, "town"))
-    log(f"town: {len(town.buildings)} buildings, {len(town.parts)} parts, {len(town.lamps)} lamps, "
-        f"{len(town.materials)} materials ({time.perf_counter() - t0:.1f} s)")
-    renderer = TruthRenderer(town, sun_elevation_deg=_rng(seed, "sun").uniform(35, 50),
-                             sun_azimuth_deg=_rng(seed, "sun-az").uniform(0, 360))
+    log(
+        f"town: {len(town.buildings)} buildings, {len(town.parts)} parts, {len(town.lamps)} lamps, "
+        f"{len(town.materials)} materials ({time.perf_counter() - t0:.1f} s)"
+    )
+    renderer = TruthRenderer(
+        town, sun_elevation_deg=_rng(seed, "sun").uniform(35, 50), sun_azimuth_deg=_rng(seed, "sun-az").uniform(0, 360)
+    )
     shots = plan_shots(town, shot_spec, _rng(seed, "shots"), renderer.ray_scene)
-    log(f"planned {len(shots)} images: " + ", ".join(f"{k} {sum(s.kind == k for s in shots)}" for k in ("db", "sequence", "extra", "night")))
+    log(
+        f"planned {len(shots)} images: "
+        + ", ".join(f"{k} {sum(s.kind == k for s in shots)}" for k in ("db", "sequence", "extra", "night"))
+    )
 
     timings = {"day": [], "night": []}
     for i, s in enumerate(shots, start=1):
@@ -83,18 +89,38 @@ def synthesize(out: str | Path, preset: str = "default", seed: int = 0, save_dep
     db, seq, extra, night = by("db"), by("sequence"), by("extra"), by("night")
     hdr = f"synthtown preset={preset} seed={seed} (refpose synthetic generator v{GENERATOR_VERSION})"
     io.write_image_list(tmp / "db_images.txt", [s.name for s in db], header=hdr + "\ndatabase images")
-    io.write_cameras(tmp / "db_intrinsics.txt", {s.name: s.camera for s in db + seq + extra},
-                     header=hdr + "\nname MODEL width height params... (database, sequence and extra day images)")
-    io.write_image_list(tmp / "extra_day_images.txt", [s.name for s in extra], header=hdr + "\nday photos taken beside night queries")
+    io.write_cameras(
+        tmp / "db_intrinsics.txt",
+        {s.name: s.camera for s in db + seq + extra},
+        header=hdr + "\nname MODEL width height params... (database, sequence and extra day images)",
+    )
+    io.write_image_list(
+        tmp / "extra_day_images.txt", [s.name for s in extra], header=hdr + "\nday photos taken beside night queries"
+    )
     io.write_image_list(tmp / "sequences.txt", [s.name for s in seq], header=hdr + "\nsequence frames, in capture order")
-    io.write_cameras(tmp / "queries_with_intrinsics.txt", {s.name: s.camera for s in night}, header=hdr + "\nnight queries: name MODEL width height params...")
-    io.write_pairs(tmp / "day_night_pairs.txt", [(s.name, s.pair) for s in night if s.pair], header=hdr + "\nnight_query day_image")
-    io.write_poses(tmp / "initial_poses.txt", {s.name: s.initial for s in night if s.initial is not None},
-                   header=hdr + "\ninitial poses (as from a human annotator: 0.3-3 m, 1-5 deg off)\nname qw qx qy qz tx ty tz")
-    io.write_scale_reference(tmp / "scale_reference.txt", {s.name: s.pose.center for s in db},
-                             header=hdr + "\nknown camera centres of database images (metres): name x y z")
-    io.write_poses(tmp / "ground_truth" / "poses.txt", {s.name: s.pose for s in shots},
-                   header=hdr + "\ntrue cam_from_world of every image: name qw qx qy qz tx ty tz")
+    io.write_cameras(
+        tmp / "queries_with_intrinsics.txt",
+        {s.name: s.camera for s in night},
+        header=hdr + "\nnight queries: name MODEL width height params...",
+    )
+    io.write_pairs(
+        tmp / "day_night_pairs.txt", [(s.name, s.pair) for s in night if s.pair], header=hdr + "\nnight_query day_image"
+    )
+    io.write_poses(
+        tmp / "initial_poses.txt",
+        {s.name: s.initial for s in night if s.initial is not None},
+        header=hdr + "\ninitial poses (as from a human annotator: 0.3-3 m, 1-5 deg off)\nname qw qx qy qz tx ty tz",
+    )
+    io.write_scale_reference(
+        tmp / "scale_reference.txt",
+        {s.name: s.pose.center for s in db},
+        header=hdr + "\nknown camera centres of database images (metres): name x y z",
+    )
+    io.write_poses(
+        tmp / "ground_truth" / "poses.txt",
+        {s.name: s.pose for s in shots},
+        header=hdr + "\ntrue cam_from_world of every image: name qw qx qy qz tx ty tz",
+    )
     _write_mesh(town, tmp / "ground_truth" / "mesh.ply")
     io.write_json(tmp / "ground_truth" / "surface_classes.json", surface_classes(town))
     meta = {s.name: {"kind": s.kind, "region": s.region, "pair": s.pair} for s in shots}

@@ -15,18 +15,18 @@ import numpy as np
 
 @dataclass(frozen=True)
 class DaySensor:
-    target_median: float = 0.20   # auto exposure: median linear value of the image
-    noise: float = 0.004           # Gaussian noise on the gamma-encoded image
+    target_median: float = 0.20  # auto exposure: median linear value of the image
+    noise: float = 0.004  # Gaussian noise on the gamma-encoded image
 
 
 @dataclass(frozen=True)
 class NightSensor:
-    target_mean: float = 0.06     # auto exposure: mean linear value after gain ...
+    target_mean: float = 0.06  # auto exposure: mean linear value after gain ...
     gain_range: tuple = (3.0, 14.0)  # ... with the gain on linear light limited to this range
-    shot: float = 0.006            # shot-noise variance per unit of (gained) signal
-    read: float = 0.015            # read noise sigma after gain (linear light)
+    shot: float = 0.006  # shot-noise variance per unit of (gained) signal
+    read: float = 0.015  # read noise sigma after gain (linear light)
     cast: tuple = (1.06, 0.95, 0.78)
-    blur_p: float = 0.35           # fraction of images with blur
+    blur_p: float = 0.35  # fraction of images with blur
     blur_sigma: tuple = (0.8, 1.8)
 
 
@@ -55,7 +55,12 @@ def night_image(radiance: np.ndarray, rng: np.random.Generator, s: NightSensor =
             ker = np.zeros((k, k), np.float32)
             a = rng.uniform(0, np.pi)
             c = (k - 1) / 2
-            cv2.line(ker, (int(round(c - c * np.cos(a))), int(round(c - c * np.sin(a)))),
-                     (int(round(c + c * np.cos(a))), int(round(c + c * np.sin(a)))), 1.0, 1)
+            cv2.line(
+                ker,
+                (int(round(c - c * np.cos(a))), int(round(c - c * np.sin(a)))),
+                (int(round(c + c * np.cos(a))), int(round(c + c * np.sin(a)))),
+                1.0,
+                1,
+            )
             x = cv2.filter2D(x, -1, ker / ker.sum())
     return (np.clip(x, 0, 1) * 255 + 0.5).astype(np.uint8)

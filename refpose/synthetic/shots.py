@@ -22,12 +22,12 @@ COVER_WINDOW = window_camera(0.55, 0.4)
 @dataclass
 class Shot:
     name: str
-    kind: str            # db | sequence | extra | night
+    kind: str  # db | sequence | extra | night
     pose: Pose
-    camera: object       # pycolmap.Camera
+    camera: object  # pycolmap.Camera
     region: str
-    pair: str | None = None          # extra day photo <-> night query
-    initial: Pose | None = None      # given initial pose (original night queries)
+    pair: str | None = None  # extra day photo <-> night query
+    initial: Pose | None = None  # given initial pose (original night queries)
 
 
 def view_pose(center, yaw_deg, pitch_deg=0.0, roll_deg=0.0) -> Pose:
@@ -94,7 +94,12 @@ class Planner:
     def try_view(self, make, tries=60, what="a camera", covered=False, **kw):
         for _ in range(tries):
             pose = make()
-            if pose is not None and self.free(pose.center[:2]) and self.view_ok(pose, **kw) and (not covered or self.covered(pose)):
+            if (
+                pose is not None
+                and self.free(pose.center[:2])
+                and self.view_ok(pose, **kw)
+                and (not covered or self.covered(pose))
+            ):
                 return pose
         raise RuntimeError(f"could not place {what} with a valid view in {tries} tries; the layout is too tight")
 
@@ -114,8 +119,7 @@ class Planner:
 
     # -- database ----------------------------------------------------------------------------
     def db_shots(self):
-        town, spec, r = self.town, self.spec, self.rng
-        P = town.spec.plaza_half
+        town, spec = self.town, self.spec
         streets = list(town.spec.streets)
         sparse = town.spec.sparse_street
         dense_streets = [s for s in streets if s != sparse]
@@ -150,6 +154,7 @@ class Planner:
             c = np.array([rad * np.cos(th), rad * np.sin(th), self.eye()])
             yaw = np.degrees(th) + (180 + r.uniform(-35, 35) if inward else r.uniform(-40, 40))
             return view_pose(c, yaw, r.uniform(2, 12), r.uniform(-2, 2))
+
         return make
 
     def street_axis(self, st):
@@ -178,6 +183,7 @@ class Planner:
                 else:
                     yaw = yaw_d + (40 if i % 2 == 0 else -40) + r.uniform(-10, 10)
                 return view_pose(c, yaw, r.uniform(3, 12), r.uniform(-2, 2))
+
             out.append(self.try_view(make, what=f"{st} street database image {i + 1}"))
         return out
 
@@ -204,6 +210,7 @@ class Planner:
             def make(c2=c2, yaw0=yaw0, pan=pan):
                 c = np.array([c2[0] + r.uniform(-0.8, 0.8), c2[1] + r.uniform(-0.8, 0.8), 1.6])
                 return view_pose(c, yaw0 + pan + r.uniform(-5, 5), 6 + r.uniform(-2, 2), r.uniform(-1.5, 1.5))
+
             out.append(self.try_view(make, min_hit=0.35, what=f"sequence frame {i + 1}"))
         return out
 
@@ -225,6 +232,7 @@ class Planner:
             look = centre + along * r.uniform(-2, 2) - c
             yaw = np.degrees(np.arctan2(look[1], look[0])) + r.uniform(-15, 15)
             return view_pose(c, yaw, r.uniform(2, 12), r.uniform(-3, 3))
+
         return self.try_view(make, tries=400, what="a night query", covered=True)
 
     def near_pose(self, pose: Pose):
@@ -236,6 +244,7 @@ class Planner:
             u /= np.linalg.norm(u)
             p = perturb(pose, 0.0, r.uniform(1.0, 4.0), r)
             return Pose.from_center(p.R, pose.center + u * r.uniform(0.1, 0.5))
+
         return self.try_view(make, tries=200, min_hit=0.4, what="an extra day photo", covered=True)
 
 

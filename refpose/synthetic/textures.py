@@ -9,11 +9,47 @@ import cv2
 import numpy as np
 
 # Photographs bundled inside scikit-image (no download): used as wall, ground and poster textures.
-PHOTO_NAMES = ("brick", "gravel", "grass", "coffee", "astronaut", "chelsea", "rocket", "horse",
-               "camera", "text", "moon", "coins", "page", "hubble_deep_field", "retina", "logo")
+PHOTO_NAMES = (
+    "brick",
+    "gravel",
+    "grass",
+    "coffee",
+    "astronaut",
+    "chelsea",
+    "rocket",
+    "horse",
+    "camera",
+    "text",
+    "moon",
+    "coins",
+    "page",
+    "hubble_deep_field",
+    "retina",
+    "logo",
+)
 POSTERS = ("coffee", "astronaut", "chelsea", "rocket", "hubble_deep_field", "retina", "camera", "coins")
-WORDS = ("CAFE", "BAR", "HOTEL", "PHARMACIE", "BOULANGERIE", "TABAC", "BANK", "KIOSK", "PIZZA", "BOOKS",
-         "OPTIC", "FLORIST", "MARKET", "POST", "CINEMA", "SALON", "DELI", "TAILOR", "GALLERY", "HOSTEL")
+WORDS = (
+    "CAFE",
+    "BAR",
+    "HOTEL",
+    "PHARMACIE",
+    "BOULANGERIE",
+    "TABAC",
+    "BANK",
+    "KIOSK",
+    "PIZZA",
+    "BOOKS",
+    "OPTIC",
+    "FLORIST",
+    "MARKET",
+    "POST",
+    "CINEMA",
+    "SALON",
+    "DELI",
+    "TAILOR",
+    "GALLERY",
+    "HOSTEL",
+)
 
 
 @lru_cache(maxsize=None)
@@ -45,8 +81,9 @@ def value_noise(h: int, w: int, rng: np.random.Generator, scales=(4, 16, 64), we
     return out / max(1e-6, out.max())
 
 
-def quilt(h: int, w: int, sources, px_per_m: float, rng: np.random.Generator, src_m: float = 1.6,
-          patch_m: float = 0.7) -> np.ndarray:
+def quilt(
+    h: int, w: int, sources, px_per_m: float, rng: np.random.Generator, src_m: float = 1.6, patch_m: float = 0.7
+) -> np.ndarray:
     """A texture unique to one surface, quilted from randomly chosen, rotated and flipped patches of
     real photographs (``sources``: names; each photo spans ``src_m`` metres). Every wall gets its own
     arrangement, so two walls made of the same photo never match each other consistently (a shared
@@ -62,21 +99,25 @@ def quilt(h: int, w: int, sources, px_per_m: float, rng: np.random.Generator, sr
     for name in sources:
         img = photo(name)
         s = px_per_m * src_m / img.shape[1]
-        srcs.append(cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR).astype(np.float32))
+        srcs.append(
+            cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR).astype(np.float32)
+        )
     for y in range(-(step // 2), h, step):
         for x in range(-(step // 2), w, step):
             src = srcs[int(rng.integers(len(srcs)))]
             if src.shape[0] <= p or src.shape[1] <= p:
                 src = cv2.resize(src, (p + 2, p + 2))
             sy, sx = int(rng.integers(0, src.shape[0] - p)), int(rng.integers(0, src.shape[1] - p))
-            patch = np.rot90(src[sy:sy + p, sx:sx + p], int(rng.integers(4)))
+            patch = np.rot90(src[sy : sy + p, sx : sx + p], int(rng.integers(4)))
             if rng.random() < 0.5:
                 patch = patch[:, ::-1]
             patch = patch * rng.uniform(0.85, 1.15)
             y0, x0 = y + step // 2, x + step // 2
-            acc[y0:y0 + p, x0:x0 + p] += patch * win
-            wsum[y0:y0 + p, x0:x0 + p] += win
-    out = acc[step // 2:step // 2 + h, step // 2:step // 2 + w] / np.maximum(wsum[step // 2:step // 2 + h, step // 2:step // 2 + w], 1e-6)
+            acc[y0 : y0 + p, x0 : x0 + p] += patch * win
+            wsum[y0 : y0 + p, x0 : x0 + p] += win
+    out = acc[step // 2 : step // 2 + h, step // 2 : step // 2 + w] / np.maximum(
+        wsum[step // 2 : step // 2 + h, step // 2 : step // 2 + w], 1e-6
+    )
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
@@ -97,8 +138,9 @@ def plaster(h, w, rng, color, strength=1.0) -> np.ndarray:
     return np.clip(base * v, 0, 255).astype(np.uint8)
 
 
-def weathering(tex: np.ndarray, px_per_m: float, rng: np.random.Generator, density: float = 12.0,
-               strength: float = 1.0) -> np.ndarray:
+def weathering(
+    tex: np.ndarray, px_per_m: float, rng: np.random.Generator, density: float = 12.0, strength: float = 1.0
+) -> np.ndarray:
     """Unique marks on a surface (stains, chips, dirt, patches, a few scribbles), ``density`` per m²:
     they make repeated photo tiles distinguishable, as real walls are, so SIFT matches are unambiguous."""
     h, w = tex.shape[:2]
@@ -117,7 +159,9 @@ def weathering(tex: np.ndarray, px_per_m: float, rng: np.random.Generator, densi
             cv2.ellipse(layer, (int(x), int(y)), ax, float(ang), 0, 360, float(tone), -1, cv2.LINE_AA)
     for _ in range(int(rng.poisson(0.3 * area))):  # scribbles and cracks
         pts = np.cumsum(rng.normal(0, 0.12 * px_per_m, (int(rng.integers(3, 9)), 2)), 0) + rng.uniform([0, 0], [w, h])
-        cv2.polylines(layer, [pts.astype(np.int32)], False, float(-rng.uniform(0.2, 0.5)), max(1, int(0.015 * px_per_m)), cv2.LINE_AA)
+        cv2.polylines(
+            layer, [pts.astype(np.int32)], False, float(-rng.uniform(0.2, 0.5)), max(1, int(0.015 * px_per_m)), cv2.LINE_AA
+        )
     layer = cv2.GaussianBlur(layer, (0, 0), max(0.6, 0.01 * px_per_m))
     out *= np.clip(1.0 + strength * layer, 0.2, 2.0)[..., None]
     return np.clip(out, 0, 255).astype(np.uint8)
@@ -125,8 +169,18 @@ def weathering(tex: np.ndarray, px_per_m: float, rng: np.random.Generator, densi
 
 def wall_material(kind: str, h: int, w: int, px_per_m: float, rng: np.random.Generator) -> np.ndarray:
     """Base wall texture of a facade."""
-    color = rng.choice([(200, 180, 150), (225, 215, 190), (180, 120, 90), (150, 160, 170), (235, 230, 220),
-                        (190, 170, 200), (170, 190, 160), (210, 170, 120)])
+    color = rng.choice(
+        [
+            (200, 180, 150),
+            (225, 215, 190),
+            (180, 120, 90),
+            (150, 160, 170),
+            (235, 230, 220),
+            (190, 170, 200),
+            (170, 190, 160),
+            (210, 170, 120),
+        ]
+    )
     if kind == "brick":
         # skimage's brick photo shows ~ 1.6 m of wall
         t = tint(quilt(h, w, ["brick"], px_per_m, rng, src_m=1.6, patch_m=0.8), color, 0.6)
@@ -191,7 +245,9 @@ def _sign(tex, glow, x0, y0, x1, y1, rng, lit):
     if glow is not None and lit:
         col = np.array(fg if sum(fg) > 200 else (255, 240, 200), np.float32)
         gl = np.zeros((h, w, 3), np.uint8)
-        cv2.putText(gl, word, (org[0] - x0, org[1] - y0), cv2.FONT_HERSHEY_DUPLEX, scale, tuple(int(c) for c in col), thick, cv2.LINE_AA)
+        cv2.putText(
+            gl, word, (org[0] - x0, org[1] - y0), cv2.FONT_HERSHEY_DUPLEX, scale, tuple(int(c) for c in col), thick, cv2.LINE_AA
+        )
         glow[y0:y1, x0:x1] = np.maximum(glow[y0:y1, x0:x1], gl)
         cv2.rectangle(glow, (x0, y0), (x1, y1), tuple(int(0.35 * c) for c in col), max(1, thick))
 
@@ -203,18 +259,27 @@ def _poster(tex, x0, y0, x1, y1, rng):
     fh, fw = full.shape[:2]
     ch, cw = int(fh * rng.uniform(0.25, 0.45)), int(fw * rng.uniform(0.25, 0.45))
     cy, cx = int(rng.integers(0, fh - ch)), int(rng.integers(0, fw - cw))
-    p = full[cy:cy + ch, cx:cx + cw]
+    p = full[cy : cy + ch, cx : cx + cw]
     h, w = y1 - y0, x1 - x0
     ph, pw = p.shape[:2]
     s = max(h / ph, w / pw)
     p = cv2.resize(p, (int(np.ceil(pw * s)), int(np.ceil(ph * s))), interpolation=cv2.INTER_AREA)
     oy, ox = (p.shape[0] - h) // 2, (p.shape[1] - w) // 2
-    tex[y0:y1, x0:x1] = p[oy:oy + h, ox:ox + w]
+    tex[y0:y1, x0:x1] = p[oy : oy + h, ox : ox + w]
 
 
-def facade(width_m: float, height_m: float, px_per_m: float, rng: np.random.Generator, *,
-           wall: str = "plaster", floor_h: float = 3.0, shop: bool = True, lit_p: float = 0.35,
-           blank: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def facade(
+    width_m: float,
+    height_m: float,
+    px_per_m: float,
+    rng: np.random.Generator,
+    *,
+    wall: str = "plaster",
+    floor_h: float = 3.0,
+    shop: bool = True,
+    lit_p: float = 0.35,
+    blank: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
     """A facade texture (albedo, RGB uint8) and its night emission (RGB uint8, mostly black).
 
     Row 0 of the textures is the top of the wall. ``blank`` gives a windowless weak wall.
@@ -256,7 +321,16 @@ def facade(width_m: float, height_m: float, px_per_m: float, rng: np.random.Gene
             if sx1 - sx0 > 1.0:
                 _window(tex, glow, int(sx0 * m), int((y_floor - 2.2) * m), int(sx1 * m), int((y_floor - 0.5) * m), rng, 0.7, m)
                 if rng.random() < 0.8:
-                    _sign(tex, glow, int(sx0 * m), int((y_floor - 2.9) * m), int(sx1 * m), int((y_floor - 2.35) * m), rng, rng.random() < 0.6)
+                    _sign(
+                        tex,
+                        glow,
+                        int(sx0 * m),
+                        int((y_floor - 2.9) * m),
+                        int(sx1 * m),
+                        int((y_floor - 2.35) * m),
+                        rng,
+                        rng.random() < 0.6,
+                    )
             if rng.random() < 0.5 and door_x > 1.8:
                 px0 = 0.3
                 _poster(tex, int(px0 * m), int((y_floor - 2.0) * m), int((px0 + 0.8) * m), int((y_floor - 0.8) * m), rng)

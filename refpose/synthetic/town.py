@@ -26,8 +26,8 @@ DIRS = {"east": (1, 0), "north": (0, 1), "west": (-1, 0), "south": (0, -1)}
 
 @dataclass(frozen=True)
 class TownSpec:
-    plaza_half: float = 12.0          # plaza is [-P, P]^2
-    plaza_depth: float = 10.0         # depth of the buildings around the plaza
+    plaza_half: float = 12.0  # plaza is [-P, P]^2
+    plaza_depth: float = 10.0  # depth of the buildings around the plaza
     streets: tuple = ("east", "north", "west")
     sparse_street: str | None = "east"
     street_len: float = 20.0
@@ -35,10 +35,10 @@ class TownSpec:
     height_range: tuple = (6.0, 16.0)
     width_range: tuple = (6.0, 11.0)
     depth_range: tuple = (7.0, 11.0)
-    px_per_m: float = 64.0            # texture resolution of facades seen from open space
-    ground_px_per_m: float = 48.0     # texture resolution of the ground
-    back_px_per_m: float = 16.0       # and of walls that face into blocks
-    weak_wall_p: float = 0.18         # fraction of blank, weakly textured walls
+    px_per_m: float = 64.0  # texture resolution of facades seen from open space
+    ground_px_per_m: float = 48.0  # texture resolution of the ground
+    back_px_per_m: float = 16.0  # and of walls that face into blocks
+    weak_wall_p: float = 0.18  # fraction of blank, weakly textured walls
     balcony_p: float = 0.35
     lamp_spacing: float = 11.0
     details: bool = True
@@ -47,31 +47,52 @@ class TownSpec:
 @dataclass(frozen=True)
 class ShotSpec:
     """How many images of each kind, and their cameras."""
+
     n_db: int = 80
     n_sequence: int = 30
-    n_paired: int = 12                # night queries with an extra day photo beside them
-    n_original: int = 12              # night queries with given (perturbed) initial poses
+    n_paired: int = 12  # night queries with an extra day photo beside them
+    n_original: int = 12  # night queries with given (perturbed) initial poses
     db_size: tuple = (1024, 768)
     night_size: tuple = (1600, 1200)
-    sparse_db: int = 3                # database images in the sparse street
+    sparse_db: int = 3  # database images in the sparse street
     eye_height: tuple = (1.45, 1.85)
-    plaza_arc: tuple = (0.0, 360.0)   # where plaza database cameras stand (degrees around the centre)
-    plaza_inward_every: int = 3       # every n-th plaza view looks inward across the plaza (1: all)
-    night_like_db: bool = False       # night queries stand where plaza database views do
+    plaza_arc: tuple = (0.0, 360.0)  # where plaza database cameras stand (degrees around the centre)
+    plaza_inward_every: int = 3  # every n-th plaza view looks inward across the plaza (1: all)
+    night_like_db: bool = False  # night queries stand where plaza database views do
 
 
 PRESETS: dict[str, tuple[TownSpec, ShotSpec]] = {
     "default": (TownSpec(), ShotSpec()),
     "tiny": (
-        TownSpec(plaza_half=8.0, plaza_depth=8.0, streets=(), sparse_street=None, height_range=(6.0, 10.0),
-                 width_range=(5.0, 8.0), px_per_m=40.0, back_px_per_m=8.0, lamp_spacing=8.0,
-                 ground_px_per_m=32.0),
+        TownSpec(
+            plaza_half=8.0,
+            plaza_depth=8.0,
+            streets=(),
+            sparse_street=None,
+            height_range=(6.0, 10.0),
+            width_range=(5.0, 8.0),
+            px_per_m=40.0,
+            back_px_per_m=8.0,
+            lamp_spacing=8.0,
+            ground_px_per_m=32.0,
+        ),
         # a small, densely covered corner: every view looks across the plaza from its southern half,
         # so a dozen small images overlap enough for SfM
-        ShotSpec(n_db=16, n_sequence=4, n_paired=2, n_original=1, db_size=(640, 480), night_size=(800, 600),
-                 sparse_db=0, plaza_arc=(160.0, 290.0), plaza_inward_every=1, night_like_db=True),
+        ShotSpec(
+            n_db=16,
+            n_sequence=4,
+            n_paired=2,
+            n_original=1,
+            db_size=(640, 480),
+            night_size=(800, 600),
+            sparse_db=0,
+            plaza_arc=(160.0, 290.0),
+            plaza_inward_every=1,
+            night_like_db=True,
+        ),
     ),
 }
+
 
 def night_query_names(spec: ShotSpec) -> list[str]:
     """The names of the night queries that ``shots.plan_shots`` makes for ``spec``."""
@@ -87,8 +108,12 @@ def specs(preset: str = "default", overrides: dict | None = None):
     town_spec, shot_spec = PRESETS[preset]
     if overrides:
         shot_keys = {f.name for f in dataclasses.fields(shot_spec)}
-        shot_spec = dataclasses.replace(shot_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k in shot_keys})
-        town_spec = dataclasses.replace(town_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k not in shot_keys})
+        shot_spec = dataclasses.replace(
+            shot_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k in shot_keys}
+        )
+        town_spec = dataclasses.replace(
+            town_spec, **{k: (tuple(v) if isinstance(v, list) else v) for k, v in overrides.items() if k not in shot_keys}
+        )
     return town_spec, shot_spec
 
 
@@ -103,16 +128,17 @@ def query_names(preset: str = "default", overrides: dict | None = None) -> list[
 
 @dataclass
 class Material:
-    albedo: np.ndarray | None          # RGB uint8 texture, or None for a plain colour
-    glow: np.ndarray | None = None     # RGB uint8 night emission texture (same uv), or None
-    color: tuple = (200, 200, 200)     # plain colour (sRGB) when albedo is None
-    glow_color: tuple | None = None    # plain emission colour
-    repeat: bool = False               # tiled (uv beyond [0, 1])
+    albedo: np.ndarray | None  # RGB uint8 texture, or None for a plain colour
+    glow: np.ndarray | None = None  # RGB uint8 night emission texture (same uv), or None
+    color: tuple = (200, 200, 200)  # plain colour (sRGB) when albedo is None
+    glow_color: tuple | None = None  # plain emission colour
+    repeat: bool = False  # tiled (uv beyond [0, 1])
 
 
 @dataclass
 class Part:
     """Triangles with one material. Vertices are not shared between faces (flat shading)."""
+
     name: str
     material: str
     V: np.ndarray
@@ -138,11 +164,11 @@ class Town:
     spec: TownSpec
     parts: list = field(default_factory=list)
     materials: dict = field(default_factory=dict)
-    buildings: list = field(default_factory=list)   # Box footprints (for camera placement)
-    obstacles: list = field(default_factory=list)   # other solid boxes (monument, kiosk...)
-    lamps: list = field(default_factory=list)       # light positions (x, y, z)
-    regions: dict = field(default_factory=dict)     # name -> (x0, y0, x1, y1) of open space
-    walls: list = field(default_factory=list)       # (region, kind, centre, normal) of textured facades
+    buildings: list = field(default_factory=list)  # Box footprints (for camera placement)
+    obstacles: list = field(default_factory=list)  # other solid boxes (monument, kiosk...)
+    lamps: list = field(default_factory=list)  # light positions (x, y, z)
+    regions: dict = field(default_factory=dict)  # name -> (x0, y0, x1, y1) of open space
+    walls: list = field(default_factory=list)  # (region, kind, centre, normal) of textured facades
 
     def add(self, name, material, V, F, UV):
         self.parts.append(Part(name, material, np.asarray(V, np.float64), np.asarray(F, np.int64), np.asarray(UV, np.float64)))
@@ -226,15 +252,14 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
     ext = P + D
     # each ground area has its own texture spanning it once (no repetition)
     m["ground/plaza"] = Material(tx.ground("cobble", int(2 * ext * gpx), gpx, rng))
-    V, F, UV = quad((-ext, -ext, 0), (ext, -ext, 0), (ext, ext, 0), (-ext, ext, 0),
-                    uv=((0, 0), (1, 0), (1, 1), (0, 1)))
+    V, F, UV = quad((-ext, -ext, 0), (ext, -ext, 0), (ext, ext, 0), (-ext, ext, 0), uv=((0, 0), (1, 0), (1, 1), (0, 1)))
     town.add("ground/plaza", "ground/plaza", V, F, UV)
     town.regions["plaza"] = (-P, -P, P, P)
 
     rows = []  # (region, origin, along, normal, length): facades face `normal`
     for side, (dx, dy) in DIRS.items():
         a = np.array([-dy, dx], float)  # along the plaza side, counter-clockwise
-        n = -np.array([dx, dy], float)   # facades face the plaza centre
+        n = -np.array([dx, dy], float)  # facades face the plaza centre
         o = np.array([dx, dy], float) * P
         if side in spec.streets:
             rows.append(("plaza", o - a * P, a, n, P - W / 2))
@@ -249,7 +274,12 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
         end = start + L
         # ground of the street and its blocks
         g0 = d * P + D * d - lat * (W / 2 + spec.depth_range[1] + 1)
-        corners = [g0, g0 + d * (L + 12), g0 + d * (L + 12) + lat * (W + 2 * spec.depth_range[1] + 2), g0 + lat * (W + 2 * spec.depth_range[1] + 2)]
+        corners = [
+            g0,
+            g0 + d * (L + 12),
+            g0 + d * (L + 12) + lat * (W + 2 * spec.depth_range[1] + 2),
+            g0 + lat * (W + 2 * spec.depth_range[1] + 2),
+        ]
         cs = [(c[0], c[1], 0.0) for c in corners]
         if np.cross(np.r_[corners[1] - corners[0], 0], np.r_[corners[3] - corners[0], 0])[2] < 0:
             cs = cs[::-1]
@@ -267,7 +297,15 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
         # a building closing the far end
         c = d * (end + 3 + 4)
         half = np.abs(lat) * (W / 2 + 6) + np.abs(d) * 4
-        town.buildings.append(_building(town, f"{st}/end", Box(c[0] - half[0], c[1] - half[1], c[0] + half[0], c[1] + half[1], 0, rng.uniform(*spec.height_range)), rng, st))
+        town.buildings.append(
+            _building(
+                town,
+                f"{st}/end",
+                Box(c[0] - half[0], c[1] - half[1], c[0] + half[0], c[1] + half[1], 0, rng.uniform(*spec.height_range)),
+                rng,
+                st,
+            )
+        )
 
     for ri, (region, origin, along, normal, length) in enumerate(rows):
         depth_fixed = D if region == "plaza" else None
@@ -281,7 +319,9 @@ def build_town(spec: TownSpec, rng: np.random.Generator) -> Town:
             setback = 0.0 if region == "plaza" else rng.choice([0.0, 0.0, 0.3, 0.6])
             p0 = origin + along * pos - normal * setback
             p1 = origin + along * (pos + w) - normal * (setback + depth)
-            b = Box(min(p0[0], p1[0]), min(p0[1], p1[1]), max(p0[0], p1[0]), max(p0[1], p1[1]), 0.0, rng.uniform(*spec.height_range))
+            b = Box(
+                min(p0[0], p1[0]), min(p0[1], p1[1]), max(p0[0], p1[0]), max(p0[1], p1[1]), 0.0, rng.uniform(*spec.height_range)
+            )
             town.buildings.append(_building(town, f"{region}/r{ri}b{k}", b, rng, region))
             pos += w
             k += 1
@@ -331,7 +371,9 @@ def _texture_faces(town: Town, rng):
 
 
 def _in_regions(town, p, margin=0.0):
-    return any(x0 - margin <= p[0] <= x1 + margin and y0 - margin <= p[1] <= y1 + margin for x0, y0, x1, y1 in town.regions.values())
+    return any(
+        x0 - margin <= p[0] <= x1 + margin and y0 - margin <= p[1] <= y1 + margin for x0, y0, x1, y1 in town.regions.values()
+    )
 
 
 def _region_of(town, p):
@@ -346,7 +388,7 @@ def _region_of(town, p):
 def _facade_details(town, b, side, c, w, h, nrm, rng):
     spec = town.spec
     c = np.array(c)
-    tl, bl, br = c[0], c[1], c[2]
+    bl, br = c[1], c[2]
     right = (br - bl) / max(w, 1e-6)
     n3 = np.r_[nrm, 0.0]
     # balconies on upper floors
@@ -426,6 +468,7 @@ def _plaza_furniture(town: Town, rng):
         def plank(w, h):
             t = tx.weathering(cv2.resize(wood, (max(8, int(w * px)), max(8, int(h * px)))), px, rng, density=20)
             return t, None
+
         _unique_faces(town, f"bench/{k}", bb, plank)
         town.obstacles.append(bb)
 

@@ -236,6 +236,12 @@ def test_tiny_preset_end_to_end(checkout):
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
+    # a deleted per-query result is noticed: that query's job and the collection run again, nothing else
+    (res / "refine" / "query__night__0001.jpg.json").unlink()
+    r3 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
+    planned = _rules_run(r3.stdout + r3.stderr)
+    assert planned.count("refine_query") == 1 and "refine/query__night__0001.jpg.json" in r3.stdout, r3.stdout[-3000:]
+    assert set(planned) <= {"refine_query", "refined_poses", "gt_refine", "all"}, planned
 
 
 def _rules_run(output: str) -> list[str]:
@@ -313,6 +319,16 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     # and the model was not touched: the extension did not run again
     ext = json.loads((res / "sfm" / "extended_report.json").read_text())
     assert ext["extra_day_images"] == 1
+    # an edited image re-runs exactly the jobs that read it; a file no list names re-runs none
+    (root / "images" / "notes.txt").write_text("not an image of the dataset\n")
+    dry = snakemake(checkout, "-n", "--configfile", str(cfg))
+    assert dry.returncode == 0 and "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout[-2000:]
+    later = (root / "images" / query).stat().st_mtime + 10
+    os.utime(root / "images" / query, (later, later))
+    dry = snakemake(checkout, "-n", "--configfile", str(cfg))
+    planned = _rules_run(dry.stdout + dry.stderr)
+    assert planned.count("refine_query") == 1 and "query__night__0002.jpg" in dry.stdout, dry.stdout[-3000:]
+    assert set(planned) <= {"check_dataset", "scene_difficulty", "refine_query", "refined_poses", "all"}, planned
 
 
 def test_bad_real_dataset_fails_with_its_reason(checkout, tmp_path):

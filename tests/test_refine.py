@@ -324,3 +324,43 @@ def test_d2net_architecture_and_detection_with_random_weights():
     assert 0 < len(f) <= 200 and f.descriptors.shape[1] == 512
     assert np.allclose(np.linalg.norm(f.descriptors, axis=1), 1, atol=1e-4)
     assert (f.keypoints >= 0).all() and (f.keypoints < [128, 96]).all()
+
+
+def test_a_crafted_d2net_weights_file_is_never_executed(tmp_path, monkeypatch):
+    """A user-given weights file is loaded weights-only, also where the environment asks torch for full
+    unpickling: a pickle that would run code is refused with the setting's name, and the code never runs."""
+    import os
+    import pickle
+
+    from refpose import features
+    from refpose.errors import ConfigError
+
+    marker = tmp_path / "ran"
+
+    class Exploit:
+        def __reduce__(self):
+            return os.system, (f"touch {marker}",)
+
+    bad = tmp_path / "d2_tf.pth"
+    bad.write_bytes(pickle.dumps({"model": Exploit()}))
+    monkeypatch.setenv("TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD", "1")
+    with pytest.raises(ConfigError, match="refine.d2net_weights: .*d2_tf.pth holds more than weights"):
+        features.make("d2net", weights=str(bad))
+    assert not marker.exists()
+    # a real checkpoint layout (state dict under "model", training arguments as a Namespace) still loads
+    import argparse
+
+    import torch
+
+    from refpose.features.d2net import dense_network, load_weights
+
+    net = dense_network()
+    good = tmp_path / "good.pth"
+    torch.save(
+        {
+            "model": {f"dense_feature_extraction.model.{k}": v for k, v in net.state_dict().items()},
+            "args": argparse.Namespace(lr=1e-3),
+        },
+        good,
+    )
+    load_weights(dense_network(), good)

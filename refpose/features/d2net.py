@@ -101,7 +101,18 @@ def load_weights(net, path):
             "D2-Net ships no weights on PyPI; put its released d2_tf.pth (github.com/mihaidusmanu/d2-net) "
             "on disk and give its path in refine.d2net_weights"
         )
-    ckpt = torch.load(str(path), map_location="cpu")
+    import argparse
+    import pickle
+
+    # weights only, never code: a user-given file is not unpickled beyond tensors and plain containers (the
+    # released checkpoints keep their training arguments as an argparse.Namespace, which is allowed too)
+    try:
+        with torch.serialization.safe_globals([argparse.Namespace]):
+            ckpt = torch.load(str(path), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        raise ConfigError(
+            f"refine.d2net_weights: {path} holds more than weights (refused to unpickle it): {str(e).splitlines()[0]}"
+        ) from None
     sd = ckpt.get("model", ckpt) if isinstance(ckpt, dict) else ckpt
     prefix = "dense_feature_extraction.model."
     sd = {k[len(prefix) :] if k.startswith(prefix) else k: v for k, v in sd.items() if not k.startswith("detection")}

@@ -80,7 +80,7 @@ class LightGlueMatcher(Matcher):
         if width_confidence is not None:
             arch["width_confidence"] = width_confidence
         self.net = LightGlue(None, **arch)
-        sd = torch.load(weights_file(*_LIGHTGLUE_WEIGHTS[features]), map_location="cpu")
+        sd = torch.load(weights_file(*_LIGHTGLUE_WEIGHTS[features]), map_location="cpu", weights_only=True)
         sd = {k[len("matcher.") :] if k.startswith("matcher.") else k: v for k, v in sd.items() if not k.startswith("extractor.")}
         for i in range(self.net.conf.n_layers):  # the released checkpoints' older layer names
             sd = {

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 SEP = "__"
+# the longest per-query file name refpose writes is <wildcard>_inliers.parquet; file systems allow 255 bytes
+MAX_WILDCARD_BYTES = 255 - len("_inliers.parquet")
 
 
 def to_wildcard(name: str) -> str:
@@ -23,7 +25,15 @@ def to_wildcard(name: str) -> str:
         )
     if "\\" in name:
         raise ValueError(f"image name {name!r} contains a backslash; use '/' as separator")
-    return name.replace("/", SEP)
+    if "{" in name or "}" in name:
+        raise ValueError(f"image name {name!r} contains '{{' or '}}', which Snakemake reads as a wildcard")
+    wildcard = name.replace("/", SEP)
+    if len(wildcard.encode()) > MAX_WILDCARD_BYTES:
+        raise ValueError(
+            f"image name {name[:40]!r}... is {len(wildcard.encode())} bytes as a file name, more than "
+            f"{MAX_WILDCARD_BYTES} (its per-query files would exceed the file system's 255)"
+        )
+    return wildcard
 
 
 def from_wildcard(wildcard: str) -> str:

@@ -69,6 +69,11 @@ def plan_dataset(root: str | Path) -> DatasetPlan:
         except ValueError as e:
             raise InputError(str(e), qpath, rec["line"]) from None
     pairs = dict(_optional(root, "pairs", io.read_pairs, []))
+    for lineno, f in io.records(root / LIST_FILES["pairs"]) if pairs else []:
+        try:
+            to_wildcard(f[1])  # a day photo outside the model gets a job of its own
+        except ValueError as e:
+            raise InputError(str(e), root / LIST_FILES["pairs"], lineno) from None
     given = _optional(root, "initial", io.read_poses, {})
     queries = {
         n: QueryPlan(

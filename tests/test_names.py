@@ -26,3 +26,9 @@ def test_examples():
 def test_ambiguous_names_rejected(bad):
     with pytest.raises(ValueError):
         to_wildcard(bad)
+
+
+@pytest.mark.parametrize("name", ["query/{night}/1.jpg", "query/a}.jpg", "q/" + "x" * 240 + ".jpg"])
+def test_names_snakemake_or_the_file_system_cannot_take_are_refused(name):
+    with pytest.raises(ValueError, match="wildcard|255"):
+        to_wildcard(name)

@@ -9,6 +9,7 @@ import time
 import cv2
 import numpy as np
 
+from .errors import InputError
 from .io import read_image
 
 log = logging.getLogger(__name__)
@@ -39,9 +40,15 @@ def pair_difficulty(images_dir, pairs, threads: int = 1) -> dict:
     cv2.setNumThreads(max(1, int(threads)))
     per_pair = []
     t0 = time.perf_counter()
+    skipped = {}
     for i, (night, day) in enumerate(pairs, start=1):
-        a = read_image(images_dir / night, grayscale=True)
-        b = read_image(images_dir / day, grayscale=True)
+        try:  # a missing, empty or broken image skips its pair only: this is a diagnostic
+            a = read_image(images_dir / night, grayscale=True)
+            b = read_image(images_dir / day, grayscale=True)
+        except InputError as e:
+            skipped[night] = str(e)
+            log.warning(f"{i}/{len(pairs)} {night} <-> {day}: skipped: {e}")
+            continue
         r = sift_inliers(a, b)
         r.update(night=night, day=day)
         per_pair.append(r)
@@ -56,4 +63,5 @@ def pair_difficulty(images_dir, pairs, threads: int = 1) -> dict:
         "fraction_below_50_inliers": float(np.mean(inl < 50)) if len(inl) else None,
         "seconds": round(time.perf_counter() - t0, 2),
         "pairs": per_pair,
+        "skipped": skipped,
     }

@@ -84,7 +84,7 @@ def records(path: str | Path) -> Iterator[tuple[int, list[str]]]:
     if not path.is_file():
         raise InputError("file not found" if not path.exists() else "not a regular file", path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (Windows editors) is no field
     except UnicodeDecodeError as e:
         raise InputError(f"not a UTF-8 text file ({e.reason} at byte {e.start})", path) from None
     for lineno, line in enumerate(text.splitlines(), start=1):
@@ -282,6 +282,8 @@ def read_image(path: str | Path, grayscale: bool = False) -> np.ndarray:
     if not path.is_file():
         raise InputError("image not found", path)
     data = np.fromfile(str(path), dtype=np.uint8)
+    if data.size == 0:
+        raise InputError("image file is empty (0 bytes)", path)
     img = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE if grayscale else cv2.IMREAD_COLOR)
     if img is None:
         raise InputError("image could not be decoded (corrupt or not an image)", path)

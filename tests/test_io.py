@@ -129,3 +129,32 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path):
             raise RuntimeError("interrupted")
     assert target.read_text() == "old\n"
     assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
+
+
+def test_a_byte_order_mark_is_not_a_field(tmp_path):
+    p = tmp_path / "db_images.txt"
+    p.write_bytes("\ufeffdb/0001.jpg\ndb/0002.jpg\n".encode("utf-8"))
+    assert io.read_image_list(p) == ["db/0001.jpg", "db/0002.jpg"]
+
+
+def test_an_empty_or_broken_image_names_the_file(tmp_path):
+    from refpose.errors import InputError
+
+    (tmp_path / "empty.jpg").write_bytes(b"")
+    (tmp_path / "cut.jpg").write_bytes(b"\xff\xd8\xff\xe0 not a jpeg")
+    with pytest.raises(InputError, match=r"empty.jpg: image file is empty \(0 bytes\)"):
+        io.read_image(tmp_path / "empty.jpg")
+    with pytest.raises(InputError, match=r"cut.jpg: image could not be decoded"):
+        io.read_image(tmp_path / "cut.jpg")
+
+
+def test_scene_difficulty_skips_a_pair_with_a_bad_image(tmp_path):
+    import numpy as np
+
+    from refpose.difficulty import pair_difficulty
+
+    rng = np.random.default_rng(0)
+    io.write_image(tmp_path / "day.png", (rng.random((120, 160, 3)) * 255).astype(np.uint8))
+    (tmp_path / "night.png").write_bytes(b"")
+    r = pair_difficulty(tmp_path, [("night.png", "day.png"), ("day.png", "day.png")])
+    assert r["n_pairs"] == 1 and "night.png" in r["skipped"] and "empty" in r["skipped"]["night.png"]

@@ -190,15 +190,20 @@ def camera_from_record(rec: dict, path=None):
         raise InputError(str(e), path, rec.get("line")) from None
 
 
-def read_cameras(path: str | Path) -> dict:
-    """``name MODEL width height params…`` -> {name: pycolmap.Camera}, in file order."""
+def cameras_from_records(records: dict | None, path=None) -> dict:
+    """{name: pycolmap.Camera} of :func:`read_camera_records` records (e.g. handed to a job as params)."""
     cams = {}
-    for name, rec in read_camera_records(path).items():
+    for name, rec in (records or {}).items():
         try:
             cams[name] = camera_from_record(rec)
         except InputError as e:
-            raise InputError(f"image {name!r}: {e.problem}", path, rec["line"]) from None
+            raise InputError(f"image {name!r}: {e.problem}", path, rec.get("line")) from None
     return cams
+
+
+def read_cameras(path: str | Path) -> dict:
+    """``name MODEL width height params…`` -> {name: pycolmap.Camera}, in file order."""
+    return cameras_from_records(read_camera_records(path), path)
 
 
 read_queries_with_intrinsics = read_cameras

@@ -170,6 +170,20 @@ def initial_inputs(w):
     return out
 
 
+def camera_lists(ds, names):
+    """How a job gets the known cameras of the images ``names``: a synthetic dataset's db_intrinsics.txt as
+    an input; for a dataset on disk those images' own lines as params (``camera_params``), so that a line
+    for another image (a new day photo's) does not re-run the SfM."""
+    return list_files(ds, "db_intrinsics") if is_synthetic(ds) else {}
+
+
+def camera_params(ds, names):
+    if is_synthetic(ds):
+        return None
+    cams = plan(ds).day_cameras
+    return {n: cams[n] for n in sorted(set(names)) if n in cams}
+
+
 def day_camera(w):
     """The day photo's line of db_intrinsics.txt (None: guessed from the image)."""
     return plan(w.ds).day_cameras.get(from_wildcard(w.image))

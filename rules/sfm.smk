@@ -4,7 +4,8 @@
 
 rule sfm_base:
     input:
-        unpack(lambda w: list_files(w.ds, "db", "db_intrinsics", "scale_reference")),
+        unpack(lambda w: list_files(w.ds, "db", "scale_reference")),
+        unpack(lambda w: camera_lists(w.ds, plan(w.ds).db)),
         unpack(lambda w: base_model(w.ds)),
         unpack(
             lambda w: image_files(w.ds, plan(w.ds).db) if plan(w.ds).db or is_synthetic(w.ds) else {"images": image_root(w.ds)}
@@ -24,6 +25,7 @@ rule sfm_base:
     threads: 2
     params:
         images=lambda w: image_root(w.ds),
+        cameras=lambda w: camera_params(w.ds, plan(w.ds).db),
         conf=lambda w: config["sfm"],
     script:
         "../scripts/sfm_base.py"
@@ -31,7 +33,8 @@ rule sfm_base:
 
 rule sfm_extend:
     input:
-        unpack(lambda w: list_files(w.ds, "extra", "sequences", "db_intrinsics")),
+        unpack(lambda w: list_files(w.ds, "extra", "sequences")),
+        unpack(lambda w: camera_lists(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences])),
         unpack(lambda w: image_files(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences])),
         base="results/{ds}/sfm/base",
         base_db="results/{ds}/sfm/work_base/database.db",
@@ -51,6 +54,7 @@ rule sfm_extend:
     threads: 2
     params:
         images=lambda w: image_root(w.ds),
+        cameras=lambda w: camera_params(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences]),
         conf=lambda w: config["sfm"],
     script:
         "../scripts/sfm_extend.py"

@@ -12,14 +12,19 @@ from refpose.smk import rule_log
 
 with rule_log(snakemake):
     inp = snakemake.input
-    opt = {k: Path(inp[k]) for k in ("db", "db_intrinsics", "scale_reference", "base_model") if k in inp.keys()}
+    # the known cameras: the images' own lines of db_intrinsics.txt as params (a dataset on disk), or the file
+    if "db_intrinsics" in inp.keys():
+        cameras = io.read_cameras(inp.db_intrinsics)
+    else:
+        cameras = io.cameras_from_records(snakemake.params.cameras, "db_intrinsics.txt")
+    opt = {k: Path(inp[k]) for k in ("db", "scale_reference", "base_model") if k in inp.keys()}
     report = build_base(
         Path(snakemake.params.images),
         Path(snakemake.output.model),
         Path(snakemake.output.database).parent,
         snakemake.params.conf,
         db_list=opt.get("db"),
-        db_intrinsics=opt.get("db_intrinsics"),
+        cameras=cameras,
         scale_reference=opt.get("scale_reference"),
         base_model=opt.get("base_model"),
         threads=snakemake.threads,

@@ -12,7 +12,12 @@ from refpose.smk import rule_log
 
 with rule_log(snakemake):
     inp = snakemake.input
-    opt = {k: Path(inp[k]) for k in ("extra", "sequences", "db_intrinsics") if k in inp.keys()}
+    # the known cameras: the images' own lines of db_intrinsics.txt as params (a dataset on disk), or the file
+    if "db_intrinsics" in inp.keys():
+        cameras = io.read_cameras(inp.db_intrinsics)
+    else:
+        cameras = io.cameras_from_records(snakemake.params.cameras, "db_intrinsics.txt")
+    opt = {k: Path(inp[k]) for k in ("extra", "sequences") if k in inp.keys()}
     report = extend(
         Path(snakemake.params.images),
         Path(inp.base),
@@ -21,6 +26,7 @@ with rule_log(snakemake):
         Path(snakemake.output.database).parent,
         snakemake.params.conf,
         **opt,
+        cameras=cameras,
         threads=snakemake.threads,
     )
     io.write_json(snakemake.output.report, report)

@@ -39,7 +39,7 @@ def model(tiny_dataset, tmp_path_factory):
         tmp / "work",
         {},
         db_list=tiny_dataset / "db_images.txt",
-        db_intrinsics=tiny_dataset / "db_intrinsics.txt",
+        cameras=io.read_cameras(tiny_dataset / "db_intrinsics.txt"),
         scale_reference=tiny_dataset / "scale_reference.txt",
         threads=2,
     )

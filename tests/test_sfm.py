@@ -114,7 +114,7 @@ def _base_files(root):
     f = dataset_paths(root)
     return {
         "db_list": f.get("db"),
-        "db_intrinsics": f.get("db_intrinsics"),
+        "cameras": io.read_cameras(f["db_intrinsics"]) if "db_intrinsics" in f else None,
         "scale_reference": f.get("scale_reference"),
         "base_model": f.get("base_model"),
     }
@@ -124,7 +124,8 @@ def _extend_files(root):
     from refpose.dataset import dataset_paths
 
     f = dataset_paths(root)
-    return {"extra": f.get("extra"), "sequences": f.get("sequences"), "db_intrinsics": f.get("db_intrinsics")}
+    cameras = io.read_cameras(f["db_intrinsics"]) if "db_intrinsics" in f else None
+    return {"extra": f.get("extra"), "sequences": f.get("sequences"), "cameras": cameras}
 
 
 @pytest.fixture

@@ -118,7 +118,7 @@ def build_base(
     work: Path,
     conf: dict | None = None,
     db_list: Path | None = None,
-    db_intrinsics: Path | None = None,
+    cameras: dict | None = None,
     scale_reference: Path | None = None,
     base_model: Path | None = None,
     threads: int = 1,
@@ -126,12 +126,12 @@ def build_base(
     """Write the base model (COLMAP binary) to ``out`` and its SIFT features to ``work/database.db``;
     return the report written beside it. The model is ``base_model`` (a COLMAP model, re-triangulated
     with refpose's features) where given, else built from the images of ``db_list`` (db_images.txt) with
-    the cameras of ``db_intrinsics`` and scaled onto the camera centres of ``scale_reference``. ``conf``:
+    the known ``cameras`` ({name: pycolmap.Camera}, from db_intrinsics.txt) and scaled onto the camera centres of ``scale_reference``. ``conf``:
     the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys); COLMAP runs on ``threads`` threads."""
     t0 = time.perf_counter()
     conf = SfmConf.from_conf(conf)
     db = read_image_names(db_list) if db_list else []
-    db_cameras = io.read_cameras(db_intrinsics) if db_intrinsics else {}
+    db_cameras = cameras or {}
     centres = io.read_scale_reference(scale_reference) if scale_reference else {}
     report = {"source": None}
     _fresh(work)

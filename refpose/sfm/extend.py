@@ -27,7 +27,7 @@ def extend(
     conf: dict | None = None,
     extra: Path | None = None,
     sequences: Path | None = None,
-    db_intrinsics: Path | None = None,
+    cameras: dict | None = None,
     threads: int = 1,
 ) -> dict:
     """Register the images of ``extra`` (extra_day_images.txt) and ``sequences`` (sequences.txt) into
@@ -42,7 +42,7 @@ def extend(
     conf = SfmConf.from_conf(conf)
     extra_names = io.read_image_list(extra) if extra else []
     seq = io.read_image_list(sequences) if sequences else []
-    db_cameras = io.read_cameras(db_intrinsics) if db_intrinsics else {}
+    db_cameras = cameras or {}  # {name: pycolmap.Camera} of the new images whose intrinsics are known
     new = extra_names + seq
     if work.exists():
         shutil.rmtree(work)

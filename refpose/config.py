@@ -2,7 +2,7 @@
 base of the dataclasses that hold the defaults of the config sections.
 
 Each default has one home: the library's dataclasses (``refpose.sfm.conf.SfmConf``, the ``mvs`` steps'
-``refpose.mvs.pipeline.STEP_CONFS``, ``refpose.refine.RefineConf``) and, for ``initial`` and
+``refpose.mvs.conf.STEP_CONFS``, ``refpose.refine.RefineConf``) and, for ``initial`` and
 ``datasets.*.synthetic``, the keyword defaults of the functions they configure. The schema repeats them
 so that ``snakemake.utils.validate`` fills in every key (rules pass whole sections as params, whose
 changes Snakemake detects); tests/test_config.py checks that the two agree, key for key. Thread counts

@@ -121,9 +121,9 @@ def ground_truth_extra(ds):
 
 
 def mvs_params(step):
-    """The mvs settings one step uses (refpose.mvs.pipeline.STEP_CONFS): changing a meshing setting does
+    """The mvs settings one step uses (refpose.mvs.conf.STEP_CONFS): changing a meshing setting does
     not recompute depth maps."""
-    from refpose.mvs.pipeline import step_keys
+    from refpose.mvs.conf import step_keys  # no pycolmap while the DAG is built
 
     keys = step_keys(step)
     return {k: v for k, v in config["mvs"].items() if k in keys}

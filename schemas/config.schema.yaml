@@ -1,5 +1,5 @@
 # The defaults here repeat the library's, their one home: refpose.sfm.conf.SfmConf (sfm), the dataclasses
-# of refpose.mvs.pipeline.STEP_CONFS (mvs), refpose.refine.RefineConf (refine),
+# of refpose.mvs.conf.STEP_CONFS (mvs), refpose.refine.RefineConf (refine),
 # refpose.initial.InitialConf (initial), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
 # They are here so that validation fills in every key (rules pass whole sections as params, whose changes
 # Snakemake detects); tests/test_config.py checks that both name the same keys with the same defaults.

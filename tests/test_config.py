@@ -57,7 +57,7 @@ def test_unknown_dataset(config):
 # so that validation fills in every key; these tests keep the two in step.
 def _homes():
     from refpose.initial import InitialConf
-    from refpose.mvs.pipeline import STEP_CONFS
+    from refpose.mvs.conf import STEP_CONFS
     from refpose.refine import RefineConf
     from refpose.sfm.conf import SfmConf
     from refpose.synthetic.scene import synthesize
@@ -159,7 +159,7 @@ def test_mvs_step_keys_split_the_section():
     """rules/common.smk passes each MVS rule its step's keys: together the section, none in two steps
     but the backend (depth maps and their fusion follow it), so that a meshing change keeps the depth maps."""
     from refpose.config import load_schema
-    from refpose.mvs.pipeline import STEP_CONFS, step_keys
+    from refpose.mvs.conf import STEP_CONFS, step_keys
 
     keys = {s: set(step_keys(s)) for s in STEP_CONFS}
     assert set().union(*keys.values()) == set(load_schema(SCHEMA)["properties"]["mvs"]["properties"])

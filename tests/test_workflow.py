@@ -84,6 +84,17 @@ def test_dry_run_lists_jobs(checkout):
     assert "results/synthtown/refine/query__night__0024.jpg" in out
 
 
+def test_the_dag_is_built_without_pycolmap_open3d_or_torch(checkout):
+    """Building the DAG (input functions, params) reads lists only: a dry run works where pycolmap, Open3D
+    and torch cannot even be imported (e.g. a cluster's head node, and no seconds lost per job)."""
+    code = (
+        "import sys; sys.modules.update(pycolmap=None, open3d=None, torch=None); from snakemake.cli import main; "
+        "sys.argv = ['snakemake', '-n', '--cores', '1']; main()"
+    )
+    r = subprocess.run([sys.executable, "-c", code], cwd=checkout, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "refine_query" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
+
+
 def test_misspelled_config_key_is_named(checkout):
     r = snakemake(checkout, "-n", "--config", "datset=synthtown_tiny")
     assert r.returncode != 0

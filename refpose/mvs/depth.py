@@ -20,48 +20,16 @@ sources count at each pixel (robust to occlusion).
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from ..cameras import COLMAP_FROM_OPENCV
-from ..config import Section
 from ..poses import to_world
 from . import stereo
+from .conf import StereoConf
 from .fusion import _project, backproject
 from .workspace import View
-
-
-@dataclass(frozen=True)
-class StereoConf(Section):
-    """A view's depth map from its sources (``mvs`` settings of the depth step, with
-    :class:`refpose.mvs.pipeline.WorkspaceConf` and :class:`refpose.mvs.pipeline.BackendConf`)."""
-
-    coarse_planes: int = 96
-    family_planes: int = 64  # planes of each dominant-direction family
-    coarse_scale: float = 0.5  # resolution of the coarse sweeps (fraction of the view's)
-    plane_families: bool = True  # sweep the dominant directions too (else fronto-parallel only)
-    fine_steps: int = 8  # hypotheses on each side of the coarse estimate
-    fine_span: float = 2.0  # the fine window covers ± this many coarse plane steps
-    census_radius: int = 3
-    cost: str = "ncc"  # ncc | census | both (the mean of the two)
-    ncc_window: int = 7
-    ncc_eps: float = stereo.NCC_EPS  # windows whose std product is below this are flat (no cost)
-    best_k: int = 2  # sources that count at each pixel and hypothesis (the best ones)
-    single_source_penalty: float = (
-        0.05  # where only one source sees a pixel (best_k 2): its cost plus this (< 0: mean with a miss, cost 1)
-    )
-    p1: float = 0.1  # SGM penalties (costs are in 0..1 for census, 0..2 for 1 − NCC)
-    p2: float = 1.0
-    paths: int = 4
-    max_cost: float = 0.3  # reject pixels whose best-k cost is higher
-    # second pass, once every view has a depth map (:func:`propagate`)
-    propagation: bool = True
-    propagation_iterations: int = 2
-    propagation_passes: int = 1  # passes over all views; each starts from the previous pass's maps
-    propagation_offsets: tuple[int, ...] = (4, 16, 64)  # pixels: plane hypotheses from the depths this far away
-    propagation_max_cost: float = 0.45  # a propagated depth is kept at or below this cost
 
 
 def scaled(v: View, gray: np.ndarray, scale: float) -> tuple[View, np.ndarray]:

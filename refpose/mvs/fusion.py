@@ -2,30 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..cameras import COLMAP_FROM_OPENCV, pinhole_rays, sample_inverse_depth
-from ..config import Section
 from ..poses import directions_to_world, to_camera, to_world
+from .conf import FusionConf
 from .workspace import View
-
-
-@dataclass(frozen=True)
-class FusionConf(Section):
-    """Which depths the views confirm, and the fused cloud's resolution (``mvs`` settings of the fusion step)."""
-
-    min_consistent: int = 1  # views (of the neighbours) that must agree with a pixel's depth
-    max_reproj_px: float = 2.0  # forward-backward reprojection error (COLMAP's default)
-    max_rel_depth: float = 0.01  # relative depth difference (COLMAP's default)
-    voxel: float = 0.03  # metres: the fused cloud's resolution
-    stride: int = 1  # use every stride-th pixel of each depth map
-    neighbours: int = 12  # views that may confirm a view's depths (best covisibility first)
-    free_space_margin: float = 0.02  # a view whose depth is this much (relative) behind a point sees through it
-    max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
-    max_grazing_gain: float = 1.0  # tolerances × 1/cos(incidence on the source's surface), at most this (1: COLMAP's fixed ones)
-    grazing_max_normal_deg: float = 15.0  # ... only where the confirming view's surface normal is within this of the point's
 
 
 def backproject(v: View, depth: np.ndarray, stride: int = 1):

@@ -3,21 +3,9 @@ from the data, coloured from the points, and decimated to a face budget."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from ..config import Section
-
-
-@dataclass(frozen=True)
-class MeshConf(Section):
-    """The surface from the fused cloud (``mvs`` settings of the meshing step)."""
-
-    poisson_depth: int = 11
-    density_quantile: float = 0.02  # drop vertices whose Poisson density is in this lowest quantile
-    trim_distance: float = 0.10  # metres: drop vertices farther than this from every fused point
-    max_faces: int = 2_000_000  # decimate (quadric) above this
+from .conf import MeshConf
 
 
 def poisson_mesh(pcd, conf: MeshConf = MeshConf(), threads: int = 1):

@@ -10,61 +10,21 @@ import contextlib
 import json
 import logging
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pycolmap
 
 from .. import io
-from ..config import Section, unknown_key
-from ..errors import ConfigError, InputError, RefposeError
+from ..errors import InputError, RefposeError
 from ..names import to_wildcard
 from . import depth as dp
 from . import fusion as fu
 from . import mesh as me
 from . import workspace as ws
+from .conf import STEP_CONFS, BackendConf, WorkspaceConf, step_confs, step_keys  # noqa: F401  (re-exported)
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class BackendConf(Section):
-    """Which dense reconstruction computes the depth maps; their fusion follows it."""
-
-    backend: str = "auto"  # auto: COLMAP's PatchMatch where pycolmap has CUDA, else the CPU plane sweep | cpu | colmap
-
-
-@dataclass(frozen=True)
-class WorkspaceConf(Section):
-    """The views the CPU stereo works on (:mod:`refpose.mvs.workspace`): their size, their source views
-    and their depth ranges."""
-
-    max_image_size: int = 512  # long side of the undistorted views
-    num_sources: int = 6  # source views per view ...
-    near_sources: int = 3  # ... of which this many are the nearest ones looking the same way (0: covisibility only)
-    source_coverage: bool = True  # ... and the others are chosen for what they add to the coverage of the view's sparse points
-    min_plane_distance: float = 1.0  # metres: the nearest plane of a dominant-direction family
-
-
-# the ``mvs`` settings of each step: together the section's keys, each in one dataclass (BackendConf's in two steps)
-STEP_CONFS = {"depth": (BackendConf, WorkspaceConf, dp.StereoConf), "fuse": (BackendConf, fu.FusionConf), "mesh": (me.MeshConf,)}
-
-
-def step_keys(step: str) -> list[str]:
-    """The ``mvs`` keys that ``step`` (depth, fuse, mesh) reads."""
-    return [k for c in STEP_CONFS[step] for k in c.keys()]
-
-
-def step_confs(step: str, conf: dict | None) -> tuple:
-    """The conf dataclasses of ``step`` (:data:`STEP_CONFS`) from ``mvs`` settings: the step's keys, or
-    the whole section (the other steps' keys are theirs); a key of no step is an error."""
-    conf = conf or {}
-    known = {k for confs in STEP_CONFS.values() for c in confs for k in c.keys()}
-    unknown = [k for k in conf if k not in known]
-    if unknown:
-        raise ConfigError("mvs: " + "; ".join(unknown_key(k, sorted(known)) for k in unknown))
-    return tuple(c.from_conf({k: v for k, v in conf.items() if k in c.keys()}) for c in STEP_CONFS[step])
 
 
 def backend(b: str) -> str:

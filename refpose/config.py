@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 from pathlib import Path
 
 import yaml
@@ -63,7 +64,7 @@ def explain_errors(config: dict, schema: dict) -> list[str]:
 def check_config(config: dict, schema_path: str | Path) -> None:
     """Raise ConfigError listing every problem; also checks that ``dataset`` names a known dataset."""
     schema = load_schema(schema_path)
-    msgs = explain_errors(config, schema)
+    msgs = explain_errors(config, schema) + non_finite(config)
     if not msgs:
         ds = config["dataset"]
         if ds not in config["datasets"]:
@@ -74,6 +75,18 @@ def check_config(config: dict, schema_path: str | Path) -> None:
             )
     if msgs:
         raise ConfigError("invalid configuration:\n  - " + "\n  - ".join(msgs))
+
+
+def non_finite(value, path=()) -> list[str]:
+    """A problem for every NaN or infinite number in ``value`` (YAML's .nan and .inf pass JSON Schema's
+    bounds, since every comparison with NaN is false)."""
+    if isinstance(value, dict):
+        return [m for k, v in value.items() for m in non_finite(v, path + (k,))]
+    if isinstance(value, (list, tuple)):
+        return [m for i, v in enumerate(value) for m in non_finite(v, path + (i,))]
+    if isinstance(value, float) and not math.isfinite(value):
+        return [f"{_where(path)}: {value} is not a finite number"]
+    return []
 
 
 class Section:

@@ -7,7 +7,7 @@ import sys
 sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from refpose import io
-from refpose.refine import collect
+from refpose.refine import check_some_accepted, collect
 from refpose.smk import rule_log
 
 with rule_log(snakemake):
@@ -26,4 +26,5 @@ with rule_log(snakemake):
         header="refined poses of the night queries (refpose rule refined_poses): name qw qx qy qz tx ty tz (world to camera)\n"
         "a query whose refinement failed keeps its initial pose; status and reason: refine_summary.json",
     )
+    check_some_accepted(summary)  # a run in which every query fails is an error, with the likely common cause
     io.write_json(snakemake.output.summary, summary)

@@ -165,3 +165,14 @@ def test_mvs_step_keys_split_the_section():
     assert set().union(*keys.values()) == set(load_schema(SCHEMA)["properties"]["mvs"]["properties"])
     assert keys["depth"] & keys["fuse"] == {"backend"} and not keys["mesh"] & (keys["depth"] | keys["fuse"])
     assert {"poisson_depth", "trim_distance"} <= keys["mesh"] and {"ncc_eps", "propagation_passes"} <= keys["depth"]
+
+
+def test_nan_and_infinite_numbers_are_named(config):
+    """YAML's .nan passes every JSON Schema bound (comparisons with NaN are false): refused by name."""
+    config = dict(config)
+    config["refine"] = {"ransac_max_error_px": float("nan")}
+    config["mvs"] = {"voxel": float("inf")}
+    with pytest.raises(ConfigError) as e:
+        check_config(config, SCHEMA)
+    assert "refine.ransac_max_error_px: nan is not a finite number" in str(e.value)
+    assert "mvs.voxel: inf is not a finite number" in str(e.value)

@@ -364,3 +364,29 @@ def test_a_crafted_d2net_weights_file_is_never_executed(tmp_path, monkeypatch):
         good,
     )
     load_weights(dense_network(), good)
+
+
+def test_a_run_in_which_every_query_fails_is_an_error_naming_the_common_cause():
+    from refpose.errors import RefposeError
+    from refpose.refine import check_some_accepted
+
+    def summary(*statuses):
+        qs = {
+            f"q{i}": {"status": s, "reason": "mesh results/x/mesh.ply could not be used: no faces" if s == "failed" else "ok"}
+            for i, s in enumerate(statuses)
+        }
+        acc = sum(s == "accepted" for s in statuses)
+        return {
+            "n_queries": len(qs),
+            "accepted": acc,
+            "failed": statuses.count("failed"),
+            "skipped": statuses.count("skipped"),
+            "queries": qs,
+        }
+
+    check_some_accepted(summary("accepted", "failed"))
+    check_some_accepted(summary())
+    with pytest.raises(
+        RefposeError, match=r"no query was accepted \(2 failed, 1 skipped\).*'mesh results/x/mesh.ply could not be used'"
+    ):
+        check_some_accepted(summary("failed", "failed", "skipped"))

@@ -12,7 +12,7 @@ iterations of one query (Refiner); ``job``: one query's Snakemake job (run_query
 handling; ``collect``: the per-query results gathered. Progress goes to the ``refpose.refine.*``
 loggers (see refpose.log)."""
 
-from .collect import collect
+from .collect import check_some_accepted, collect
 from .conf import RefineConf, conf_dict
 from .geometry import effective_inliers, lift, reprojection_errors, solve_pose
 from .job import INLIER_COLUMNS, make_refiner, not_refined, run_query
@@ -34,4 +34,5 @@ __all__ = [
     "not_refined",
     "make_refiner",
     "collect",
+    "check_some_accepted",
 ]

@@ -45,3 +45,20 @@ def collect(json_paths) -> tuple[dict, dict]:
         "queries": queries,
     }
     return poses, summary
+
+
+def check_some_accepted(summary: dict) -> None:
+    """RefposeError when no query of a non-empty ``summary`` was accepted, naming the most common reason
+    (a bad mesh, wrong intrinsics or far-off initial poses fail every query alike)."""
+    from collections import Counter
+
+    from ..errors import RefposeError
+
+    if not summary["n_queries"] or summary["accepted"]:
+        return
+    reasons = Counter(s["reason"].split(":")[0] for s in summary["queries"].values())
+    raise RefposeError(
+        f"no query was accepted ({summary['failed']} failed, {summary['skipped']} skipped); the most common reason: "
+        f"{reasons.most_common(1)[0][0]!r}. Check the mesh (mesh/stats.json), the initial poses (initial_report.json) "
+        "and the refine settings; per query: refine/<query>.json"
+    )

@@ -222,7 +222,7 @@ def test_bad_input_fails_that_query_with_a_reason(tmp_path, small_mesh):
     assert out["status"] == "failed" and "bad.jpg" in out["reason"]
     # no initial pose
     out, _, _ = run_query("q/none.jpg", ok_img, cam, None, small_mesh, conf)
-    assert out["status"] == "failed" and "no initial pose" in out["reason"]
+    assert out["status"] == "skipped" and "no initial pose" in out["reason"] and "pose" not in out
     # a mesh that does not load
     broken = tmp_path / "broken.ply"
     broken.write_text("ply\nthis is not a mesh\n")

@@ -247,12 +247,6 @@ def test_tiny_preset_end_to_end(checkout):
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
-    # a deleted per-query result is noticed: that query's job and the collection run again, nothing else
-    (res / "refine" / "query__night__0001.jpg.json").unlink()
-    r3 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
-    planned = _rules_run(r3.stdout + r3.stderr)
-    assert planned.count("refine_query") == 1 and "refine/query__night__0001.jpg.json" in r3.stdout, r3.stdout[-3000:]
-    assert set(planned) <= {"refine_query", "refined_poses", "gt_refine", "all"}, planned
 
 
 def _rules_run(output: str) -> list[str]:

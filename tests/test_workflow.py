@@ -328,7 +328,8 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     (root / "images" / "notes.txt").write_text("not an image of the dataset\n")
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
     assert dry.returncode == 0 and "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout[-2000:]
-    os.utime(root / "images" / query)  # now: newer than every output
+    io.write_image(root / "images" / query, io.read_image(root / "images" / query)[:, ::-1].copy())  # mirrored: new content
+    # (Snakemake re-runs on content: a file merely touched keeps its recorded checksum and re-runs nothing)
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
     planned = _rules_run(dry.stdout + dry.stderr)
     assert planned.count("refine_query") == 1 and "query__night__0002.jpg" in dry.stdout, dry.stdout[-3000:]

@@ -24,8 +24,8 @@ class InitialConf(Section):
 
 def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
     """One query's spec (what :func:`initial_pose` takes) from the dataset's lists: its camera record
-    (io.read_camera_records), its given pose (Pose) and its day photo. The workflow builds the same spec
-    from refpose.plan while it builds the DAG; a synthetic dataset's job builds it here from the lists."""
+    (io.read_camera_records), its given pose (Pose) and its day photo. refpose.plan makes it while the
+    workflow builds its DAG; a synthetic dataset's job makes it from the lists it declares."""
     day = dict(pairs).get(name)
     cam = {k: v for k, v in cameras[name].items() if k != "line"}
     return {"name": name, "camera": cam, "given": given[name].to_record(center=False) if name in given else None, "day": day}
@@ -34,7 +34,8 @@ def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
 def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefer: str = InitialConf.prefer) -> dict:
     """The initial-pose record of one query: ``spec`` from :func:`query_spec` (or refpose.plan), the
     extended model (pycolmap, where its day photo may be registered) and/or the day photo's localization
-    record. Returns {query, camera, status ('ok' | 'skipped'), source, pose (record or None), reason}."""
+    record. Returns {query, camera, status ('ok' | 'skipped'), source, pose (record or None), reason,
+    localized (the pose is a localized day photo's)}."""
     if prefer not in SOURCES:
         raise ValueError(f"prefer must be one of {SOURCES}, not {prefer!r}")
     name, day = spec["name"], spec.get("day")
@@ -54,14 +55,24 @@ def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefe
                     f"day_photo:{day}",
                     Pose.from_record(localized["pose"]),
                     f"day photo {day} localized against the extended model ({localized.get('reason', '')})",
+                    localized=True,
                 )
             why = localized.get("reason") if localized else "not registered in the extended model"
             reasons.append(f"its day photo {day}: {why}")
     reason = "; ".join(reasons) or "no initial pose in initial_poses.txt and no day photo in day_night_pairs.txt"
-    return {"query": name, "camera": spec.get("camera"), "status": "skipped", "source": None, "pose": None, "reason": reason}
+    return {
+        "query": name,
+        "camera": spec.get("camera"),
+        "status": "skipped",
+        "source": None,
+        "pose": None,
+        "reason": reason,
+        "localized": False,
+    }
 
 
-def _record(spec, source, pose: Pose, reason) -> dict:
+def _record(spec, source, pose: Pose, reason, localized: bool = False) -> dict:
+    """An 'ok' record; ``localized``: the pose is that of a day photo localized on its own."""
     return {
         "query": spec["name"],
         "camera": spec.get("camera"),
@@ -69,6 +80,7 @@ def _record(spec, source, pose: Pose, reason) -> dict:
         "source": source,
         "pose": pose.to_record(center=False),
         "reason": reason,
+        "localized": localized,
     }
 
 
@@ -82,7 +94,7 @@ def collect(records: list[dict], prefer: str) -> tuple[dict[str, Pose], dict]:
         "prefer": prefer,
         "from_given": sum(s == "given" for s in sources.values()),
         "from_day_photo": sum(s.startswith("day_photo") for s in sources.values()),
-        "from_localized_day_photo": sum("localized" in r["reason"] for r in records if r["status"] == "ok"),
+        "from_localized_day_photo": sum(r["status"] == "ok" and r["localized"] for r in records),
         "source": sources,
         "skipped": {r["query"]: r["reason"] for r in records if r["status"] != "ok"},
     }

@@ -8,12 +8,13 @@ query names from its preset; its jobs then read the lists, which they declare as
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from . import io
 from .dataset import LIST_FILES, read_image_names
 from .errors import InputError
+from .initial import query_spec
 from .names import to_wildcard
 
 
@@ -25,7 +26,8 @@ class QueryPlan:
     day: str | None = None  # its day photo in day_night_pairs.txt
 
     def spec(self) -> dict:
-        return {"name": self.name, "camera": self.camera, "given": self.given, "day": self.day}
+        """The query's spec as refpose.initial.query_spec makes it (its fields are that spec's keys)."""
+        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -63,24 +65,12 @@ def plan_dataset(root: str | Path) -> DatasetPlan:
     if not qpath.exists():
         raise InputError(f"required file {LIST_FILES['queries']} is missing", root)
     cams = io.read_camera_records(qpath)
-    for name, rec in cams.items():
-        try:
-            to_wildcard(name)
-        except ValueError as e:
-            raise InputError(str(e), qpath, rec["line"]) from None
-    pairs = dict(_optional(root, "pairs", io.read_pairs, []))
-    for lineno, f in io.records(root / LIST_FILES["pairs"]) if pairs else []:
-        try:
-            to_wildcard(f[1])  # a day photo outside the model gets a job of its own
-        except ValueError as e:
-            raise InputError(str(e), root / LIST_FILES["pairs"], lineno) from None
+    _wildcard_names(qpath, [(rec["line"], name) for name, rec in cams.items()])
+    pairs = _optional(root, "pairs", io.read_pairs, [])
+    if pairs:  # a day photo outside the model gets a job of its own
+        _wildcard_names(root / LIST_FILES["pairs"], [(lineno, f[1]) for lineno, f in io.records(root / LIST_FILES["pairs"])])
     given = _optional(root, "initial", io.read_poses, {})
-    queries = {
-        n: QueryPlan(
-            n, {k: v for k, v in c.items() if k != "line"}, given[n].to_record(center=False) if n in given else None, pairs.get(n)
-        )
-        for n, c in cams.items()
-    }
+    queries = {n: QueryPlan(**query_spec(n, cams, pairs, given)) for n in cams}
     db = tuple(_optional(root, "db", read_image_names, []))
     day_cams = _optional(root, "db_intrinsics", io.read_camera_records, {})
     return DatasetPlan(
@@ -90,6 +80,15 @@ def plan_dataset(root: str | Path) -> DatasetPlan:
         tuple(_optional(root, "sequences", io.read_image_list, [])),
         {n: {k: v for k, v in c.items() if k != "line"} for n, c in day_cams.items()},
     )
+
+
+def _wildcard_names(path, numbered_names) -> None:
+    """InputError (file, line) for the first of the (line, name) pairs that cannot be a job's wildcard."""
+    for lineno, name in numbered_names:
+        try:
+            to_wildcard(name)
+        except ValueError as e:
+            raise InputError(str(e), path, lineno) from None
 
 
 def plan_names(query_names) -> DatasetPlan:

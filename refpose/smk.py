@@ -58,3 +58,18 @@ def rule_log(snakemake):
         raise
     else:
         restore()
+
+
+def read_input(snakemake, key: str, reader, default=None):
+    """``reader`` of the job's input ``key`` where its rule declares one (an optional file), else ``default``."""
+    return reader(snakemake.input[key]) if key in snakemake.input.keys() else default
+
+
+def known_cameras(snakemake) -> dict:
+    """{name: pycolmap.Camera} a job's rule hands it: the db_intrinsics.txt file where it is an input (a
+    synthetic dataset), else the images' own lines of it as ``params.cameras`` (rules/common.smk)."""
+    from . import io
+
+    return read_input(snakemake, "db_intrinsics", io.read_cameras) or io.cameras_from_records(
+        snakemake.params.cameras, "db_intrinsics.txt"
+    )

@@ -93,13 +93,13 @@ def image_files(ds, names):
     return {"images": [f for f in (f"{image_root(ds)}/{n}" for n in sorted(set(names))) if Path(f).is_file()]}
 
 
-def model_images(ds):
-    """The image inputs of the jobs that read the model's images: the database, extra day and sequence
-    images (a given base_model/ without db_images.txt: the images folder, whose model is read by the job)."""
-    p = plan(ds)
-    if not is_synthetic(ds) and base_model(ds) and not p.db:
+def model_images(ds, names):
+    """The image inputs of a job that reads the model's images ``names`` (of the database, extra day and
+    sequence lists); a given base_model/ without db_images.txt: the images folder (the job reads the
+    model's names)."""
+    if not is_synthetic(ds) and not plan(ds).db:
         return {"images": image_root(ds)}
-    return image_files(ds, p.model_images)
+    return image_files(ds, names)
 
 
 def query_image(w):

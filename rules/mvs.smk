@@ -4,7 +4,7 @@
 
 rule mvs_depth:
     input:
-        unpack(lambda w: model_images(w.ds)),
+        unpack(lambda w: model_images(w.ds, plan(w.ds).model_images)),
         extended="results/{ds}/sfm/extended",
     output:
         work=directory("results/{ds}/mvs"),

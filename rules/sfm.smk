@@ -7,9 +7,7 @@ rule sfm_base:
         unpack(lambda w: list_files(w.ds, "db", "scale_reference")),
         unpack(lambda w: camera_lists(w.ds, plan(w.ds).db)),
         unpack(lambda w: base_model(w.ds)),
-        unpack(
-            lambda w: image_files(w.ds, plan(w.ds).db) if plan(w.ds).db or is_synthetic(w.ds) else {"images": image_root(w.ds)}
-        ),
+        unpack(lambda w: model_images(w.ds, plan(w.ds).db)),
     output:
         model=directory("results/{ds}/sfm/base"),
         report="results/{ds}/sfm/base_report.json",

@@ -9,20 +9,19 @@ from pathlib import Path
 
 from refpose import io
 from refpose.gt.mesh import evaluate
-from refpose.smk import rule_log
+from refpose.smk import read_input, rule_log
 
 log = logging.getLogger("refpose.gt")
 
 with rule_log(snakemake):
     inp = snakemake.input
-    cams = io.read_cameras(inp.db_intrinsics) if "db_intrinsics" in inp.keys() else {}
     rep = evaluate(
         Path(inp.gt_mesh),
         Path(inp.mesh),
-        cams,
+        read_input(snakemake, "db_intrinsics", io.read_cameras, {}),
         io.read_poses(inp.gt_poses),
         io.read_image_list(inp.db),
-        surface_classes=Path(inp.surface_classes) if "surface_classes" in inp.keys() else None,
+        surface_classes=read_input(snakemake, "surface_classes", Path),
     )
     for k, v in rep.items():
         log.info(f"{k}: {v}")

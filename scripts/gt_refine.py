@@ -5,8 +5,6 @@ import sys
 
 sys.path.insert(0, str(__import__('pathlib').Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
-import json
-from pathlib import Path
 
 from refpose import io
 from refpose.gt.refine import evaluate
@@ -15,7 +13,7 @@ from refpose.smk import rule_log
 log = logging.getLogger("refpose.gt")
 
 with rule_log(snakemake):
-    summary = json.loads(Path(snakemake.input.summary).read_text())
+    summary = io.read_json(snakemake.input.summary)
     rep = evaluate(summary, io.read_poses(snakemake.input.poses), io.read_poses(snakemake.input.gt_poses))
     for k, v in rep.items():
         if not isinstance(v, dict):

@@ -5,21 +5,18 @@ import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
-import json
-from pathlib import Path
 
 import pycolmap
 
 from refpose import io
 from refpose.gt.sfm import evaluate
-from refpose.smk import rule_log
+from refpose.smk import read_input, rule_log
 
 log = logging.getLogger("refpose.gt")
 
 with rule_log(snakemake):
     inp = snakemake.input
-    names = lambda k: io.read_image_list(inp[k]) if k in inp.keys() else []  # noqa: E731
-    info = json.loads(Path(inp.images).read_text()) if "images" in inp.keys() else None
+    names = lambda k: read_input(snakemake, k, io.read_image_list, [])  # noqa: E731
     rep = evaluate(
         io.read_poses(inp.gt_poses),
         pycolmap.Reconstruction(inp.extended),
@@ -28,7 +25,7 @@ with rule_log(snakemake):
         extra=names("extra"),
         sequences=names("sequences"),
         queries=list(io.read_camera_records(inp.queries)),
-        info=info,
+        info=read_input(snakemake, "images", io.read_json),
     )
     for k, v in rep.items():
         if not isinstance(v, dict):

@@ -5,14 +5,12 @@ import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
-import json
-from pathlib import Path
 
 import pycolmap
 
 from refpose import io
 from refpose.initial import initial_pose, query_spec
-from refpose.smk import rule_log
+from refpose.smk import read_input, rule_log
 
 log = logging.getLogger("refpose.initial")
 
@@ -20,11 +18,13 @@ with rule_log(snakemake):
     inp, p = snakemake.input, snakemake.params
     spec = p.spec
     if spec is None:  # a synthetic dataset: the query's lines from the generated lists
-        read = lambda k, reader, default: reader(inp[k]) if k in inp.keys() else default  # noqa: E731
         spec = query_spec(
-            p.name, io.read_camera_records(inp.queries), read("pairs", io.read_pairs, []), read("initial", io.read_poses, {})
+            p.name,
+            io.read_camera_records(inp.queries),
+            read_input(snakemake, "pairs", io.read_pairs, []),
+            read_input(snakemake, "initial", io.read_poses, {}),
         )
-    localized = json.loads(Path(inp.localized).read_text()) if "localized" in inp.keys() else None
+    localized = read_input(snakemake, "localized", io.read_json)
     rec = initial_pose(spec, pycolmap.Reconstruction(inp.extended), localized, p.prefer)
     log.info(f"{p.name}: {rec['status']}: {rec['reason']}")
     io.write_json(snakemake.output[0], rec)

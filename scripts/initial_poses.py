@@ -5,8 +5,6 @@ import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
-import json
-from pathlib import Path
 
 from refpose import io
 from refpose.initial import collect
@@ -15,7 +13,7 @@ from refpose.smk import rule_log
 log = logging.getLogger("refpose.initial")
 
 with rule_log(snakemake):
-    records = [json.loads(Path(f).read_text()) for f in snakemake.input.records]
+    records = [io.read_json(f) for f in snakemake.input.records]
     poses, report = collect(records, snakemake.params.prefer)
     for q, why in report["skipped"].items():
         log.info(f"skipped {q}: {why}")

@@ -5,8 +5,6 @@ import sys
 
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
-import json
-from pathlib import Path
 
 import torch
 
@@ -20,7 +18,7 @@ with rule_log(snakemake):
     p = snakemake.params
     torch.set_num_threads(snakemake.threads)
     conf = RefineConf.from_conf({**p.refine, "num_threads": snakemake.threads})
-    init = json.loads(Path(snakemake.input.initial).read_text())
+    init = io.read_json(snakemake.input.initial)
     name, cam = init["query"], init["camera"]
     size = (cam["width"], cam["height"]) if cam and cam["width"] > 0 and cam["height"] > 0 else None
     try:

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from refpose import io
 from refpose.difficulty import pair_difficulty
-from refpose.smk import rule_log
+from refpose.smk import read_input, rule_log
 
 with rule_log(snakemake):
-    pairs = io.read_pairs(snakemake.input.pairs) if "pairs" in snakemake.input.keys() else []
+    pairs = read_input(snakemake, "pairs", io.read_pairs, [])
     res = pair_difficulty(Path(snakemake.params.images), pairs, threads=snakemake.threads)
     io.write_json(snakemake.output[0], res)

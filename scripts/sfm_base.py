@@ -8,15 +8,10 @@ from pathlib import Path
 
 from refpose import io
 from refpose.sfm.base import build_base
-from refpose.smk import rule_log
+from refpose.smk import known_cameras, rule_log
 
 with rule_log(snakemake):
     inp = snakemake.input
-    # the known cameras: the images' own lines of db_intrinsics.txt as params (a dataset on disk), or the file
-    if "db_intrinsics" in inp.keys():
-        cameras = io.read_cameras(inp.db_intrinsics)
-    else:
-        cameras = io.cameras_from_records(snakemake.params.cameras, "db_intrinsics.txt")
     opt = {k: Path(inp[k]) for k in ("db", "scale_reference", "base_model") if k in inp.keys()}
     report = build_base(
         Path(snakemake.params.images),
@@ -24,7 +19,7 @@ with rule_log(snakemake):
         Path(snakemake.output.database).parent,
         snakemake.params.conf,
         db_list=opt.get("db"),
-        cameras=cameras,
+        cameras=known_cameras(snakemake),
         scale_reference=opt.get("scale_reference"),
         base_model=opt.get("base_model"),
         threads=snakemake.threads,

@@ -9,17 +9,16 @@ from pathlib import Path
 from refpose import io
 from refpose.dataset import read_image_names
 from refpose.sfm.reference import write_reference
-from refpose.smk import rule_log
+from refpose.smk import read_input, rule_log
 
 with rule_log(snakemake):
     inp = snakemake.input
-    names = lambda k, read=io.read_image_list: read(inp[k]) if k in inp.keys() else []  # noqa: E731
     write_reference(
         Path(inp.base),
         Path(inp.extended),
         Path(snakemake.output.model),
         Path(snakemake.output.stats),
-        db=names("db", read_image_names) or None,
-        extra=names("extra"),
-        sequences=names("sequences"),
+        db=read_input(snakemake, "db", read_image_names),
+        extra=read_input(snakemake, "extra", io.read_image_list, []),
+        sequences=read_input(snakemake, "sequences", io.read_image_list, []),
     )

@@ -89,6 +89,7 @@ def test_initial_pose_from_a_localized_day_photo(rec):
     spec = _specs([("query/0.jpg", "extra/new.jpg")], {})[0]
     r = initial_pose(spec, rec, {"status": "localized", "pose": pose.to_record(), "reason": "120 inliers"})
     assert r["status"] == "ok" and r["source"] == "day_photo:extra/new.jpg" and "localized" in r["reason"]
+    assert r["localized"] and collect([r], "given")[1]["from_localized_day_photo"] == 1
     assert np.allclose(Pose.from_record(r["pose"]).center, pose.center)
     r = initial_pose(spec, rec, {"status": "failed", "pose": None, "reason": "12 2D-3D matches, needs 20"})
     assert r["status"] == "skipped" and r["pose"] is None and "12 2D-3D matches" in r["reason"]

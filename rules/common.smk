@@ -114,10 +114,11 @@ def has_ground_truth(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
 
 
-def ground_truth_extra(ds):
-    """The optional ground-truth files a dataset may have besides poses.txt and mesh.ply."""
-    gt = f"{dataset_dir(ds)}/ground_truth"
-    return {k: f"{gt}/{k}.json" for k in ("images", "surface_classes") if is_synthetic(ds) or Path(gt, f"{k}.json").exists()}
+def ground_truth_extra(ds, key):
+    """{key: path} of an optional ground-truth file (ground_truth/<key>.json: images, surface_classes)
+    where the dataset has it (a synthetic one always does)."""
+    p = f"{dataset_dir(ds)}/ground_truth/{key}.json"
+    return {key: p} if is_synthetic(ds) or Path(p).exists() else {}
 
 
 def mvs_params(step):

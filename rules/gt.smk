@@ -5,7 +5,7 @@
 rule gt_sfm:
     input:
         unpack(lambda w: list_files(w.ds, "db", "extra", "sequences", "queries")),
-        unpack(lambda w: {k: v for k, v in ground_truth_extra(w.ds).items() if k == "images"}),
+        unpack(lambda w: ground_truth_extra(w.ds, "images")),
         gt_poses="data/{ds}/ground_truth/poses.txt",
         extended="results/{ds}/sfm/extended",
         initial="results/{ds}/initial_poses.txt",
@@ -25,7 +25,7 @@ rule gt_sfm:
 rule gt_mesh:
     input:
         unpack(lambda w: list_files(w.ds, "db", "db_intrinsics")),
-        unpack(lambda w: {k: v for k, v in ground_truth_extra(w.ds).items() if k == "surface_classes"}),
+        unpack(lambda w: ground_truth_extra(w.ds, "surface_classes")),
         gt_mesh="data/{ds}/ground_truth/mesh.ply",
         gt_poses="data/{ds}/ground_truth/poses.txt",
         mesh="results/{ds}/mesh/mesh.ply",

@@ -27,7 +27,6 @@ def run_query(
     from ..figures import refinement_figure
     from ..io import read_image
 
-    empty = pd.DataFrame({c: np.zeros(0) for c in INLIER_COLUMNS})
     base = {"query": name, "features": conf.features, "renderer": conf.renderer, "settings": conf_dict(conf)}
 
     def failed(reason, pose=None, real=None, exc_info=False):
@@ -72,7 +71,7 @@ def run_query(
         return failed(f"error during refinement: {type(e).__name__}: {e}", initial_pose, real, exc_info=True)
     out = {**base, **res.to_json(name), "attempts": attempts}
     log.info(f"{name}: {res.status}: {res.reason}")
-    table = pd.DataFrame(res.inliers) if res.inliers is not None else empty
+    table = pd.DataFrame(res.inliers) if res.inliers is not None else _no_inliers()
     v = res.verification or {}
     fig = refinement_figure(
         real,
@@ -89,7 +88,6 @@ def not_refined(name: str, size, conf: RefineConf, status: str, reason: str, pos
     """The record, empty inlier table and figure of a query that was not refined: ``status`` 'skipped'
     (no initial pose) or 'failed' (bad input of this query); ``size`` (width, height) of the figure when
     there is no image to show (None: 640 × 480). A failed query with an initial pose keeps it."""
-    import pandas as pd
 
     from ..figures import refinement_figure
 
@@ -115,7 +113,13 @@ def not_refined(name: str, size, conf: RefineConf, status: str, reason: str, pos
         None,
         f"{name} {status.upper()}: {reason}"[:90],
     )
-    return out, pd.DataFrame({c: np.zeros(0) for c in INLIER_COLUMNS}), fig
+    return out, _no_inliers(), fig
+
+
+def _no_inliers():
+    import pandas as pd
+
+    return pd.DataFrame({c: np.zeros(0) for c in INLIER_COLUMNS})
 
 
 def _features(name: str, conf: RefineConf):

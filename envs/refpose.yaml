@@ -26,6 +26,7 @@ dependencies:
       - scipy==1.17.1
       - pandas==3.1.2
       - pyarrow==26.0.1
+      - matplotlib==3.11.2
       - scikit-image==0.26.0
       - pyyaml==6.0.4
       - jsonschema==4.26.0

@@ -17,6 +17,7 @@ include: "rules/sfm.smk"
 include: "rules/initial.smk"
 include: "rules/mvs.smk"
 include: "rules/refine.smk"
+include: "rules/baselines.smk"
 include: "rules/gt.smk"
 
 

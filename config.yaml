@@ -69,3 +69,9 @@ refine:
   select: best                # final pose: the iteration with the most effective inliers (best) or the last
   refine_focal_length: false
   refine_extra_params: false
+
+# Registration baselines (the paper's Sect. 5.3): each night query registered directly against the model
+# with COLMAP SIFT and with learned features, accepted with the refine thresholds above.
+baselines:
+  num_covisible: 20                   # the day photo plus the 20 model images sharing most 3D points with it
+  learned_features: aliked+lightglue  # d2net: with refine.d2net_weights

@@ -34,8 +34,9 @@ def query_spec(name: str, cameras: dict, pairs, given: dict) -> dict:
 def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefer: str = InitialConf.prefer) -> dict:
     """The initial-pose record of one query: ``spec`` from :func:`query_spec` (or refpose.plan), the
     extended model (pycolmap, where its day photo may be registered) and/or the day photo's localization
-    record. Returns {query, camera, status ('ok' | 'skipped'), source, pose (record or None), reason,
-    localized (the pose is a localized day photo's)}."""
+    record. Returns {query, camera, day (its day photo or None, whatever the source: the registration
+    baselines match the query against it), status ('ok' | 'skipped'), source, pose (record or None),
+    reason, localized (the pose is a localized day photo's)}."""
     if prefer not in SOURCES:
         raise ValueError(f"prefer must be one of {SOURCES}, not {prefer!r}")
     name, day = spec["name"], spec.get("day")
@@ -63,6 +64,7 @@ def initial_pose(spec: dict, extended=None, localized: dict | None = None, prefe
     return {
         "query": name,
         "camera": spec.get("camera"),
+        "day": day,
         "status": "skipped",
         "source": None,
         "pose": None,
@@ -76,6 +78,7 @@ def _record(spec, source, pose: Pose, reason, localized: bool = False) -> dict:
     return {
         "query": spec["name"],
         "camera": spec.get("camera"),
+        "day": spec.get("day"),
         "status": "ok",
         "source": source,
         "pose": pose.to_record(center=False),

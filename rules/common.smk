@@ -131,6 +131,7 @@ def mvs_params(step):
 
 
 REFINE_FIGURE_CATEGORY = "Refinement"
+BASELINE_FIGURE_CATEGORY = "Registration baselines"
 
 
 # --- per query: the static DAG ------------------------------------------------------------------
@@ -200,11 +201,15 @@ def all_targets(ds):
         f"{r}/initial_poses.txt",
         f"{r}/mesh/stats.json",
         f"{r}/refined_poses.txt",
+        f"{r}/baselines/sift_poses.txt",
+        f"{r}/baselines/learned_poses.txt",
+        f"{r}/baselines/differences.parquet",
+        *per_query(ds, "results/{ds}/figures/baselines/{query}.jpg"),
     ]
     if has_pairs(ds):
         t.append(f"{r}/scene/difficulty.json")
     if is_synthetic(ds):
         t.append(f"{dataset_dir(ds)}/preview.jpg")
     if has_ground_truth(ds):
-        t += [f"{r}/gt/sfm.json", f"{r}/gt/mesh.json", f"{r}/gt/refine.json"]
+        t += [f"{r}/gt/sfm.json", f"{r}/gt/mesh.json", f"{r}/gt/refine.json", f"{r}/gt/baselines.json"]
     return t

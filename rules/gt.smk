@@ -60,3 +60,22 @@ rule gt_refine:
     threads: 1
     script:
         "../scripts/gt_refine.py"
+
+
+rule gt_baselines:
+    input:
+        gt_poses="data/{ds}/ground_truth/poses.txt",
+        refine_summary="results/{ds}/refine_summary.json",
+        sift="results/{ds}/baselines/sift_summary.json",
+        learned="results/{ds}/baselines/learned_summary.json",
+    output:
+        "results/{ds}/gt/baselines.json",
+    log:
+        "logs/{ds}/gt_baselines.log",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    script:
+        "../scripts/gt_baselines.py"

@@ -1,6 +1,6 @@
 # The defaults here repeat the library's, their one home: refpose.sfm.conf.SfmConf (sfm), the dataclasses
 # of refpose.mvs.conf.STEP_CONFS (mvs), refpose.refine.RefineConf (refine),
-# refpose.initial.InitialConf (initial), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
+# refpose.initial.InitialConf (initial), refpose.baselines.BaselineConf (baselines), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
 # They are here so that validation fills in every key (rules pass whole sections as params, whose changes
 # Snakemake detects); tests/test_config.py checks that both name the same keys with the same defaults.
 # Thread counts are no keys: each rule's `threads` (--set-threads, a profile) is what the code gets.
@@ -95,6 +95,17 @@ properties:
       select: {type: string, enum: [best, last], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties) or of the last iteration (the paper)"}
       refine_focal_length: {type: boolean, default: false}
       refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
+  baselines:
+    type: object
+    description: "registration baselines (SIFT and learned features against the model); they accept a pose with the refine section's ransac_max_error_px, cell_px and min_effective_inliers"
+    additionalProperties: false
+    default: {}
+    properties:
+      num_covisible: {type: integer, minimum: 1, default: 20, description: "a query is matched against its day photo and the model images that share most 3D points with it (without a day photo in the model: those observing most model points in the view of its initial pose)"}
+      learned_features: {type: string, enum: [xfeat, xfeat+lighterglue, disk+lightglue, aliked+lightglue, sift, d2net], default: aliked+lightglue, description: "feature configuration of the learned baseline (refpose.features.CONFS); d2net needs refine.d2net_weights"}
+      triangulation_pairs: {type: integer, minimum: 1, default: 5, description: "re-triangulation with the learned features: each model image is matched with this many of its most covisible images"}
+      max_epipolar_error_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: "re-triangulation: a match farther than this from the epipolar line of the known relative pose is dropped"}
+      sift_max_ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: "Lowe's ratio of the SIFT baseline's mutual matching"}
   initial:
     type: object
     description: initial poses of the night queries

@@ -56,6 +56,7 @@ def test_unknown_dataset(config):
 # ``datasets.*.synthetic`` the keyword defaults of the functions they configure. The schema repeats them
 # so that validation fills in every key; these tests keep the two in step.
 def _homes():
+    from refpose.baselines import BaselineConf
     from refpose.initial import InitialConf
     from refpose.mvs.conf import STEP_CONFS
     from refpose.refine import RefineConf
@@ -68,6 +69,7 @@ def _homes():
         ("mvs",): mvs,
         ("refine",): [RefineConf],
         ("initial",): [InitialConf],
+        ("baselines",): [BaselineConf],
         ("datasets", "*", "synthetic"): [synthesize],
     }
 

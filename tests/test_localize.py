@@ -159,16 +159,12 @@ def test_missing_model_or_database_is_an_error(model, tmp_path):
 def test_one_3d_point_per_photo_keypoint():
     """The same 3D point reached through two images counts once; a keypoint matched to different 3D points
     keeps the one most images vote for."""
-    from refpose.sfm.localize import _correspondences, _ModelImage
+    from refpose.sfm.localize import correspondences
 
-    def image(ids):
-        n = len(ids)
-        return _ModelImage(np.zeros((n, 2), np.float32), np.zeros((n, 128), np.uint8), np.array(ids, np.int64))
-
-    model = {"a": image([7, 8, 0]), "b": image([7, 9]), "c": image([5, 9])}
+    model = {"a": np.array([7, 8, 0]), "b": np.array([7, 9]), "c": np.array([5, 9])}
     # photo keypoint 0 -> 3D point 7 through a and b; keypoint 1 -> 8 (a), 9 (b), 9 (c); keypoint 2 -> nothing
     matches = {"a": np.array([[0, 0], [1, 1], [2, 2]]), "b": np.array([[0, 0], [1, 1]]), "c": np.array([[1, 1]])}
-    kp, p3d = _correspondences(matches, model)
+    kp, p3d = correspondences(matches, model)
     assert kp.tolist() == [0, 1] and p3d.tolist() == [7, 9]
 
 

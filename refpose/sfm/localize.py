@@ -72,7 +72,7 @@ def localize(
     An unreadable model or database raises InputError; the photo itself never does."""
     t0 = time.perf_counter()
     rec = read_model(model_dir)  # its images need not be on disk: their features are in the database
-    model = _model_features(database, rec, exclude=name)
+    model = model_features(database, rec, exclude=name)
     record = {
         "name": name,
         "status": "failed",
@@ -92,7 +92,7 @@ def localize(
         return record
 
     with tempfile.TemporaryDirectory(prefix="refpose_localize_") as tmp:
-        photo = _photo_features(Path(tmp), images, name, camera, replace(conf.sift, num_threads=threads))
+        photo = photo_features(Path(tmp), images, name, camera, replace(conf.sift, num_threads=threads))
         if isinstance(photo, str):
             return done(photo)
         feats, cam = photo
@@ -118,7 +118,8 @@ def localize(
         cands = ranked[: conf.num_candidates]
         cands += _covisible(rec, cands, conf.num_covisible, exclude=name)
         record["candidates"] = cands
-        kp_idx, p3d = _correspondences({n: pool[n] if n in pool else matcher(feats, model[n].features) for n in cands}, model)
+        matches = {n: pool[n] if n in pool else matcher(feats, model[n].features) for n in cands}
+        kp_idx, p3d = correspondences(matches, {n: model[n].point3D_ids for n in cands})
     record["num_correspondences"] = len(kp_idx)
     if len(kp_idx) < max(conf.min_inliers, 4):
         return done(f"{len(kp_idx)} 2D-3D matches, needs at least {max(conf.min_inliers, 4)}")
@@ -154,14 +155,15 @@ class _ModelImage:
         return Features(self.keypoints, self.descriptors.astype(np.float32), np.ones(len(self.keypoints), np.float32), (0, 0))
 
 
-def _model_features(database: Path, rec, exclude: str) -> dict[str, _ModelImage]:
-    """The SIFT features of every registered image of ``rec`` (but ``exclude``) from ``database``.
+def model_features(database: Path, rec, exclude: str | None = None, names=None) -> dict[str, _ModelImage]:
+    """The SIFT features of every registered image of ``rec`` (but ``exclude``; only ``names`` where given)
+    from ``database``.
     Read through SQLite in read-only mode: pycolmap.Database.open writes to the file (a schema
     transaction that changes its header and modification time, which would make Snakemake rerun the
     jobs downstream of it, and locks it against the other queries' jobs reading it at the same time)."""
     if not database.is_file():
         raise InputError("the extended model's feature database is missing", database)
-    wanted = [im for im in rec.images.values() if im.has_pose and im.name != exclude]
+    wanted = [im for im in rec.images.values() if im.has_pose and im.name != exclude and (names is None or im.name in names)]
     out = {}
     try:
         con = sqlite3.connect(f"{database.resolve().as_uri()}?mode=ro", uri=True)
@@ -193,7 +195,7 @@ def _model_features(database: Path, rec, exclude: str) -> dict[str, _ModelImage]
     return out
 
 
-def _photo_features(tmp: Path, images: Path, name: str, camera, sift: features.SiftConf):
+def photo_features(tmp: Path, images: Path, name: str, camera, sift: features.SiftConf):
     """(Features, camera) of the photo, extracted with the model's settings into a database of its own;
     a sentence saying why not when the image is missing or unreadable."""
     if not (images / name).is_file():
@@ -248,13 +250,15 @@ def _covisible(rec, names: list[str], k: int, exclude: str) -> list[str]:
     return [rec.images[i].name for i, _ in shared.most_common(k)]
 
 
-def _correspondences(matches: dict[str, np.ndarray], model: dict[str, _ModelImage]) -> tuple[np.ndarray, np.ndarray]:
-    """(photo keypoint indices, 3D point ids), one 3D point per photo keypoint: the one most candidate
+def correspondences(matches: dict[str, np.ndarray], point3D_ids: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """2D-3D correspondences of a photo through the matches ``matches`` ({model image: (M, 2) indices of
+    the photo's and the model image's keypoints}) and ``point3D_ids`` ({model image: the 3D point id of
+    each of its keypoints, 0: none}): (photo keypoint indices, 3D point ids), one 3D point per photo keypoint: the one most candidate
     images vote for (the same 3D point reached through several images counts once; a keypoint matched to
     different 3D points keeps the most voted, so that inlier counts count distinct photo keypoints)."""
     votes: dict[int, Counter] = {}
     for n, m in matches.items():
-        ids = model[n].point3D_ids[m[:, 1]]
+        ids = point3D_ids[n][m[:, 1]]
         for q, p in zip(m[ids > 0, 0].tolist(), ids[ids > 0].tolist()):
             votes.setdefault(q, Counter())[p] += 1
     kp = np.array(sorted(votes), np.int64)

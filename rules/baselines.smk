@@ -1,0 +1,161 @@
+# Registration baselines (the paper's Sect. 5.3; refpose.baselines): every night query registered directly
+# against the model with COLMAP SIFT and with learned features (on the model re-triangulated with them),
+# one job per query and method, compared with the refined poses.
+
+
+rule baseline_model:
+    input:
+        unpack(lambda w: list_files(w.ds, "extra")),
+        reference="results/{ds}/sfm/reference",
+        extended="results/{ds}/sfm/extended",
+    output:
+        model=directory("results/{ds}/baselines/model"),
+        stats="results/{ds}/baselines/model_stats.json",
+    log:
+        "logs/{ds}/baselines/model.log",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    script:
+        "../scripts/baseline_model.py"
+
+
+rule baseline_learned_model:
+    input:
+        unpack(lambda w: model_images(w.ds, [*plan(w.ds).db, *plan(w.ds).extra])),
+        model="results/{ds}/baselines/model",
+    output:
+        model=directory("results/{ds}/baselines/learned/model"),
+        features="results/{ds}/baselines/learned/features.npz",
+        report="results/{ds}/baselines/learned/report.json",
+    log:
+        "logs/{ds}/baselines/learned_model.log",
+    benchmark:
+        "benchmarks/{ds}/baselines/learned_model.tsv"
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 2
+    params:
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: config["baselines"],
+        d2net_weights=lambda w: config["refine"]["d2net_weights"],
+    script:
+        "../scripts/baseline_learned_model.py"
+
+
+def baseline_inputs(w):
+    """What one query's baseline job reads: the model the candidates are chosen in, and the method's
+    features and 3D points (SIFT: the SfM database; learned: the re-triangulated model)."""
+    b = f"results/{w.ds}/baselines"
+    out = {"model": f"{b}/model", "initial": f"results/{w.ds}/initial/{w.query}.json"}
+    if w.method == "sift":
+        return {**out, "database": f"results/{w.ds}/sfm/work_extended/database.db"}
+    return {**out, "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
+
+
+rule baseline_query:
+    input:
+        unpack(query_image),
+        unpack(baseline_inputs),
+    output:
+        "results/{ds}/baselines/{method}/{query}.json",
+    log:
+        "logs/{ds}/baselines/{method}/{query}.log",
+    benchmark:
+        "benchmarks/{ds}/baselines/{method}/{query}.tsv"
+    wildcard_constraints:
+        method="sift|learned",
+        query="[^/]+",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    params:
+        # the image is a param as in refine_query: a missing one fails this query only
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: config["baselines"],
+        refine=lambda w: config["refine"],
+        sfm=lambda w: config["sfm"],
+        d2net_weights=lambda w: config["refine"]["d2net_weights"],
+    script:
+        "../scripts/baseline_query.py"
+
+
+rule baseline_poses:
+    input:
+        records=lambda w: per_query(w.ds, f"results/{{ds}}/baselines/{w.method}/{{query}}.json"),
+    output:
+        poses="results/{ds}/baselines/{method}_poses.txt",
+        summary="results/{ds}/baselines/{method}_summary.json",
+    log:
+        "logs/{ds}/baselines/{method}_poses.log",
+    wildcard_constraints:
+        method="sift|learned",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    script:
+        "../scripts/baseline_poses.py"
+
+
+rule baseline_differences:
+    input:
+        refine_summary="results/{ds}/refine_summary.json",
+        sift="results/{ds}/baselines/sift_summary.json",
+        learned="results/{ds}/baselines/learned_summary.json",
+    output:
+        table="results/{ds}/baselines/differences.parquet",
+        summary="results/{ds}/baselines/differences_summary.json",
+        figure=report(
+            "results/{ds}/figures/baselines_cumulative.png",
+            caption="../report/baselines_cumulative.rst",
+            category=BASELINE_FIGURE_CATEGORY,
+            labels={"dataset": "{ds}", "figure": "cumulative differences"},
+        ),
+    log:
+        "logs/{ds}/baselines/differences.log",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    script:
+        "../scripts/baseline_differences.py"
+
+
+rule baseline_figure:
+    input:
+        unpack(query_image),
+        mesh="results/{ds}/mesh/mesh.ply",
+        initial="results/{ds}/initial/{query}.json",
+        refined="results/{ds}/refine/{query}.json",
+        sift="results/{ds}/baselines/sift/{query}.json",
+        learned="results/{ds}/baselines/learned/{query}.json",
+    output:
+        report(
+            "results/{ds}/figures/baselines/{query}.jpg",
+            caption="../report/baselines_review.rst",
+            category=BASELINE_FIGURE_CATEGORY,
+            labels={"dataset": "{ds}", "query": "{query}"},
+        ),
+    log:
+        "logs/{ds}/baselines/figure/{query}.log",
+    wildcard_constraints:
+        query="[^/]+",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    params:
+        image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
+        refine=lambda w: config["refine"],
+    script:
+        "../scripts/baseline_figure.py"

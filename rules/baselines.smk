@@ -47,16 +47,6 @@ rule baseline_learned_model:
         "../scripts/baseline_learned_model.py"
 
 
-def baseline_inputs(w):
-    """What one query's baseline job reads: the model the candidates are chosen in, and the method's
-    features and 3D points (SIFT: the SfM database; learned: the re-triangulated model)."""
-    b = f"results/{w.ds}/baselines"
-    out = {"model": f"{b}/model", "initial": f"results/{w.ds}/initial/{w.query}.json"}
-    if w.method == "sift":
-        return {**out, "database": f"results/{w.ds}/sfm/work_extended/database.db"}
-    return {**out, "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
-
-
 rule baseline_query:
     input:
         unpack(query_image),

@@ -172,6 +172,16 @@ def initial_inputs(w):
     return out
 
 
+def baseline_inputs(w):
+    """What one query's baseline job reads: the model the candidates are chosen in, and the method's
+    features and 3D points (SIFT: the SfM database; learned: the re-triangulated model)."""
+    b = f"results/{w.ds}/baselines"
+    out = {"model": f"{b}/model", "initial": f"results/{w.ds}/initial/{w.query}.json"}
+    if w.method == "sift":
+        return {**out, "database": f"results/{w.ds}/sfm/work_extended/database.db"}
+    return {**out, "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
+
+
 def camera_lists(ds, names):
     """How a job gets the known cameras of the images ``names``: a synthetic dataset's db_intrinsics.txt as
     an input; for a dataset on disk those images' own lines as params (``camera_params``), so that a line

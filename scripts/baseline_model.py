@@ -13,6 +13,9 @@ from refpose.smk import read_input, rule_log
 with rule_log(snakemake):
     inp = snakemake.input
     stats = write_baseline_model(
-        Path(inp.reference), Path(inp.extended), read_input(snakemake, "extra", io.read_image_list, []), Path(snakemake.output.model)
+        Path(inp.reference),
+        Path(inp.extended),
+        read_input(snakemake, "extra", io.read_image_list, []),
+        Path(snakemake.output.model),
     )
     io.write_json(snakemake.output.stats, stats)

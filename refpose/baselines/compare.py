@@ -48,9 +48,7 @@ def curves(table, accepted_only: bool = True) -> dict:
     refined poses (all queries with ``accepted_only=False``); a baseline that failed a query counts as NaN
     there (never within any threshold)."""
     t = table[table["refined_status"] == "accepted"] if accepted_only else table
-    return {
-        f"refined vs {m}": (t[f"{m}_position_m"].to_numpy(float), t[f"{m}_rotation_deg"].to_numpy(float)) for m in OTHERS
-    }
+    return {f"refined vs {m}": (t[f"{m}_position_m"].to_numpy(float), t[f"{m}_rotation_deg"].to_numpy(float)) for m in OTHERS}
 
 
 def summary(table) -> dict:

@@ -32,7 +32,9 @@ def make_features(name: str, d2net_weights: str | None = None):
     from .. import features
 
     if name not in features.CONFS:
-        raise ConfigError(f"baselines.learned_features: unknown feature configuration {name!r}; choose one of {', '.join(features.CONFS)}")
+        raise ConfigError(
+            f"baselines.learned_features: unknown feature configuration {name!r}; choose one of {', '.join(features.CONFS)}"
+        )
     if name == "d2net" and (not d2net_weights or not Path(d2net_weights).is_file()):
         raise ConfigError(
             "baselines.learned_features is 'd2net', whose weights ship on no PyPI package: set refine.d2net_weights "
@@ -130,7 +132,9 @@ def triangulate(
     for cid in sorted({im.camera_id for im in regs}):
         empty.add_camera_with_trivial_rig(rec.cameras[cid])
     for im in regs:
-        empty.add_image_with_trivial_frame(pycolmap.Image(name=im.name, camera_id=im.camera_id, image_id=im.image_id), im.cam_from_world())
+        empty.add_image_with_trivial_frame(
+            pycolmap.Image(name=im.name, camera_id=im.camera_id, image_id=im.image_id), im.cam_from_world()
+        )
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
     db_path = work / "database.db"
@@ -156,7 +160,13 @@ def triangulate(
             uv_a = feats[a].keypoints[m[:, 0]] + COLMAP_FROM_OPENCV
             uv_b = feats[b].keypoints[m[:, 1]] + COLMAP_FROM_OPENCV
             ok = epipolar_inliers(
-                rec.cameras[ia.camera_id], image_pose(ia), rec.cameras[ib.camera_id], image_pose(ib), uv_a, uv_b, conf.max_epipolar_error_px
+                rec.cameras[ia.camera_id],
+                image_pose(ia),
+                rec.cameras[ib.camera_id],
+                image_pose(ib),
+                uv_a,
+                uv_b,
+                conf.max_epipolar_error_px,
             )
             m32 = m.astype(np.uint32)
             db.write_matches(ia.image_id, ib.image_id, m32)

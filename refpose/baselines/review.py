@@ -38,7 +38,9 @@ def review_sheet(image_path, initial: dict, refined: dict, baselines: dict[str, 
     poses += [(m, r.get("pose"), r.get("reason", "")) for m, r in baselines.items()]
     for label, pose, note in poses:
         if pose is None:
-            rows.append({"label": label, "render": None, "matches_real": None, "matches_rendered": None, "note": note or "no pose"})
+            rows.append(
+                {"label": label, "render": None, "matches_real": None, "matches_rendered": None, "note": note or "no pose"}
+            )
             continue
         v = refiner.verify(feats, camera, Pose.from_record(pose))
         med = f", median offset {v['median_offset_px']:.1f} px" if v["median_offset_px"] is not None else ""

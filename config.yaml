@@ -74,4 +74,4 @@ refine:
 # with COLMAP SIFT and with learned features, accepted with the refine thresholds above.
 baselines:
   num_covisible: 20                   # the day photo plus the 20 model images sharing most 3D points with it
-  learned_features: aliked+lightglue  # d2net: with refine.d2net_weights
+  learned_features: null              # null: refine.features (as the paper, D2-Net in both); e.g. aliked+lightglue; d2net: with refine.d2net_weights

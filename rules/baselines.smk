@@ -41,7 +41,7 @@ rule baseline_learned_model:
     threads: 2
     params:
         images=lambda w: image_root(w.ds),
-        conf=lambda w: config["baselines"],
+        conf=lambda w: baseline_conf(),
         d2net_weights=lambda w: config["refine"]["d2net_weights"],
     script:
         "../scripts/baseline_learned_model.py"
@@ -68,8 +68,8 @@ rule baseline_query:
     params:
         # the image is a param as in refine_query: a missing one fails this query only
         images=lambda w: image_root(w.ds),
-        conf=lambda w: config["baselines"],
-        refine=lambda w: config["refine"],
+        conf=lambda w: baseline_conf(),
+        refine=lambda w: baseline_acceptance(),
         sfm=lambda w: config["sfm"],
         d2net_weights=lambda w: config["refine"]["d2net_weights"],
     script:

@@ -182,6 +182,20 @@ def baseline_inputs(w):
     return {**out, "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
 
 
+def baseline_conf():
+    """The baselines section with its learned features resolved (None: the refinement's)."""
+    from refpose.baselines.conf import resolve
+
+    return resolve(config["baselines"], config["refine"])
+
+
+def baseline_acceptance():
+    """The refine settings the baseline registrations share (a change of the others re-runs no baseline)."""
+    from refpose.baselines.conf import acceptance_settings
+
+    return acceptance_settings(config["refine"])
+
+
 def camera_lists(ds, names):
     """How a job gets the known cameras of the images ``names``: a synthetic dataset's db_intrinsics.txt as
     an input; for a dataset on disk those images' own lines as params (``camera_params``), so that a line

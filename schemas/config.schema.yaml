@@ -102,7 +102,7 @@ properties:
     default: {}
     properties:
       num_covisible: {type: integer, minimum: 1, default: 20, description: "a query is matched against its day photo and the model images that share most 3D points with it (without a day photo in the model: those observing most model points in the view of its initial pose)"}
-      learned_features: {type: string, enum: [xfeat, xfeat+lighterglue, disk+lightglue, aliked+lightglue, sift, d2net], default: aliked+lightglue, description: "feature configuration of the learned baseline (refpose.features.CONFS); d2net needs refine.d2net_weights"}
+      learned_features: {type: [string, "null"], enum: [xfeat, xfeat+lighterglue, disk+lightglue, aliked+lightglue, sift, d2net, null], default: null, description: "feature configuration of the learned baseline (refpose.features.CONFS); null: the refinement's refine.features (the paper used D2-Net for both, so the comparison isolates what the rendering adds); d2net needs refine.d2net_weights"}
       triangulation_pairs: {type: integer, minimum: 1, default: 5, description: "re-triangulation with the learned features: each model image is matched with this many of its most covisible images"}
       max_epipolar_error_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: "re-triangulation: a match farther than this from the epipolar line of the known relative pose is dropped"}
       sift_max_ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: "Lowe's ratio of the SIFT baseline's mutual matching"}

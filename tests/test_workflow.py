@@ -74,14 +74,23 @@ def test_dry_run_lists_jobs(checkout):
         "refine_query",
         "refined_poses",
         "gt_refine",
+        "baseline_model",
+        "baseline_learned_model",
+        "baseline_query",
+        "baseline_poses",
+        "baseline_differences",
+        "baseline_figure",
+        "gt_baselines",
         "all",
     ):
         assert rule in out
     assert "data/synthtown/queries_with_intrinsics.txt" in out
     # the static DAG: on fresh results the dry run lists every query's jobs (no checkpoint)
     ran = _rules_run(out)
-    assert ran.count("initial_pose") == ran.count("refine_query") == 24, ran
+    assert ran.count("initial_pose") == ran.count("refine_query") == ran.count("baseline_figure") == 24, ran
+    assert ran.count("baseline_query") == 48  # one job per query and method
     assert "results/synthtown/refine/query__night__0024.jpg" in out
+    assert "results/synthtown/baselines/learned/query__night__0024.jpg.json" in out
 
 
 def test_the_dag_is_built_without_pycolmap_open3d_or_torch(checkout):
@@ -229,13 +238,47 @@ def test_tiny_preset_end_to_end(checkout):
         assert key in gt_ref, key
     assert gt_ref["n_queries"] == 3 and gt_ref["accepted_fraction"] >= 2 / 3
     assert gt_ref["position_error_median_m"] < gt_ref["initial_position_error_median_m"]
+    # the registration baselines: a record per query and method, the poses files, the comparison
+    base = res / "baselines"
+    learned = json.loads((base / "learned" / "report.json").read_text())
+    assert learned["features"] == "xfeat" and learned["stats"]["points"] > 500  # baselines.learned_features null: refine.features
+    assert pycolmap.Reconstruction(str(base / "learned" / "model")).num_reg_images() == learned["images"]
+    for method in ("sift", "learned"):
+        poses = io.read_poses(base / f"{method}_poses.txt")
+        summ = json.loads((base / f"{method}_summary.json").read_text())
+        assert summ["n_queries"] == 3 and summ["registered"] == len(poses) >= 1, summ
+        for q in queries:
+            rec = json.loads((base / method / f"{q.replace('/', '__')}.json").read_text())
+            assert rec["status"] in ("registered", "failed") and rec["reason"] and rec["candidates"]
+            for key in ("num_matches", "num_correspondences", "num_inliers", "num_effective_inliers"):
+                assert isinstance(rec[key], int), key
+            assert (rec["status"] == "registered") == (q in poses)
+    diff = pd.read_parquet(base / "differences.parquet")
+    assert sorted(diff["query"]) == sorted(queries)
+    assert {"refined_status", "sift_position_m", "sift_rotation_deg", "learned_position_m", "initial_position_m"} <= set(
+        diff.columns
+    )
+    assert (res / "figures" / "baselines_cumulative.png").stat().st_size > 20_000
+    for q in queries:
+        assert (res / "figures" / "baselines" / f"{q.replace('/', '__')}.jpg").stat().st_size > 20_000
+    gt_base = json.loads((res / "gt" / "baselines.json").read_text())
+    assert set(gt_base["methods"]) == {"sift", "learned", "refined"}
+    for m in gt_base["methods"].values():
+        for key in (
+            "registered_fraction",
+            "position_error_median_m",
+            "rotation_error_p90_deg",
+            "within_0.25m_2deg",
+            "within_5m_10deg",
+        ):
+            assert key in m, key
     # only the ground-truth evaluation rules (and the generator that writes it) touch ground_truth/
     summary = snakemake(checkout, "--detailed-summary", "--config", "dataset=synthtown_tiny")
     assert summary.returncode == 0, summary.stderr[-2000:]
     rows = [line.split("\t") for line in summary.stdout.splitlines() if "\t" in line]
     header = rows[0]
     readers = {row[header.index("rule")] for row in rows[1:] if "ground_truth/" in row[header.index("input-file(s)")]}
-    assert readers and readers <= {"gt_sfm", "gt_mesh", "gt_refine"}, readers
+    assert readers and readers <= {"gt_sfm", "gt_mesh", "gt_refine", "gt_baselines"}, readers
     # the figures are in the Snakemake report
     rep = snakemake(checkout, "--report", "report.zip", "--config", "dataset=synthtown_tiny")
     assert rep.returncode == 0, rep.stderr[-2000:]
@@ -244,6 +287,8 @@ def test_tiny_preset_end_to_end(checkout):
     names = zipfile.ZipFile(checkout / "report.zip").namelist()
     for q in queries:
         assert any(n.endswith(q.replace("/", "__") + ".jpg") for n in names), q
+        assert any(n.endswith("baselines/" + q.replace("/", "__") + ".jpg") for n in names), q
+    assert any(n.endswith("baselines_cumulative.png") for n in names)
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
@@ -291,21 +336,16 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
     assert dry.returncode == 0, dry.stdout[-3000:] + dry.stderr[-3000:]
     planned = _rules_run(dry.stdout + dry.stderr)
-    assert sorted(r for r in planned if r in ("localize_day_photo", "initial_pose", "refine_query")) == [
+    per_query = ("localize_day_photo", "initial_pose", "refine_query", "baseline_query", "baseline_figure")
+    assert sorted(r for r in planned if r in per_query) == [
+        "baseline_figure",
+        "baseline_query",
+        "baseline_query",
         "initial_pose",
         "localize_day_photo",
         "refine_query",
     ], planned
-    assert set(planned) <= {
-        "check_dataset",
-        "scene_difficulty",
-        "localize_day_photo",
-        "initial_pose",
-        "initial_poses",
-        "refine_query",
-        "refined_poses",
-        "all",
-    }, planned
+    assert set(planned) <= {*per_query, *COLLECTIONS}, planned
     assert "results/tinycopy/localize/extra__day__0002.jpg.json" in dry.stdout + dry.stderr
     r = snakemake(checkout, "--configfile", str(cfg), shadow=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
@@ -332,8 +372,21 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     # (Snakemake re-runs on content: a file merely touched keeps its recorded checksum and re-runs nothing)
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
     planned = _rules_run(dry.stdout + dry.stderr)
-    assert planned.count("refine_query") == 1 and "query__night__0002.jpg" in dry.stdout, dry.stdout[-3000:]
-    assert set(planned) <= {"check_dataset", "scene_difficulty", "refine_query", "refined_poses", "all"}, planned
+    assert planned.count("refine_query") == planned.count("baseline_figure") == 1, dry.stdout[-3000:]
+    assert planned.count("baseline_query") == 2 and "query__night__0002.jpg" in dry.stdout, dry.stdout[-3000:]
+    assert set(planned) <= {"refine_query", "baseline_query", "baseline_figure", *COLLECTIONS} - {"initial_poses"}, planned
+
+
+# the cheap checks and the collections of the per-query results, which re-run when a query is added
+COLLECTIONS = {
+    "check_dataset",
+    "scene_difficulty",
+    "initial_poses",
+    "refined_poses",
+    "baseline_poses",
+    "baseline_differences",
+    "all",
+}
 
 
 def test_bad_real_dataset_fails_with_its_reason(checkout, tmp_path):

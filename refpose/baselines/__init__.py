@@ -7,7 +7,7 @@ query's registration and acceptance (the refinement's thresholds) and the collec
 ``sift`` and ``learned``: the two sources of features and 3D points; ``compare``: the differences
 between the refined poses and the baselines."""
 
-from .conf import METHODS, BaselineConf, acceptance
+from .conf import METHODS, BaselineConf, acceptance, acceptance_settings, resolve
 from .register import collect, register, run_query
 
-__all__ = ["METHODS", "BaselineConf", "acceptance", "collect", "register", "run_query"]
+__all__ = ["METHODS", "BaselineConf", "acceptance", "acceptance_settings", "resolve", "collect", "register", "run_query"]

@@ -15,10 +15,37 @@ METHODS = ("sift", "learned")
 @dataclass(frozen=True)
 class BaselineConf(Section):
     num_covisible: int = 20  # the paper's: the day photo plus the 20 model images sharing most 3D points with it
-    learned_features: str = "aliked+lightglue"  # refpose.features.CONFS (d2net: with refine.d2net_weights)
+    # refpose.features.CONFS (d2net: with refine.d2net_weights); None: the refinement's refine.features, as
+    # the paper matched D2-Net in both, so that the comparison isolates what the rendering adds
+    learned_features: str | None = None
     triangulation_pairs: int = 5  # re-triangulation: each model image matched with this many covisible images
     max_epipolar_error_px: float = 4.0  # re-triangulation: matches farther from the known epipolar line are dropped
     sift_max_ratio: float = 0.8  # Lowe's ratio of the SIFT baseline's mutual matching (COLMAP's default)
+
+
+# the refine settings a baseline registration uses: estimated and accepted exactly as a refined pose
+ACCEPTANCE_KEYS = (
+    "ransac_max_error_px",
+    "cell_px",
+    "min_effective_inliers",
+    "min_matches",
+    "refine_focal_length",
+    "refine_extra_params",
+)
+
+
+def resolve(baselines: dict | None, refine: dict | None) -> dict:
+    """The ``baselines`` section with ``learned_features`` resolved (None: the refinement's features)."""
+    from ..refine.conf import RefineConf
+
+    out = dict(baselines or {})
+    out["learned_features"] = out.get("learned_features") or RefineConf.from_conf(refine).features
+    return out
+
+
+def acceptance_settings(refine: dict | None) -> dict:
+    """The keys of the ``refine`` section that the baseline registrations use (ACCEPTANCE_KEYS)."""
+    return {k: v for k, v in (refine or {}).items() if k in ACCEPTANCE_KEYS}
 
 
 def acceptance(refine: dict | None):

@@ -26,6 +26,13 @@ from .register import Source
 log = logging.getLogger(__name__)
 
 
+def feature_name(conf: BaselineConf) -> str:
+    """The learned baseline's feature configuration: ``conf.learned_features``, else the refinement's default."""
+    from ..refine.conf import RefineConf
+
+    return conf.learned_features or RefineConf.features
+
+
 def make_features(name: str, d2net_weights: str | None = None):
     """Extractor and matcher of configuration ``name`` (baselines.learned_features); D2-Net needs its
     weights file (refine.d2net_weights): a ConfigError naming both settings before anything runs."""
@@ -115,7 +122,8 @@ def triangulate(
     from ..sfm.base import covisible_pairs, read_model
 
     t0 = time.perf_counter()
-    extractor, matcher = make_features(conf.learned_features, d2net_weights)
+    name = feature_name(conf)
+    extractor, matcher = make_features(name, d2net_weights)
     rec = read_model(model_dir)
     regs = sorted((im for im in rec.images.values() if im.has_pose), key=lambda im: im.image_id)
     missing = [im.name for im in regs if not (Path(images) / im.name).is_file()]
@@ -125,7 +133,7 @@ def triangulate(
     for k, im in enumerate(regs, 1):
         feats[im.name] = extractor(io.read_image(Path(images) / im.name))
         if k % 10 == 0 or k == len(regs):
-            log.info(f"{conf.learned_features}: features of {k}/{len(regs)} model images ({time.perf_counter() - t0:.0f} s)")
+            log.info(f"{name}: features of {k}/{len(regs)} model images ({time.perf_counter() - t0:.0f} s)")
     t_extract = time.perf_counter() - t0
     # an empty model with the same cameras, images and poses (ids kept), and its database
     empty = pycolmap.Reconstruction()
@@ -192,7 +200,7 @@ def triangulate(
     save_features(Path(features_path), feats)
     stats = mapping.model_stats(tri)
     report = {
-        "features": conf.learned_features,
+        "features": name,
         "images": len(regs),
         "pairs": len(pairs),
         "matches": n_matches,
@@ -215,8 +223,8 @@ class LearnedSource(Source):
 
         self.rec = read_model(model_dir)
         self.features_path = Path(features_path)
-        self.features = conf.learned_features
-        self.extractor, self.matcher = make_features(conf.learned_features, d2net_weights)
+        self.features = feature_name(conf)
+        self.extractor, self.matcher = make_features(self.features, d2net_weights)
         self.offset = COLMAP_FROM_OPENCV  # the extractors give OpenCV pixels
 
     def query_features(self, images, name, camera):

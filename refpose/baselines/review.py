@@ -43,14 +43,9 @@ def review_sheet(image_path, initial: dict, refined: dict, baselines: dict[str, 
             )
             continue
         v = refiner.verify(feats, camera, Pose.from_record(pose))
-        med = f", median offset {v['median_offset_px']:.1f} px" if v["median_offset_px"] is not None else ""
+        # the sheet draws the matches within the RANSAC threshold; their median offset says how far off the pose is
+        med = f"median {v['median_offset_px']:.1f} px" if v["median_offset_px"] is not None else ""
         rows.append(
-            {
-                "label": label,
-                "render": v["rgb"],
-                "matches_real": v["real"],
-                "matches_rendered": v["rendered"],
-                "note": f"{v['consistent']} of {v['matches']} matches within {conf.ransac_max_error_px:g} px{med}",
-            }
+            {"label": label, "render": v["rgb"], "matches_real": v["real"], "matches_rendered": v["rendered"], "note": med}
         )
     return baseline_sheet(real, rows, f"{name}: refined ({refined.get('status')}) and the registration baselines")

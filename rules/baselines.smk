@@ -41,7 +41,7 @@ rule baseline_learned_model:
     threads: 2
     params:
         images=lambda w: image_root(w.ds),
-        conf=lambda w: baseline_conf(),
+        conf=lambda w: baseline_conf("learned_model"),
         d2net_weights=lambda w: config["refine"]["d2net_weights"],
     script:
         "../scripts/baseline_learned_model.py"
@@ -68,10 +68,11 @@ rule baseline_query:
     params:
         # the image is a param as in refine_query: a missing one fails this query only
         images=lambda w: image_root(w.ds),
-        conf=lambda w: baseline_conf(),
+        conf=lambda w: baseline_conf(w.method),
         refine=lambda w: baseline_acceptance(),
-        sfm=lambda w: config["sfm"],
-        d2net_weights=lambda w: config["refine"]["d2net_weights"],
+        # each method's own settings only: a change of the other's re-runs nothing here
+        sfm=lambda w: config["sfm"] if w.method == "sift" else None,
+        d2net_weights=lambda w: config["refine"]["d2net_weights"] if w.method == "learned" else None,
     script:
         "../scripts/baseline_query.py"
 

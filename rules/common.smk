@@ -182,11 +182,12 @@ def baseline_inputs(w):
     return {**out, "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
 
 
-def baseline_conf():
-    """The baselines section with its learned features resolved (None: the refinement's)."""
+def baseline_conf(job):
+    """The baselines settings that ``job`` (sift, learned, learned_model) reads, its learned features
+    resolved (None: the refinement's)."""
     from refpose.baselines.conf import resolve
 
-    return resolve(config["baselines"], config["refine"])
+    return resolve(config["baselines"], config["refine"], job)
 
 
 def baseline_acceptance():

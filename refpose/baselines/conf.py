@@ -34,13 +34,22 @@ ACCEPTANCE_KEYS = (
 )
 
 
-def resolve(baselines: dict | None, refine: dict | None) -> dict:
-    """The ``baselines`` section with ``learned_features`` resolved (None: the refinement's features)."""
+# the keys each kind of job reads (a change of the others does not re-run it)
+JOB_KEYS = {
+    "sift": ("num_covisible", "sift_max_ratio"),
+    "learned": ("num_covisible", "learned_features"),
+    "learned_model": ("learned_features", "triangulation_pairs", "max_epipolar_error_px"),
+}
+
+
+def resolve(baselines: dict | None, refine: dict | None, job: str | None = None) -> dict:
+    """The ``baselines`` section with ``learned_features`` resolved (None: the refinement's features),
+    restricted to the keys that ``job`` (a key of JOB_KEYS; None: all) reads."""
     from ..refine.conf import RefineConf
 
     out = dict(baselines or {})
     out["learned_features"] = out.get("learned_features") or RefineConf.from_conf(refine).features
-    return out
+    return {k: v for k, v in out.items() if job is None or k in JOB_KEYS[job]}
 
 
 def acceptance_settings(refine: dict | None) -> dict:

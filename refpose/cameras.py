@@ -34,6 +34,18 @@ def param_names(model: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in cam.params_info.split(","))
 
 
+@lru_cache(maxsize=None)
+def param_roles(model: str) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(indices of the focal length(s), indices of the principal point) in the model's parameters, as
+    pycolmap's camera models define them."""
+    cam = pycolmap.Camera.create_from_model_name(0, model, 1.0, 2, 2)
+    return tuple(cam.focal_length_idxs()), tuple(cam.principal_point_idxs())
+
+
+# how far outside the image a principal point may lie, in image widths / heights: [-m w, (1 + m) w] × [-m h, (1 + m) h]
+PRINCIPAL_POINT_MARGIN = 0.5
+
+
 def make_camera(model: str, width: int, height: int, params, camera_id: int | None = None) -> pycolmap.Camera:
     """A pycolmap camera; raises ValueError naming the problem (unknown model, wrong count...)."""
     if model not in model_names():
@@ -46,6 +58,18 @@ def make_camera(model: str, width: int, height: int, params, camera_id: int | No
         raise ValueError(f"image size must be positive, got {width}x{height}")
     if not all(np.isfinite(params)):
         raise ValueError("camera parameters must be finite numbers")
+    f_idx, pp_idx = param_roles(model)
+    names = param_names(model)
+    for i in f_idx:
+        if params[i] <= 0:
+            raise ValueError(f"focal length must be > 0, got {names[i]} = {params[i]:g} (camera model {model})")
+    m = PRINCIPAL_POINT_MARGIN
+    for i, size, axis in zip(pp_idx, (width, height), ("width", "height")):
+        if not -m * size <= params[i] <= (1 + m) * size:
+            raise ValueError(
+                f"principal point {names[i]} = {params[i]:g} is far outside the image: it must lie within "
+                f"[{-m:g}, {1 + m:g}] × the image {axis} ({-m * size:g} .. {(1 + m) * size:g} px; image {width}x{height})"
+            )
     cam = pycolmap.Camera(model=model, width=int(width), height=int(height), params=params)
     if camera_id is not None:
         cam.camera_id = camera_id

@@ -29,3 +29,28 @@ def test_undistortion_map_matches_projection():
         x = (mx[v, u] + 0.5 - K[0, 2]) / K[0, 0]
         y = (my[v, u] + 0.5 - K[1, 2]) / K[1, 1]
         np.testing.assert_allclose(project(cam, [[x, y, 1.0]])[0], [u + 0.5, v + 0.5], atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "model, params, problem",
+    [
+        ("SIMPLE_RADIAL", [0, 400, 300, 0], r"focal length must be > 0, got f = 0 \(camera model SIMPLE_RADIAL\)"),
+        ("PINHOLE", [700, -5, 400, 300], r"focal length must be > 0, got fy = -5 \(camera model PINHOLE\)"),
+        ("OPENCV", [700, 700, 1300, 300, 0, 0, 0, 0], r"principal point cx = 1300 is far outside the image: .*width"),
+        ("SIMPLE_PINHOLE", [700, 400, -301], r"principal point cy = -301 is far outside the image: .*height"),
+        ("SIMPLE_RADIAL", [700, 400, 300], r"takes 4 parameters \(f, cx, cy, k\), got 3"),
+        ("SIMPLE_RADIAL", [700, 400, float("nan"), 0], r"must be finite"),
+    ],
+)
+def test_intrinsics_are_validated_per_model(model, params, problem):
+    with pytest.raises(ValueError, match=problem):
+        make_camera(model, 800, 600, params)
+
+
+def test_focal_and_principal_point_roles_come_from_pycolmap():
+    from refpose.cameras import param_names, param_roles
+
+    assert [param_names("RADIAL")[i] for i in param_roles("RADIAL")[0]] == ["f"]
+    assert [param_names("FULL_OPENCV")[i] for i in sum(param_roles("FULL_OPENCV"), ())] == ["fx", "fy", "cx", "cy"]
+    # a principal point off the centre but near the image is allowed (cropped images)
+    make_camera("PINHOLE", 800, 600, [700, 700, -399, 899])

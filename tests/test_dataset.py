@@ -120,3 +120,30 @@ def test_plan_refuses_a_query_name_that_cannot_be_a_wildcard(ds):
         InputError, match=rf"queries_with_intrinsics.txt:{n + 1}: image name 'query/night/a__b.jpg' contains '__'"
     ):
         plan_dataset(ds)
+
+
+def _replace_first_record(path, edit):
+    """Apply ``edit`` to the fields of the first record of ``path``; return its line number."""
+    lines = path.read_text().splitlines()
+    i = next(k for k, line in enumerate(lines) if line.strip() and not line.startswith("#"))
+    lines[i] = " ".join(edit(lines[i].split()))
+    path.write_text("\n".join(lines) + "\n")
+    return i + 1
+
+
+def test_query_with_zero_focal_length(ds):
+    # a focal length of 0 passed the form checks and failed every step of that query with a NaN error
+    p = ds / "queries_with_intrinsics.txt"
+    n = _replace_first_record(p, lambda f: f[:4] + ["0"] + f[5:])
+    name = next(line.split()[0] for line in p.read_text().splitlines()[n - 1 :])
+    with pytest.raises(
+        InputError, match=rf"queries_with_intrinsics.txt:{n}: image '{name}': focal length must be > 0, got f = 0"
+    ):
+        load_dataset(ds)
+
+
+def test_query_with_principal_point_far_outside(ds):
+    p = ds / "queries_with_intrinsics.txt"
+    n = _replace_first_record(p, lambda f: f[:5] + [str(10 * int(f[2]))] + f[6:])
+    with pytest.raises(InputError, match=rf"queries_with_intrinsics.txt:{n}: image '.*': principal point cx = .* outside"):
+        load_dataset(ds)

@@ -299,6 +299,48 @@ def read_image(path: str | Path, grayscale: bool = False) -> np.ndarray:
     return img if grayscale else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+# --- meshes --------------------------------------------------------------------------------
+
+
+def ply_element_counts(path: str | Path) -> dict[str, int]:
+    """{element: count} that a PLY file's header declares (``vertex``, ``face``, ...); InputError when
+    the file does not start with a PLY header."""
+    path = Path(path)
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        raise InputError("not a PLY file (no 'ply ... end_header' header)", path)
+    counts = {}
+    for line in head[:end].decode("ascii", "replace").splitlines():
+        f = line.split()
+        if len(f) == 3 and f[0] == "element":
+            try:
+                counts[f[1]] = int(f[2])
+            except ValueError:
+                raise InputError(f"PLY header line {line.strip()!r}: the count is not an integer", path) from None
+    return counts
+
+
+def read_mesh(path: str | Path):
+    """The Open3D triangle mesh of a PLY file, checked to be whole: InputError when it is missing, is no
+    PLY file, or holds fewer vertices or faces than its header declares (Open3D returns what it could
+    read of a truncated file, with a warning only)."""
+    import open3d as o3d
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("mesh not found" if not path.exists() else "not a regular file", path)
+    declared = ply_element_counts(path)
+    mesh = o3d.io.read_triangle_mesh(str(path))
+    for element, plural, n in (("vertex", "vertices", len(mesh.vertices)), ("face", "faces", len(mesh.triangles))):
+        if declared.get(element, 0) != n:
+            raise InputError(
+                f"truncated or corrupt: its header declares {declared.get(element, 0)} {plural}, {n} could be read", path
+            )
+    return mesh
+
+
 def write_image(path: str | Path, rgb: np.ndarray, quality: int = 95) -> None:
     """Write an RGB (or grayscale) uint8 image atomically; format from the suffix."""
     import cv2

@@ -606,3 +606,63 @@ def test_fusion_confirms_with_the_stereo_sources_of_each_map(tmp_path, plane_sce
     assert set(got) == {"ref", "a"} and np.array_equal(got["ref"], depths["ref"], equal_nan=True)
     assert vs["ref"].sources == ["e", "a", "c"] and vs["a"].sources == ["ref", "b"]
     assert vs["b"].sources == []  # no map: unchanged
+
+
+def test_a_mesh_that_cannot_serve_is_an_error_naming_it(tmp_path):
+    """rule mvs_mesh checks the mesh it writes (refpose.mvs.mesh.check_mesh): random bytes, half a file,
+    zero faces and no vertex colours are its error, not a failure of every query."""
+    import open3d as o3d
+
+    from refpose.errors import RefposeError
+    from refpose.mvs.mesh import check_mesh
+
+    sphere = o3d.geometry.TriangleMesh.create_sphere(1.0, 20)
+    sphere.vertex_colors = o3d.utility.Vector3dVector(np.full((len(sphere.vertices), 3), 0.5))
+    good = tmp_path / "good.ply"
+    o3d.io.write_triangle_mesh(str(good), sphere)
+    assert check_mesh(good) == {"vertices": len(sphere.vertices), "faces": len(sphere.triangles)}
+    data = good.read_bytes()
+    cases = {
+        "random.ply": (np.random.default_rng(0).bytes(5000), r"not a PLY file"),
+        "half.ply": (
+            data[: len(data) // 2],
+            r"truncated or corrupt: its header declares \d+ (vertices|faces), \d+ could be read",
+        ),
+        "cut.ply": (data[: int(len(data) * 0.95)], r"truncated or corrupt: its header declares \d+ faces, \d+ could be read"),
+        "empty.ply": (b"", r"not a PLY file"),
+    }
+    for name, (content, problem) in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(RefposeError, match=rf"^.*{name}: the mesh cannot serve the refinement: {problem}"):
+            check_mesh(tmp_path / name)
+    points = o3d.geometry.TriangleMesh(sphere)
+    points.triangles = o3d.utility.Vector3iVector(np.zeros((0, 3), np.int32))
+    o3d.io.write_triangle_mesh(str(tmp_path / "nofaces.ply"), points)
+    with pytest.raises(RefposeError, match=r"mesh.ply: the mesh has no faces"):
+        check_mesh(tmp_path / "nofaces.ply", shown_as="results/x/mesh/mesh.ply")
+    grey = o3d.geometry.TriangleMesh(sphere)
+    grey.vertex_colors = o3d.utility.Vector3dVector(np.zeros((0, 3)))
+    o3d.io.write_triangle_mesh(str(tmp_path / "grey.ply"), grey)
+    with pytest.raises(RefposeError, match=r"grey.ply: the mesh has no vertex colours"):
+        check_mesh(tmp_path / "grey.ply")
+    with pytest.raises(RefposeError, match=r"missing.ply: the mesh cannot serve the refinement: mesh not found"):
+        check_mesh(tmp_path / "missing.ply")
+
+
+def test_run_mesh_refuses_to_publish_a_mesh_without_faces(tmp_path):
+    """A fused cloud whose Poisson surface is trimmed away entirely: an error of the mesh rule, and no mesh.ply."""
+    import open3d as o3d
+
+    from refpose.errors import RefposeError
+    from refpose.mvs.pipeline import run_mesh
+
+    rng = np.random.default_rng(0)
+    P = np.c_[rng.uniform(0, 2, (5000, 2)), np.zeros(5000)]
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.normals = o3d.utility.Vector3dVector(np.tile([0, 0, 1.0], (len(P), 1)))
+    pcd.colors = o3d.utility.Vector3dVector(np.full((len(P), 3), 0.5))
+    o3d.io.write_point_cloud(str(tmp_path / "fused.ply"), pcd)
+    out = tmp_path / "mesh.ply"
+    with pytest.raises(RefposeError, match=rf"{out}: the mesh has no faces"):
+        run_mesh(tmp_path / "fused.ply", out, {"poisson_depth": 6, "trim_distance": 1e-9})
+    assert not out.exists()

@@ -228,6 +228,7 @@ def test_bad_input_fails_that_query_with_a_reason(tmp_path, small_mesh):
     broken.write_text("ply\nthis is not a mesh\n")
     out, _, _ = run_query("q/q.jpg", ok_img, cam, Pose.identity(), broken, conf)
     assert out["status"] == "failed" and "broken.ply" in out["reason"]
+    assert out["reason"] == f"mesh {broken} could not be used: not a PLY file (no 'ply ... end_header' header)"
     # an initial pose behind every surface: the camera looks away from the wall
     away = Pose.look_at([0, 0, 0], [0, 0, -10], up=(0, 1, 0))
     out, _, _ = run_query("q/away.jpg", ok_img, cam, away, small_mesh, conf)

@@ -34,3 +34,15 @@ def test_unreadable_mesh_is_an_input_error(tmp_path):
         make_renderer("raycast", bad)
     with pytest.raises(ValueError, match="unknown renderer"):
         make_renderer("vulkan", bad)
+
+
+def test_truncated_mesh_is_named_by_the_renderer(tmp_path):
+    import open3d as o3d
+
+    sphere = o3d.geometry.TriangleMesh.create_sphere(1.0, 20)
+    good = tmp_path / "good.ply"
+    o3d.io.write_triangle_mesh(str(good), sphere)
+    half = tmp_path / "half.ply"
+    half.write_bytes(good.read_bytes()[: int(good.stat().st_size * 0.95)])
+    with pytest.raises(InputError, match=r"half.ply: truncated or corrupt: its header declares \d+ faces"):
+        make_renderer("raycast", half)

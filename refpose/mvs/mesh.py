@@ -3,8 +3,11 @@ from the data, coloured from the points, and decimated to a face budget."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from ..errors import InputError, RefposeError
 from .conf import MeshConf
 
 
@@ -36,3 +39,30 @@ def poisson_mesh(pcd, conf: MeshConf = MeshConf(), threads: int = 1):
     mesh.compute_vertex_normals()
     stats["vertices"], stats["faces"] = len(mesh.vertices), len(mesh.triangles)
     return mesh, stats
+
+
+def check_mesh(path, shown_as=None) -> dict:
+    """Check that the PLY mesh ``path`` can serve the renderers: it loads whole
+    (:func:`refpose.io.read_mesh`), has faces and has vertex colours. Return {"vertices", "faces"};
+    raise RefposeError naming the file (``shown_as``: the name to give it, e.g. the target of a
+    temporary file) and what is wrong."""
+    from .. import io
+
+    name = Path(shown_as or path)
+    try:
+        mesh = io.read_mesh(path)
+    except InputError as e:
+        raise RefposeError(f"{name}: the mesh cannot serve the refinement: {e.problem}") from None
+    return check_mesh_content(mesh, name)
+
+
+def check_mesh_content(mesh, name) -> dict:
+    """:func:`check_mesh` of an Open3D mesh in memory (``name``: the file it is or will be)."""
+    if len(mesh.triangles) == 0:
+        raise RefposeError(
+            f"{name}: the mesh has no faces ({len(mesh.vertices)} vertices): nothing survived the trimming? "
+            "(mvs.density_quantile, mvs.trim_distance; see fusion_report.json for the fused points)"
+        )
+    if not mesh.has_vertex_colors():
+        raise RefposeError(f"{name}: the mesh has no vertex colours (the renderings would be flat grey)")
+    return {"vertices": len(mesh.vertices), "faces": len(mesh.triangles)}

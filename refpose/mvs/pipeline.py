@@ -310,8 +310,12 @@ def run_mesh(fused_ply: Path, out_ply: Path, conf: dict | None = None, reports: 
         raise InputError("the fused point cloud is empty", fused_ply)
     log.info(f"screened Poisson (depth {mconf.poisson_depth}) on {len(pcd.points)} points")
     mesh, stats = me.poisson_mesh(pcd, mconf, threads)
+    # a mesh that cannot serve is this rule's error, not each query's: checked before and after writing
+    me.check_mesh_content(mesh, out_ply)
     with io.atomic_path(out_ply) as tmp:
-        o3d.io.write_triangle_mesh(str(tmp), mesh)
+        if not o3d.io.write_triangle_mesh(str(tmp), mesh):
+            raise RefposeError(f"{out_ply}: Open3D could not write the mesh (disk full?)")
+        me.check_mesh(tmp, shown_as=out_ply)
     stats["fused_points"] = len(pcd.points)
     stats["seconds"] = {"mesh": round(time.perf_counter() - t0, 1)}
     for r in reports:

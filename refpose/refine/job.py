@@ -7,6 +7,7 @@ import logging
 
 import numpy as np
 
+from ..errors import InputError
 from ..poses import Pose
 from .conf import RefineConf, conf_dict
 from .loop import Refiner
@@ -55,8 +56,9 @@ def run_query(
 
         try:
             renderer = make_renderer(conf.renderer, mesh_path)
-        except Exception as e:
-            return failed(f"mesh {mesh_path} could not be used: {e}", initial_pose, real)
+        except Exception as e:  # the mesh rule checks the mesh it writes (refpose.mvs.mesh.check_mesh)
+            why = e.problem if isinstance(e, InputError) else f"{type(e).__name__}: {e}"
+            return failed(f"mesh {mesh_path} could not be used: {why}", initial_pose, real)
         refiner = Refiner(renderer, *_features(conf.features, conf), conf)  # a configuration error stops the job
     attempts = []
     try:

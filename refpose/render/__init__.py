@@ -32,12 +32,13 @@ from .gl import ZFAR, ZNEAR, gl_camera_pose, pinhole_for  # noqa: E402
 
 def load_mesh(path):
     """(vertices (N, 3) float64, faces (M, 3) int64, colours (N, 3) float in 0..1) of a PLY mesh; grey
-    where it has no vertex colours. InputError when the file does not load or has no faces."""
-    import open3d as o3d
+    where it has no vertex colours. InputError when the file is missing, no PLY file, truncated
+    (:func:`refpose.io.read_mesh`) or has no faces."""
+    from .. import io
 
-    mesh = o3d.io.read_triangle_mesh(str(path))
+    mesh = io.read_mesh(path)
     if len(mesh.triangles) == 0:
-        raise InputError("not a triangle mesh, or it has no faces", path)
+        raise InputError("the mesh has no faces (nothing to render)", path)
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.triangles)
     C = np.asarray(mesh.vertex_colors) if mesh.has_vertex_colors() else np.full((len(V), 3), 0.6)
     return V, F, C

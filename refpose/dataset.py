@@ -153,4 +153,34 @@ def read_dataset(images: str | Path, files: dict, check_images: bool = True, req
                 io.check_images_exist(ds.images, files[key])
         if ds.pairs:
             io.check_images_exist(ds.images, files["pairs"], column=1)
+        check_model_images(ds)
     return ds
+
+
+MODEL_LISTS = ("db", "extra", "sequences")  # the lists of the images SfM and MVS build the model from
+
+
+def check_model_images(ds: Dataset) -> dict[str, tuple[int, int]]:
+    """Decode every database, extra day and sequence image (:func:`refpose.io.check_image_file`) and
+    compare the size of every image that has a line in db_intrinsics.txt with that line; InputError
+    naming the list's line and the image. The model's images are the model: a truncated one is an error
+    here, not a silent drop later (a bad query image fails its own query only). Returns {name: size}."""
+    sizes = {}
+    for key in MODEL_LISTS:
+        for lineno, f in io.records(ds.files[key]) if key in ds.files else []:
+            try:
+                sizes[f[0]] = io.check_image_file(ds.images / f[0])
+            except InputError as e:
+                raise InputError(
+                    f"image {f[0]!r}: {e.problem} (a model image: replace it or remove its line)", ds.files[key], lineno
+                ) from None
+    for lineno, f in io.records(ds.files["db_intrinsics"]) if ds.db_cameras else []:
+        cam = ds.db_cameras[f[0]]
+        if f[0] not in sizes and (ds.images / f[0]).is_file():  # a paired day photo outside the model: its header only
+            sizes[f[0]] = io.image_header_size(ds.images / f[0])
+        w, h = sizes.get(f[0], (cam.width, cam.height))
+        if (w, h) != (cam.width, cam.height):
+            raise InputError(
+                f"image {f[0]!r} is {w}x{h} but its line says {cam.width}x{cam.height}", ds.files["db_intrinsics"], lineno
+            )
+    return sizes

@@ -283,6 +283,44 @@ def check_images_exist(images_dir: str | Path, list_path: str | Path, column: in
     return names
 
 
+def image_header_size(path: str | Path) -> tuple[int, int]:
+    """(width, height) of an image from its header (no decoding); InputError when it is no image."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            return im.size
+    except (UnidentifiedImageError, OSError) as e:
+        raise InputError(f"not a readable image ({e})", path) from None
+
+
+def check_image_file(path: str | Path) -> tuple[int, int]:
+    """(width, height) of an image file from its header, after checking that the whole file decodes;
+    InputError naming the problem otherwise. Cheap: a JPEG is decoded at 1/8 scale (PIL's draft mode),
+    which still reads every byte of its data. Measured on a JPEG cut in half, or short of its last 2
+    bytes: PIL's ``verify()`` and OpenCV's ``imread`` both accept it (OpenCV fills the rest with grey);
+    PIL's ``load()`` refuses it ("image file is truncated")."""
+    from PIL import Image, ImageFile, UnidentifiedImageError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("image not found", path)
+    if path.stat().st_size == 0:
+        raise InputError("image file is empty (0 bytes)", path)
+    if ImageFile.LOAD_TRUNCATED_IMAGES:  # a global that another library may have set: it would hide truncation
+        raise RuntimeError("PIL.ImageFile.LOAD_TRUNCATED_IMAGES is set: truncated images cannot be detected")
+    try:
+        with Image.open(path) as im:
+            size = im.size
+            im.draft("RGB", (max(1, size[0] // 8), max(1, size[1] // 8)))
+            im.load()
+    except UnidentifiedImageError:
+        raise InputError("not an image file (unknown format)", path) from None
+    except (OSError, SyntaxError, ValueError) as e:
+        raise InputError(f"image is truncated or corrupt ({e})", path) from None
+    return size
+
+
 def read_image(path: str | Path, grayscale: bool = False) -> np.ndarray:
     """Read an image as RGB uint8 (or grayscale); InputError when missing or unreadable."""
     import cv2

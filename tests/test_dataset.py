@@ -147,3 +147,60 @@ def test_query_with_principal_point_far_outside(ds):
     n = _replace_first_record(p, lambda f: f[:5] + [str(10 * int(f[2]))] + f[6:])
     with pytest.raises(InputError, match=rf"queries_with_intrinsics.txt:{n}: image '.*': principal point cx = .* outside"):
         load_dataset(ds)
+
+
+def test_truncated_database_image_is_named(ds):
+    """A database JPEG cut in half decodes in OpenCV (grey below the cut) and passes PIL's verify(): the
+    check decodes it and names it with its list's line."""
+    import cv2
+
+    p = ds / "images" / "db" / "0002.jpg"
+    data = p.read_bytes()
+    assert cv2.imread(str(p)) is not None
+    p.write_bytes(data[: len(data) // 2])
+    assert cv2.imread(str(p)) is not None  # why OpenCV is not the check
+    n = next(k for k, line in enumerate((ds / "db_images.txt").read_text().splitlines(), 1) if line == "db/0002.jpg")
+    with pytest.raises(InputError, match=rf"db_images.txt:{n}: image 'db/0002.jpg': image is truncated or corrupt"):
+        load_dataset(ds)
+    p.write_bytes(b"")
+    with pytest.raises(InputError, match=rf"db_images.txt:{n}: image 'db/0002.jpg': image file is empty"):
+        load_dataset(ds)
+    p.write_bytes(b"GIF89a not really")
+    with pytest.raises(InputError, match=rf"db_images.txt:{n}: image 'db/0002.jpg': not an image file"):
+        load_dataset(ds)
+
+
+def test_truncated_query_image_is_no_dataset_error(ds):
+    # a bad query image fails its own query only (refine_query records it)
+    p = next((ds / "images" / "query").rglob("*.jpg"))
+    p.write_bytes(p.read_bytes()[:1000])
+    load_dataset(ds)
+
+
+def test_database_image_whose_size_differs_from_its_intrinsics_line(ds):
+    import cv2
+
+    from refpose import io
+
+    cams = io.read_camera_records(ds / "db_intrinsics.txt")
+    name = next(iter(cams))
+    w, h = cams[name]["width"], cams[name]["height"]
+    img = io.read_image(ds / "images" / name)
+    io.write_image(ds / "images" / name, cv2.resize(img, (w // 2, h // 2)))
+    with pytest.raises(
+        InputError,
+        match=rf"db_intrinsics.txt:{cams[name]['line']}: image '{name}' is {w // 2}x{h // 2} but its line says {w}x{h}",
+    ):
+        load_dataset(ds)
+
+
+def test_model_image_check_is_fast(ds):
+    import time
+
+    from refpose.dataset import check_model_images
+
+    d = load_dataset(ds, check_images=False)
+    t = time.perf_counter()
+    sizes = check_model_images(d)
+    per_image = (time.perf_counter() - t) / len(sizes)
+    assert len(sizes) >= len(d.db) and per_image < 0.02, per_image  # the default dataset: ~120 images in ~0.5 s

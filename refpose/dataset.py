@@ -6,6 +6,7 @@ convenience for a library user who has the whole folder."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,12 +70,57 @@ def dataset_paths(root: str | Path) -> dict[str, Path]:
     return files
 
 
-def load_dataset(root: str | Path, check_images: bool = True) -> Dataset:
-    """:func:`read_dataset` of every input file present in the dataset folder ``root``."""
+def load_dataset(root: str | Path, check_images: bool = True, **link_options) -> Dataset:
+    """:func:`read_dataset` of every input file present in the dataset folder ``root``, after
+    :func:`check_image_links` (``link_options``: its keywords, e.g. ``allow_symlinks``)."""
     root = Path(root)
     if not root.is_dir():
         raise InputError("dataset folder not found", root)
-    return read_dataset(root / IMAGES, dataset_paths(root), check_images=check_images)
+    files = dataset_paths(root)
+    check_image_links(root, listed_images(files), **link_options)
+    return read_dataset(root / IMAGES, files, check_images=check_images)
+
+
+# (key of LIST_FILES, column) of every image name in the lists the jobs read images of
+IMAGE_COLUMNS = (("db", 0), ("extra", 0), ("sequences", 0), ("queries", 0), ("pairs", 1))
+
+
+def listed_images(files: dict):
+    """(list path, line number, image name) of every image the lists ``files`` ({key: path}) name."""
+    for key, column in IMAGE_COLUMNS:
+        for lineno, f in io.records(files[key]) if key in files else []:
+            if column < len(f):
+                yield files[key], lineno, f[column]
+
+
+def check_image_links(root: str | Path, listed, *, allow_symlinks: bool = False) -> None:
+    """Refuse an image path (``listed``: (list path, line, name) as :func:`listed_images` gives them)
+    that resolves outside the dataset folder ``root`` through a symbolic link (the image's own or a
+    folder's), unless ``allow_symlinks`` (``datasets.<ds>.allow_symlinks``; this keyword is the home of
+    its default). A link that stays inside ``root`` is fine, and so is ``root`` itself being one.
+
+    The workflow checks this when it builds the DAG (refpose.plan.plan_dataset), in the dataset's own
+    folder: every job passes through there before it reads an image, and a job's shadow directory would
+    show every input as a link."""
+    if allow_symlinks:
+        return
+    root = Path(root)
+    real_root = root.resolve()
+    for path, lineno, name in listed:
+        if name.startswith("/") or ".." in Path(name).parts:
+            continue  # refused by the list's reader (refpose.io), with its line
+        if (root / IMAGES / name).resolve().is_relative_to(real_root):
+            continue
+        cur = root
+        for part in Path(IMAGES, name).parts:
+            cur = cur / part
+            if cur.is_symlink():
+                raise InputError(
+                    f"{cur.relative_to(root)} is a symbolic link to {os.path.realpath(cur)}, outside {root}/ "
+                    f"(set datasets.{root.name}.allow_symlinks: true to allow it)",
+                    path,
+                    lineno,
+                )
 
 
 def read_image_names(path) -> list[str]:

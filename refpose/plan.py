@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from . import io
-from .dataset import LIST_FILES, read_image_names
+from .dataset import LIST_FILES, check_image_links, dataset_paths, listed_images, read_image_names
 from .errors import InputError
 from .initial import query_spec
 from .names import to_wildcard
@@ -57,13 +57,15 @@ def _optional(root: Path, key: str, reader, default):
     return reader(p) if p.exists() else default
 
 
-def plan_dataset(root: str | Path) -> DatasetPlan:
+def plan_dataset(root: str | Path, **link_options) -> DatasetPlan:
     """The plan of the dataset folder ``root`` from its lists; InputError (file, line) on a malformed
-    line or a query name that cannot be a job's wildcard."""
+    line, a query name that cannot be a job's wildcard, or an image path that is a symbolic link out of
+    ``root`` (refpose.dataset.check_image_links; ``link_options``: its keywords, e.g. ``allow_symlinks``)."""
     root = Path(root)
     qpath = root / LIST_FILES["queries"]
     if not qpath.exists():
         raise InputError(f"required file {LIST_FILES['queries']} is missing", root)
+    check_image_links(root, listed_images(dataset_paths(root)), **link_options)
     cams = io.read_camera_records(qpath)
     _wildcard_names(qpath, [(rec["line"], name) for name, rec in cams.items()])
     pairs = _optional(root, "pairs", io.read_pairs, [])

@@ -62,7 +62,7 @@ def plan(ds):
             if not Path(root).is_dir():
                 raise WorkflowError(f"dataset '{ds}': folder {root}/ not found (see the input layout in DESIGN.md / README.md)")
             try:
-                _PLANS[ds] = plan_dataset(root)
+                _PLANS[ds] = plan_dataset(root, allow_symlinks=config["datasets"][ds]["allow_symlinks"])
             except RefposeError as e:
                 raise WorkflowError(f"dataset '{ds}': {e}")
     return _PLANS[ds]

@@ -127,6 +127,10 @@ properties:
       type: object
       additionalProperties: false
       properties:
+        allow_symlinks:
+          type: boolean
+          default: false
+          description: "follow image paths that are symbolic links resolving outside data/<name>/ (refused by default: refpose.dataset.check_image_links, when the DAG is built)"
         synthetic:
           type: object
           description: generate data/<name>/ with the synthetic town generator

@@ -57,6 +57,7 @@ def test_unknown_dataset(config):
 # so that validation fills in every key; these tests keep the two in step.
 def _homes():
     from refpose.baselines import BaselineConf
+    from refpose.dataset import check_image_links
     from refpose.initial import InitialConf
     from refpose.mvs.conf import STEP_CONFS
     from refpose.refine import RefineConf
@@ -70,6 +71,7 @@ def _homes():
         ("refine",): [RefineConf],
         ("initial",): [InitialConf],
         ("baselines",): [BaselineConf],
+        ("datasets", "*"): [check_image_links],
         ("datasets", "*", "synthetic"): [synthesize],
     }
 
@@ -120,7 +122,7 @@ def test_schema_defaults_agree_with_the_dataclasses():
     sections = dict(_sections(schema))
     assert set(homes) == {p for p, props in sections.items() if any("default" in s for s in props.values())}
     for path, home in homes.items():
-        props = sections[path]
+        props = {k: s for k, s in sections[path].items() if "properties" not in s}  # a nested section has its own homes
         lib = {k: v for k, v in _library_defaults(home).items() if k not in RUNTIME.get(path, ())}
         where = ".".join(path)
         assert sorted(set(props) - set(lib)) == [], f"{where}: schema keys without a home in {[h.__name__ for h in home]}"

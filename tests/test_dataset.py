@@ -204,3 +204,44 @@ def test_model_image_check_is_fast(ds):
     sizes = check_model_images(d)
     per_image = (time.perf_counter() - t) / len(sizes)
     assert len(sizes) >= len(d.db) and per_image < 0.02, per_image  # the default dataset: ~120 images in ~0.5 s
+
+
+def test_image_symlink_out_of_the_dataset_is_refused(ds, tmp_path):
+    """A listed image that is a symbolic link resolving outside data/<ds>/ is refused when the DAG is
+    built (refpose.plan), unless the dataset's allow_symlinks; links inside the folder are fine."""
+    import os
+
+    from refpose.plan import plan_dataset
+
+    img = ds / "images" / "db" / "0001.jpg"
+    n = next(k for k, line in enumerate((ds / "db_images.txt").read_text().splitlines(), 1) if line == "db/0001.jpg")
+    img.unlink()
+    img.symlink_to("/etc/passwd")
+    msg = (
+        rf"db_images.txt:{n}: images/db/0001.jpg is a symbolic link to /etc/passwd, outside {ds}/ "
+        rf"\(set datasets.ds.allow_symlinks: true to allow it\)"
+    )
+    with pytest.raises(InputError, match=msg):
+        plan_dataset(ds)
+    with pytest.raises(InputError, match=msg):
+        load_dataset(ds)
+    plan_dataset(ds, allow_symlinks=True)  # then allowed (the image check then finds it is no image)
+    # a link that stays inside the dataset folder is fine
+    img.unlink()
+    img.symlink_to(os.path.relpath(ds / "images" / "db" / "0002.jpg", img.parent))
+    plan_dataset(ds)
+    # a linked folder counts too: images/query -> somewhere else
+    outside = tmp_path / "elsewhere"
+    (ds / "images" / "query").rename(outside)
+    (ds / "images" / "query").symlink_to(outside)
+    with pytest.raises(
+        InputError, match=rf"queries_with_intrinsics.txt:\d+: images/query is a symbolic link to {outside}, outside"
+    ):
+        plan_dataset(ds)
+    # the whole dataset folder may be a link
+    plan_dataset(ds, allow_symlinks=True)
+    linked = tmp_path / "linked_ds"
+    (ds / "images" / "query").unlink()
+    outside.rename(ds / "images" / "query")
+    linked.symlink_to(ds)
+    plan_dataset(linked)

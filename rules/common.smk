@@ -13,6 +13,7 @@ from snakemake.utils import validate
 from refpose.config import check_config
 from refpose.dataset import BASE_MODEL, IMAGES, LIST_FILES
 from refpose.errors import ConfigError, RefposeError
+from refpose.features.d2net import check_settings as check_d2net_settings
 from refpose.names import from_wildcard, to_wildcard
 from refpose.plan import plan_dataset, plan_names
 
@@ -22,6 +23,10 @@ try:
 except ConfigError as e:
     raise WorkflowError(f"{e}\n(config files: {', '.join(map(str, workflow.configfiles)) or 'none'}; schema: {_SCHEMA})")
 validate(config, str(_SCHEMA))  # fills in defaults
+try:  # settings that would fail only late in the run: D2-Net without its weights file
+    check_d2net_settings(config["refine"], config["baselines"])
+except ConfigError as e:
+    raise WorkflowError(f"invalid configuration: {e}")
 
 DS = config["dataset"]
 SYNTHETIC = [name for name, d in config["datasets"].items() if d and "synthetic" in d]

@@ -295,6 +295,37 @@ def test_unknown_configuration_and_missing_d2net_weights_are_clear(tmp_path):
         features.make("d2net", weights=str(tmp_path / "d2_tf.pth"))
 
 
+def test_d2net_weights_are_checked_when_the_workflow_starts(tmp_path):
+    """refpose.features.d2net.check_settings (rules/common.smk, after the config validation): D2-Net in
+    refine.features, refine.fallback_features or baselines.learned_features (null: refine.features)
+    without a weights file is a ConfigError naming the settings, before SfM and MVS run."""
+    from refpose.errors import ConfigError
+    from refpose.features.d2net import check_settings
+
+    refine = {"features": "xfeat", "fallback_features": None, "d2net_weights": None}
+    check_settings(refine, {"learned_features": None})  # no D2-Net: nothing to check
+    cases = [
+        ({"features": "d2net"}, {"learned_features": "xfeat"}, "refine.features is 'd2net'"),
+        ({"fallback_features": "d2net"}, {"learned_features": None}, "refine.fallback_features is 'd2net'"),
+        ({}, {"learned_features": "d2net"}, "baselines.learned_features is 'd2net'"),
+        (
+            {"features": "d2net"},
+            {"learned_features": None},
+            r"refine.features and baselines.learned_features \(null: refine.features\) are 'd2net'",
+        ),
+    ]
+    for r, b, users in cases:
+        with pytest.raises(ConfigError, match=rf"^refine.d2net_weights: D2-Net weights not set, but {users}\. "):
+            check_settings({**refine, **r}, b)
+    missing = str(tmp_path / "d2_tf.pth")
+    with pytest.raises(
+        ConfigError, match=rf"refine.d2net_weights: D2-Net weights file '{missing}' not found, but refine.features"
+    ):
+        check_settings({**refine, "features": "d2net", "d2net_weights": missing}, {"learned_features": None})
+    (tmp_path / "d2_tf.pth").write_bytes(b"x")  # its content is checked when it is loaded
+    check_settings({**refine, "features": "d2net", "d2net_weights": missing}, {"learned_features": None})
+
+
 def test_d2net_architecture_and_detection_with_random_weights():
     import torch
 

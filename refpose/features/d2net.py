@@ -92,15 +92,44 @@ def detect(dense, edge_threshold: float = 5.0):
     return pos[ok].numpy(), ch_max[r, q][ok].numpy(), (r[ok].numpy(), q[ok].numpy())
 
 
+def _missing_weights(path, used_by: str = "") -> ConfigError | None:
+    """The ConfigError for a ``refine.d2net_weights`` that is not set or not a file (``used_by``: which
+    setting asks for D2-Net); None when the file is there."""
+    if path is not None and Path(path).is_file():
+        return None
+    what = "not set" if path is None else f"file {str(path)!r} not found"
+    return ConfigError(
+        f"refine.d2net_weights: D2-Net weights {what}{used_by}. "
+        "D2-Net ships no weights on PyPI; put its released d2_tf.pth (github.com/mihaidusmanu/d2-net) "
+        "on disk and give its path in refine.d2net_weights"
+    )
+
+
+def check_settings(refine: dict, baselines: dict | None = None) -> None:
+    """ConfigError naming the setting when the workflow's configuration uses D2-Net (``refine.features``,
+    ``refine.fallback_features``, or ``baselines.learned_features``, whose null means refine.features)
+    while ``refine.d2net_weights`` is not set or names no file: checked when the workflow starts
+    (rules/common.smk), not at refinement time after SfM and MVS. ``refine``, ``baselines``: the
+    config sections, their defaults filled in."""
+    from ..baselines.conf import resolve
+
+    users = [f"refine.{k}" for k in ("features", "fallback_features") if refine.get(k) == D2NetExtractor.name]
+    if baselines is not None and resolve(baselines, refine, "learned")["learned_features"] == D2NetExtractor.name:
+        users.append("baselines.learned_features" + ("" if baselines.get("learned_features") else " (null: refine.features)"))
+    if users:
+        err = _missing_weights(
+            refine.get("d2net_weights"), f", but {' and '.join(users)} {'is' if len(users) == 1 else 'are'} 'd2net'"
+        )
+        if err:
+            raise err
+
+
 def load_weights(net, path):
     import torch
 
-    if path is None or not Path(path).is_file():
-        raise ConfigError(
-            f"refine.d2net_weights: D2-Net weights {'not set' if path is None else f'file {str(path)!r} not found'}. "
-            "D2-Net ships no weights on PyPI; put its released d2_tf.pth (github.com/mihaidusmanu/d2-net) "
-            "on disk and give its path in refine.d2net_weights"
-        )
+    err = _missing_weights(path)
+    if err:
+        raise err
     import argparse
     import pickle
 

@@ -20,6 +20,7 @@ setup:
 	@VENV=$(VENV) bash scripts/setup.sh
 
 demo: setup
+	@$(BIN)/python -m refpose.smk unlock-stale --snakemake $(BIN)/snakemake
 	@echo "[demo] snakemake --cores $(CORES)"
 	@$(BIN)/snakemake --cores $(CORES) || { echo "[demo] FAILED: snakemake stopped; the failing rule's log is named above (logs/...)" >&2; exit 1; }
 

@@ -317,3 +317,6 @@ def test_ground_truth_evaluation_of_the_baselines():
     assert m["sift"]["within_0.25m_2deg"] == 0.5 and m["learned"]["within_0.25m_2deg"] == 1.0
     assert rep["refined_beats"]["sift"]["position_error_median_m"] is True
     assert rep["refined_beats"]["learned"]["within_0.25m_2deg"] is False
+    common = rep["on_the_baselines_queries"]["sift"]  # q0 only: q2's refinement failed
+    assert common["n"] == 1 and common["sift_position_error_median_m"] == pytest.approx(0.1)
+    assert common["refined_position_error_median_m"] == pytest.approx(0)

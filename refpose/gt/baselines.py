@@ -13,7 +13,9 @@ THRESHOLDS = ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0))
 
 def evaluate(refine_summary: dict, baselines: dict[str, dict], truth: dict[str, Pose]) -> dict:
     """``refine_summary``: refine_summary.json (a refined pose counts when accepted); ``baselines``:
-    {method: <method>_summary.json} (a pose counts when registered)."""
+    {method: <method>_summary.json} (a pose counts when registered). Also, per baseline, the median errors
+    of it and of the refined poses on the queries both registered (a baseline's medians are over the
+    queries it could register, often the easy ones)."""
     queries = list(refine_summary["queries"])
     poses = {
         "refined": {q: Pose.from_record(s["pose"]) for q, s in refine_summary["queries"].items() if s["status"] == "accepted"}
@@ -35,6 +37,20 @@ def evaluate(refine_summary: dict, baselines: dict[str, dict], truth: dict[str, 
             rep[f"within_{pos:g}m_{rot:g}deg"] = within(e, queries, pos, rot)
         rep["per_query_error_m_deg"] = {q: e.get(q) for q in queries}
         out["methods"][m] = rep
+    # on the queries each baseline registered (its easy ones), the refined poses' errors there too
+    e_ref = errors(poses["refined"], truth, queries)
+    out["on_the_baselines_queries"] = {}
+    for m in baselines:
+        common = [q for q in queries if q in poses[m] and q in e_ref]
+        e_m = errors(poses[m], truth, common)
+        out["on_the_baselines_queries"][m] = {
+            "n": len(common),
+            **{
+                f"{who}_{what}_median_{unit}": median(e[q][i] for q in common)
+                for who, e in ((m, e_m), ("refined", e_ref))
+                for i, what, unit in ((0, "position_error", "m"), (1, "rotation_error", "deg"))
+            },
+        }
     ref = out["methods"]["refined"]
     out["refined_beats"] = {
         m: {

@@ -7,7 +7,7 @@ import sys
 sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent))  # refpose without installing it (conda envs)
 
 from refpose import io
-from refpose.baselines import collect
+from refpose.baselines.register import collect
 from refpose.smk import rule_log
 
 with rule_log(snakemake):

@@ -11,7 +11,8 @@ from pathlib import Path
 import torch
 
 from refpose import io
-from refpose.baselines import BaselineConf, acceptance, run_query
+from refpose.baselines import BaselineConf, acceptance
+from refpose.baselines.register import run_query
 from refpose.sfm.base import read_model
 from refpose.smk import rule_log
 

@@ -7,7 +7,8 @@ import numpy as np
 import pycolmap
 import pytest
 
-from refpose.baselines import BaselineConf, acceptance, register, run_query, select
+from refpose.baselines import BaselineConf, acceptance, select
+from refpose.baselines.register import register, run_query
 from refpose.cameras import make_camera
 from refpose.errors import ConfigError
 from refpose.poses import Pose, axis_angle_to_rotmat, pose_difference

@@ -5,9 +5,11 @@ directly against the SfM model, with COLMAP SIFT (``sift``) and with a learned f
 ``conf``: the settings; ``select``: which model images a query is matched against; ``register``: one
 query's registration and acceptance (the refinement's thresholds) and the collection of the records;
 ``sift`` and ``learned``: the two sources of features and 3D points; ``compare``: the differences
-between the refined poses and the baselines."""
+between the refined poses and the baselines.
+
+The package itself imports only ``conf`` (no pycolmap): the workflow reads the settings while it builds
+its DAG."""
 
 from .conf import METHODS, BaselineConf, acceptance, acceptance_settings, resolve
-from .register import collect, register, run_query
 
-__all__ = ["METHODS", "BaselineConf", "acceptance", "acceptance_settings", "resolve", "collect", "register", "run_query"]
+__all__ = ["METHODS", "BaselineConf", "acceptance", "acceptance_settings", "resolve"]

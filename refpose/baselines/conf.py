@@ -45,10 +45,16 @@ JOB_KEYS = {
 def resolve(baselines: dict | None, refine: dict | None, job: str | None = None) -> dict:
     """The ``baselines`` section with ``learned_features`` resolved (None: the refinement's features),
     restricted to the keys that ``job`` (a key of JOB_KEYS; None: all) reads."""
-    from ..refine.conf import RefineConf
-
     out = dict(baselines or {})
-    out["learned_features"] = out.get("learned_features") or RefineConf.from_conf(refine).features
+    # the validated config has every refine key; the library's default only for a partial section (no
+    # import of the refine package, which needs pycolmap, while the workflow builds its DAG)
+    if not out.get("learned_features"):
+        if (refine or {}).get("features"):
+            out["learned_features"] = refine["features"]
+        else:
+            from ..refine.conf import RefineConf
+
+            out["learned_features"] = RefineConf.features
     return {k: v for k, v in out.items() if job is None or k in JOB_KEYS[job]}
 
 

@@ -18,6 +18,7 @@ include: "rules/initial.smk"
 include: "rules/mvs.smk"
 include: "rules/refine.smk"
 include: "rules/baselines.smk"
+include: "rules/uncertainty.smk"
 include: "rules/gt.smk"
 
 

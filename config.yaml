@@ -75,3 +75,10 @@ refine:
 baselines:
   num_covisible: 20                   # the day photo plus the 20 model images sharing most 3D points with it
   learned_features: null              # null: refine.features (as the paper, D2-Net in both); e.g. aliked+lightglue; d2net: with refine.d2net_weights
+
+# The uncertainty of every refined pose, from its final inliers (the paper's Sect. 4).
+uncertainty:
+  sampling_fractions: [0.1, 0.3, 0.5, 0.9]   # the paper's; each with `draws` random subsets
+  draws: 50
+  reported: sampling_0.5/p90   # the estimate reported as each query's uncertainty ...
+  reported_multiple: 1.0       # ... times this (gt/uncertainty.json: which bounds the truth on synthtown)

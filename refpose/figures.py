@@ -278,3 +278,42 @@ def cumulative_plot(curves: dict, path, title: str, thresholds=None) -> dict:
     fig.suptitle(title)
     fig.savefig(path, format="png", dpi=110)
     return data
+
+
+def calibration_plot(points: dict, path, title: str, multiples=(1, 3)) -> None:
+    """Log-log scatter of the true error (y) against an uncertainty estimate (x), one colour per estimate,
+    position and rotation side by side, with the lines y = k·x for ``multiples``: a point below the line
+    y = k·x is a query whose true error the estimate times k bounds. ``points``: ``{label: (estimate_m,
+    true_m, estimate_deg, true_deg)}`` (arrays, one value per query; non-finite values are left out;
+    values below the floors are drawn at them)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 4.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2)
+    for k, (ax, floor, unit) in enumerate(zip(axes, (POSITION_FLOOR_M, ROTATION_FLOOR_DEG), ("m", "deg"))):
+        lo, hi = np.inf, 0.0
+        for label, arrays in points.items():
+            x, y = np.asarray(arrays[2 * k], float), np.asarray(arrays[2 * k + 1], float)
+            ok = np.isfinite(x) & np.isfinite(y)
+            x, y = np.maximum(x[ok], floor), np.maximum(y[ok], floor)
+            if x.size:
+                lo, hi = min(lo, x.min(), y.min()), max(hi, x.max(), y.max())
+                ax.scatter(x, y, s=14, alpha=0.75, label=f"{label} (n={x.size})")
+        if hi > 0:
+            span = np.array([lo / 2, hi * 2])
+            for m in multiples:
+                ax.plot(span, m * span, color="0.3", ls="-" if m == 1 else ":", lw=1)
+                ax.text(span[1] / 1.5, m * span[1] / 1.5, f"true = {m:g}× estimate", fontsize=7, color="0.3", ha="right")
+            ax.set_xlim(*span)
+            ax.set_ylim(*span)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.grid(True, which="major", alpha=0.3)
+        what = "position" if k == 0 else "rotation"
+        ax.set_xlabel(f"estimated {what} uncertainty [{unit}]")
+        ax.set_ylabel(f"true {what} error [{unit}]")
+    axes[0].legend(loc="upper left", fontsize=7)
+    fig.suptitle(title)
+    fig.savefig(path, format="png", dpi=110)

@@ -69,7 +69,7 @@ rule baseline_query:
         # the image is a param as in refine_query: a missing one fails this query only
         images=lambda w: image_root(w.ds),
         conf=lambda w: baseline_conf(w.method),
-        refine=lambda w: baseline_acceptance(),
+        refine=lambda w: refine_acceptance(),
         # each method's own settings only: a change of the other's re-runs nothing here
         sfm=lambda w: config["sfm"] if w.method == "sift" else None,
         d2net_weights=lambda w: config["refine"]["d2net_weights"] if w.method == "learned" else None,

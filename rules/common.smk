@@ -195,8 +195,9 @@ def baseline_conf(job):
     return resolve(config["baselines"], config["refine"], job)
 
 
-def baseline_acceptance():
-    """The refine settings the baseline registrations share (a change of the others re-runs no baseline)."""
+def refine_acceptance():
+    """The refine settings the baseline registrations and the uncertainty share: how a pose is solved and
+    accepted (a change of the others re-runs neither)."""
     from refpose.baselines.conf import acceptance_settings
 
     return acceptance_settings(config["refine"])
@@ -234,6 +235,7 @@ def all_targets(ds):
         f"{r}/baselines/sift_poses.txt",
         f"{r}/baselines/learned_poses.txt",
         f"{r}/baselines/differences.parquet",
+        f"{r}/uncertainty.parquet",
         *per_query(ds, "results/{ds}/figures/baselines/{query}.jpg"),
     ]
     if has_pairs(ds):
@@ -241,5 +243,11 @@ def all_targets(ds):
     if is_synthetic(ds):
         t.append(f"{dataset_dir(ds)}/preview.jpg")
     if has_ground_truth(ds):
-        t += [f"{r}/gt/sfm.json", f"{r}/gt/mesh.json", f"{r}/gt/refine.json", f"{r}/gt/baselines.json"]
+        t += [
+            f"{r}/gt/sfm.json",
+            f"{r}/gt/mesh.json",
+            f"{r}/gt/refine.json",
+            f"{r}/gt/baselines.json",
+            f"{r}/gt/uncertainty.json",
+        ]
     return t

@@ -79,3 +79,27 @@ rule gt_baselines:
     threads: 1
     script:
         "../scripts/gt_baselines.py"
+
+
+rule gt_uncertainty:
+    input:
+        gt_poses="data/{ds}/ground_truth/poses.txt",
+        refine_summary="results/{ds}/refine_summary.json",
+        table="results/{ds}/uncertainty.parquet",
+    output:
+        report="results/{ds}/gt/uncertainty.json",
+        figure=report(
+            "results/{ds}/figures/uncertainty_calibration.png",
+            caption="../report/uncertainty_calibration.rst",
+            category="Uncertainty",
+            labels={"dataset": "{ds}", "figure": "calibration against the truth"},
+        ),
+    log:
+        "logs/{ds}/gt_uncertainty.log",
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    script:
+        "../scripts/gt_uncertainty.py"

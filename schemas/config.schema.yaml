@@ -1,6 +1,6 @@
 # The defaults here repeat the library's, their one home: refpose.sfm.conf.SfmConf (sfm), the dataclasses
 # of refpose.mvs.conf.STEP_CONFS (mvs), refpose.refine.RefineConf (refine),
-# refpose.initial.InitialConf (initial), refpose.baselines.BaselineConf (baselines), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
+# refpose.initial.InitialConf (initial), refpose.baselines.BaselineConf (baselines), refpose.uncertainty.UncertaintyConf (uncertainty), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
 # They are here so that validation fills in every key (rules pass whole sections as params, whose changes
 # Snakemake detects); tests/test_config.py checks that both name the same keys with the same defaults.
 # Thread counts are no keys: each rule's `threads` (--set-threads, a profile) is what the code gets.
@@ -106,6 +106,24 @@ properties:
       triangulation_pairs: {type: integer, minimum: 1, default: 5, description: "re-triangulation with the learned features: each model image is matched with this many of its most covisible images"}
       max_epipolar_error_px: {type: number, exclusiveMinimum: 0, default: 4.0, description: "re-triangulation: a match farther than this from the epipolar line of the known relative pose is dropped"}
       sift_max_ratio: {type: number, exclusiveMinimum: 0, maximum: 1, default: 0.8, description: "Lowe's ratio of the SIFT baseline's mutual matching"}
+  uncertainty:
+    type: object
+    description: "the uncertainty of every refined pose, from its final inliers (the paper's Sect. 4): sampling, first-order, Monte Carlo; poses are solved with the refine section's settings"
+    additionalProperties: false
+    default: {}
+    properties:
+      sampling_fractions:
+        type: array
+        items: {type: number, exclusiveMinimum: 0, maximum: 1}
+        minItems: 1
+        default: [0.1, 0.3, 0.5, 0.9]
+        description: fractions of the inliers in each random subset
+      draws: {type: integer, minimum: 1, maximum: 10000, default: 50, description: random subsets per fraction}
+      first_order_samples: {type: integer, minimum: 10, maximum: 1000000, default: 1000, description: poses drawn from the first-order covariance}
+      monte_carlo_runs: {type: integer, minimum: 1, maximum: 10000, default: 50, description: re-refinements with noise of the residuals' sigma added to the observations}
+      seed: {type: integer, minimum: 0, default: 0, description: "with each query's name, the seed of its draws"}
+      reported: {type: string, pattern: "^(sampling_[0-9.]+|first_order|monte_carlo|prev_iter)/(median|p90)$", default: "sampling_0.5/p90", description: "the estimate reported as each query's uncertainty: <estimator>[_<fraction>]/<statistic> (gt/uncertainty.json names the one that bounds the true error on synthtown)"}
+      reported_multiple: {type: number, exclusiveMinimum: 0, maximum: 100, default: 1.0, description: the reported uncertainty is the estimate times this}
   initial:
     type: object
     description: initial poses of the night queries

@@ -63,6 +63,7 @@ def _homes():
     from refpose.refine import RefineConf
     from refpose.sfm.conf import SfmConf
     from refpose.synthetic.scene import synthesize
+    from refpose.uncertainty import UncertaintyConf
 
     mvs = list(dict.fromkeys(c for confs in STEP_CONFS.values() for c in confs))
     return {
@@ -71,6 +72,7 @@ def _homes():
         ("refine",): [RefineConf],
         ("initial",): [InitialConf],
         ("baselines",): [BaselineConf],
+        ("uncertainty",): [UncertaintyConf],
         ("datasets", "*"): [check_image_links],
         ("datasets", "*", "synthetic"): [synthesize],
     }

@@ -80,5 +80,5 @@ baselines:
 uncertainty:
   sampling_fractions: [0.1, 0.3, 0.5, 0.9]   # the paper's; each with `draws` random subsets
   draws: 50
-  reported: sampling_0.5/p90   # the estimate reported as each query's uncertainty ...
+  reported: sampling_0.1/median   # the estimate reported as each query's uncertainty (bounds 21 of 23 on synthtown) ...
   reported_multiple: 1.0       # ... times this (gt/uncertainty.json: which bounds the truth on synthtown)

@@ -305,7 +305,18 @@ def calibration_plot(points: dict, path, title: str, multiples=(1, 3)) -> None:
             span = np.array([lo / 2, hi * 2])
             for m in multiples:
                 ax.plot(span, m * span, color="0.3", ls="-" if m == 1 else ":", lw=1)
-                ax.text(span[1] / 1.5, m * span[1] / 1.5, f"true = {m:g}× estimate", fontsize=7, color="0.3", ha="right")
+                x = span[1] / (1.6 * m)  # the label where the line leaves the plot's upper edge
+                ax.text(
+                    x,
+                    m * x,
+                    f"true = {m:g}× estimate",
+                    fontsize=7,
+                    color="0.3",
+                    ha="right",
+                    va="bottom",
+                    rotation=0,
+                    clip_on=True,
+                )
             ax.set_xlim(*span)
             ax.set_ylim(*span)
         ax.set_xscale("log")

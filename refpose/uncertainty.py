@@ -39,7 +39,7 @@ class UncertaintyConf(Section):
     seed: int = 0  # with the query's name: each query's draws
     # the dataset's per-query uncertainty: this estimate (refpose.gt.uncertainty names) times this
     # multiple; chosen on synthtown as the tightest that bounds the true error of >= 90 % of the queries
-    reported: str = "sampling_0.5/p90"
+    reported: str = "sampling_0.1/median"
     reported_multiple: float = 1.0
 
 

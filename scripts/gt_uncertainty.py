@@ -19,7 +19,11 @@ with rule_log(snakemake):
     for name, r in rep["estimates"].items():
         log.info(f"{name}: bounds both at 1x/2x/3x {r['bounds_both_1x']:.2f}/{r['bounds_both_2x']:.2f}/{r['bounds_both_3x']:.2f}")
     log.info(f"reported: {rep['reported']}")
-    shown = {k: v for k, v in points.items() if k.endswith("/p90")}  # one statistic: the plot stays readable
+    shown = {k: v for k, v in points.items() if k.endswith("/median")}  # one statistic (the paper's): the plot stays readable
+    best = rep["reported"]
+    title = f"{snakemake.wildcards.ds}: true error against the median of each uncertainty estimate"
+    if best:
+        title += f"; bounds >= 90 %: {best['estimate']} x {best['multiple']}"
     with io.atomic_path(out.figure) as tmp:
-        calibration_plot(shown, tmp, f"{snakemake.wildcards.ds}: true error against the p90 of each uncertainty estimate")
+        calibration_plot(shown, tmp, title)
     io.write_json(out.report, rep)

@@ -81,6 +81,9 @@ def test_dry_run_lists_jobs(checkout):
         "baseline_differences",
         "baseline_figure",
         "gt_baselines",
+        "uncertainty_query",
+        "uncertainty_table",
+        "gt_uncertainty",
         "all",
     ):
         assert rule in out
@@ -89,6 +92,7 @@ def test_dry_run_lists_jobs(checkout):
     ran = _rules_run(out)
     assert ran.count("initial_pose") == ran.count("refine_query") == ran.count("baseline_figure") == 24, ran
     assert ran.count("baseline_query") == 48  # one job per query and method
+    assert ran.count("uncertainty_query") == 24
     assert "results/synthtown/refine/query__night__0024.jpg" in out
     assert "results/synthtown/baselines/learned/query__night__0024.jpg.json" in out
 
@@ -261,6 +265,29 @@ def test_tiny_preset_end_to_end(checkout):
     assert (res / "figures" / "baselines_cumulative.png").stat().st_size > 20_000
     for q in queries:
         assert (res / "figures" / "baselines" / f"{q.replace('/', '__')}.jpg").stat().st_size > 20_000
+    # the uncertainty of every accepted pose, and its calibration against the truth
+    unc = pd.read_parquet(res / "uncertainty.parquet")
+    assert set(unc["query"]) == set(queries)
+    for q in queries:
+        rec = json.loads((res / "uncertainty" / f"{q.replace('/', '__')}.json").read_text())
+        refined_ok = json.loads((res / "refine" / f"{q.replace('/', '__')}.json").read_text())["status"] == "accepted"
+        assert rec["status"] == ("ok" if refined_ok else "not_refined"), rec
+        if refined_ok:
+            got = {(e["estimator"], e.get("fraction")) for e in rec["estimates"]}
+            assert got >= {
+                ("first_order", None),
+                ("monte_carlo", None),
+                ("prev_iter", None),
+                ("sampling", 0.1),
+                ("sampling", 0.9),
+            }
+    unc_summary = json.loads((res / "uncertainty_summary.json").read_text())
+    assert unc_summary["reported"]["estimate"] == "sampling_0.1/median" and set(unc_summary["reported_uncertainty"]) == set(
+        queries
+    )
+    gt_unc = json.loads((res / "gt" / "uncertainty.json").read_text())
+    assert "sampling_0.1/median" in gt_unc["estimates"] and "bounds_both_2x" in gt_unc["estimates"]["first_order/p90"]
+    assert (res / "figures" / "uncertainty_calibration.png").stat().st_size > 20_000
     gt_base = json.loads((res / "gt" / "baselines.json").read_text())
     assert set(gt_base["methods"]) == {"sift", "learned", "refined"}
     for m in gt_base["methods"].values():
@@ -278,7 +305,7 @@ def test_tiny_preset_end_to_end(checkout):
     rows = [line.split("\t") for line in summary.stdout.splitlines() if "\t" in line]
     header = rows[0]
     readers = {row[header.index("rule")] for row in rows[1:] if "ground_truth/" in row[header.index("input-file(s)")]}
-    assert readers and readers <= {"gt_sfm", "gt_mesh", "gt_refine", "gt_baselines"}, readers
+    assert readers and readers <= {"gt_sfm", "gt_mesh", "gt_refine", "gt_baselines", "gt_uncertainty"}, readers
     # the figures are in the Snakemake report
     rep = snakemake(checkout, "--report", "report.zip", "--config", "dataset=synthtown_tiny")
     assert rep.returncode == 0, rep.stderr[-2000:]
@@ -286,9 +313,10 @@ def test_tiny_preset_end_to_end(checkout):
 
     names = zipfile.ZipFile(checkout / "report.zip").namelist()
     for q in queries:
-        assert any(n.endswith(q.replace("/", "__") + ".jpg") for n in names), q
-        assert any(n.endswith("baselines/" + q.replace("/", "__") + ".jpg") for n in names), q
+        # the refinement's figure and the baselines' review sheet (the report keeps the file names only)
+        assert sum(n.endswith(q.replace("/", "__") + ".jpg") for n in names) == 2, q
     assert any(n.endswith("baselines_cumulative.png") for n in names)
+    assert any(n.endswith("uncertainty_calibration.png") for n in names)
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
@@ -336,7 +364,7 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
     assert dry.returncode == 0, dry.stdout[-3000:] + dry.stderr[-3000:]
     planned = _rules_run(dry.stdout + dry.stderr)
-    per_query = ("localize_day_photo", "initial_pose", "refine_query", "baseline_query", "baseline_figure")
+    per_query = ("localize_day_photo", "initial_pose", "refine_query", "baseline_query", "baseline_figure", "uncertainty_query")
     assert sorted(r for r in planned if r in per_query) == [
         "baseline_figure",
         "baseline_query",
@@ -344,6 +372,7 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
         "initial_pose",
         "localize_day_photo",
         "refine_query",
+        "uncertainty_query",
     ], planned
     assert set(planned) <= {*per_query, *COLLECTIONS}, planned
     assert "results/tinycopy/localize/extra__day__0002.jpg.json" in dry.stdout + dry.stderr
@@ -374,7 +403,10 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     planned = _rules_run(dry.stdout + dry.stderr)
     assert planned.count("refine_query") == planned.count("baseline_figure") == 1, dry.stdout[-3000:]
     assert planned.count("baseline_query") == 2 and "query__night__0002.jpg" in dry.stdout, dry.stdout[-3000:]
-    assert set(planned) <= {"refine_query", "baseline_query", "baseline_figure", *COLLECTIONS} - {"initial_poses"}, planned
+    assert planned.count("uncertainty_query") == 1
+    assert set(planned) <= {"refine_query", "baseline_query", "baseline_figure", "uncertainty_query", *COLLECTIONS} - {
+        "initial_poses"
+    }, planned
 
 
 # the cheap checks and the collections of the per-query results, which re-run when a query is added
@@ -385,6 +417,7 @@ COLLECTIONS = {
     "refined_poses",
     "baseline_poses",
     "baseline_differences",
+    "uncertainty_table",
     "all",
 }
 

@@ -43,6 +43,10 @@ class UncertaintyConf(Section):
     reported_multiple: float = 1.0
 
 
+# what the per-query estimates depend on (the reported choice is applied when the table is made)
+ESTIMATION_KEYS = ("sampling_fractions", "draws", "first_order_samples", "monte_carlo_runs", "seed")
+
+
 def query_rng(name: str, seed: int) -> np.random.Generator:
     """The random generator of one query: the same name and seed give the same draws."""
     return np.random.default_rng([seed, zlib.crc32(name.encode())])

@@ -203,6 +203,14 @@ def refine_acceptance():
     return acceptance_settings(config["refine"])
 
 
+def uncertainty_settings():
+    """The uncertainty settings the per-query estimates depend on (choosing another reported estimate
+    re-runs only the table)."""
+    from refpose.uncertainty import ESTIMATION_KEYS
+
+    return {k: v for k, v in config["uncertainty"].items() if k in ESTIMATION_KEYS}
+
+
 def camera_lists(ds, names):
     """How a job gets the known cameras of the images ``names``: a synthetic dataset's db_intrinsics.txt as
     an input; for a dataset on disk those images' own lines as params (``camera_params``), so that a line

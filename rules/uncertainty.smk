@@ -21,7 +21,7 @@ rule uncertainty_query:
         "../envs/refpose.yaml"
     threads: 1
     params:
-        conf=lambda w: config["uncertainty"],
+        conf=lambda w: uncertainty_settings(),
         refine=lambda w: refine_acceptance(),
     script:
         "../scripts/uncertainty_query.py"

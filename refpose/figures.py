@@ -305,18 +305,8 @@ def calibration_plot(points: dict, path, title: str, multiples=(1, 3)) -> None:
             span = np.array([lo / 2, hi * 2])
             for m in multiples:
                 ax.plot(span, m * span, color="0.3", ls="-" if m == 1 else ":", lw=1)
-                x = span[1] / (1.6 * m)  # the label where the line leaves the plot's upper edge
-                ax.text(
-                    x,
-                    m * x,
-                    f"true = {m:g}× estimate",
-                    fontsize=7,
-                    color="0.3",
-                    ha="right",
-                    va="bottom",
-                    rotation=0,
-                    clip_on=True,
-                )
+                x = span[0] * 1.5  # each label on its line near the lower left, where the lines are apart
+                ax.text(x, m * x * 1.15, f"true = {m:g}× estimate", fontsize=7, color="0.3", ha="left", va="bottom", clip_on=True)
             ax.set_xlim(*span)
             ax.set_ylim(*span)
         ax.set_xscale("log")

@@ -158,3 +158,19 @@ def test_scene_difficulty_skips_a_pair_with_a_bad_image(tmp_path):
     (tmp_path / "night.png").write_bytes(b"")
     r = pair_difficulty(tmp_path, [("night.png", "day.png"), ("day.png", "day.png")])
     assert r["n_pairs"] == 1 and "night.png" in r["skipped"] and "empty" in r["skipped"]["night.png"]
+
+
+def test_atomic_writes_get_the_mode_of_any_new_file(tmp_path):
+    """Not mkstemp's private 0600: a dataset's files are to be shared (the umask decides, as for open())."""
+    import os
+    import stat
+
+    from refpose import io
+
+    old = os.umask(0o022)
+    try:
+        io.write_text(tmp_path / "a.txt", "x\n")
+        (tmp_path / "b.txt").write_text("x\n")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o644

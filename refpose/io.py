@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -164,12 +165,22 @@ def write_poses(path: str | Path, poses: dict[str, Pose], header: str | None = N
 # --- cameras / queries with intrinsics -----------------------------------------------------
 
 
+_MODEL_NAME = re.compile(r"[A-Z][A-Z0-9_]*")  # the form of COLMAP's camera model names
+
+
 def read_camera_records(path: str | Path) -> dict[str, dict]:
     """``name MODEL width height params…`` -> {name: {"model", "width", "height", "params"}}, in file
     order, checked for form (field count, integer size, finite numbers) but not against pycolmap's
     camera models: what the workflow reads while it builds its DAG (no pycolmap import there)."""
     out = {}
     for lineno, name, f in named_records(path, 5, "name MODEL width height params…", at_least=True):
+        if not _MODEL_NAME.fullmatch(f[0]):  # e.g. the rest of a name with a space: not "the size is wrong"
+            raise InputError(
+                f"{f[0]!r} is not a camera model name (the line is 'name MODEL width height params…'; "
+                "an image name cannot contain spaces)",
+                path,
+                lineno,
+            )
         try:
             w, h = int(f[1]), int(f[2])
         except ValueError:

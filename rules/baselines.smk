@@ -150,3 +150,7 @@ rule baseline_figure:
         refine=lambda w: config["refine"],
     script:
         "../scripts/baseline_figure.py"
+
+
+# results/{ds}/baselines/learned/report.json is the learned model's report, not a query's record
+ruleorder: baseline_learned_model > baseline_query

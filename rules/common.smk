@@ -170,11 +170,17 @@ def initial_inputs(w):
     out = {"extended": f"results/{w.ds}/sfm/extended"}
     if not p.from_lists:
         return {**out, **list_files(w.ds, "queries", "pairs", "initial")}
-    q = query_plan(w)
+    loc = localization(w.ds, query_plan(w))
+    return {**out, "localized": loc} if loc else out
+
+
+def localization(ds, q):
+    """The localization record of query ``q``'s day photo where its initial pose needs one (the photo is
+    not in the model's lists, and there is no given pose or the day photo is preferred); else None."""
     needed = q.day and (q.given is None or config["initial"]["prefer"] == "day_photo")
-    if needed and q.day not in p.model_images:
-        out["localized"] = f"results/{w.ds}/localize/{to_wildcard(q.day)}.json"
-    return out
+    if needed and q.day not in plan(ds).model_images:
+        return f"results/{ds}/localize/{to_wildcard(q.day)}.json"
+    return None
 
 
 def baseline_inputs(w):
@@ -231,20 +237,60 @@ def day_camera(w):
 
 
 def all_targets(ds):
+    """Every output of every job the dataset needs, the intermediate ones included: Snakemake checks only
+    a target's producer for missing outputs, so a deleted intermediate that no target names (a query's
+    refine/<query>.json, mesh.ply, fused.ply, sfm/base) would give "Nothing to be done"; as targets, a
+    deleted one is rebuilt, and so is everything that reads it."""
     r = f"results/{ds}"
     t = [
         f"{r}/dataset_check.json",
+        f"{r}/sfm/base",
         f"{r}/sfm/base_report.json",
+        f"{r}/sfm/work_base/database.db",
+        f"{r}/sfm/extended",
         f"{r}/sfm/extended_report.json",
+        f"{r}/sfm/work_extended/database.db",
+        f"{r}/sfm/reference",
         f"{r}/sfm/stats.json",
         f"{r}/initial_poses.txt",
+        f"{r}/initial_report.json",
+        f"{r}/mvs",
+        f"{r}/mesh/depth_report.json",
+        f"{r}/mesh/fused.ply",
+        f"{r}/mesh/fusion_report.json",
+        f"{r}/mesh/mesh.ply",
         f"{r}/mesh/stats.json",
         f"{r}/refined_poses.txt",
+        f"{r}/refine_summary.json",
+        f"{r}/baselines/model",
+        f"{r}/baselines/model_stats.json",
+        f"{r}/baselines/learned/model",
+        f"{r}/baselines/learned/features.npz",
+        f"{r}/baselines/learned/report.json",
         f"{r}/baselines/sift_poses.txt",
+        f"{r}/baselines/sift_summary.json",
         f"{r}/baselines/learned_poses.txt",
+        f"{r}/baselines/learned_summary.json",
         f"{r}/baselines/differences.parquet",
+        f"{r}/baselines/differences_summary.json",
+        f"{r}/figures/baselines_cumulative.png",
         f"{r}/uncertainty.parquet",
-        *per_query(ds, "results/{ds}/figures/baselines/{query}.jpg"),
+        f"{r}/uncertainty_summary.json",
+        *(
+            path
+            for pattern in (
+                "initial/{query}.json",
+                "refine/{query}.json",
+                "refine/{query}_inliers.parquet",
+                "figures/{query}.jpg",
+                "baselines/sift/{query}.json",
+                "baselines/learned/{query}.json",
+                "figures/baselines/{query}.jpg",
+                "uncertainty/{query}.json",
+            )
+            for path in per_query(ds, f"results/{{ds}}/{pattern}")
+        ),
+        *sorted({loc for q in plan(ds).queries.values() if (loc := localization(ds, q))} if plan(ds).from_lists else ()),
     ]
     if has_pairs(ds):
         t.append(f"{r}/scene/difficulty.json")
@@ -257,5 +303,6 @@ def all_targets(ds):
             f"{r}/gt/refine.json",
             f"{r}/gt/baselines.json",
             f"{r}/gt/uncertainty.json",
+            f"{r}/figures/uncertainty_calibration.png",
         ]
     return t

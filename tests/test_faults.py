@@ -718,3 +718,72 @@ def test_fault(name, checkout, tiny_dataset, tmp_path):
         check = json.loads((res / "dataset_check.json").read_text())
         assert {k: check[k] for k in expected.summary} == expected.summary, check
         assert sorted(p.name for p in res.iterdir()) == ["dataset_check.json"]  # nothing else ran
+
+
+# --- a deleted output is rebuilt (issue 21, item 4) ---------------------------------------------------
+
+DIRECTORY_OUTPUTS = ("mvs", "sfm/base", "sfm/extended", "sfm/reference", "baselines/model", "baselines/learned/model")
+READ_THE_MESH = {"refine_query": 3, "baseline_figure": 3, "uncertainty_query": 3}  # per query, and what reads them
+COLLECT = {"refined_poses": 1, "baseline_differences": 1, "uncertainty_table": 1, "all": 1}
+# a deleted output (under results/<ds>/) -> the jobs the dry run then plans, by rule (None: all but the list checks)
+AFTER_DELETING = {
+    "refine/query__night__0001.jpg.json": {"refine_query": 1, "baseline_figure": 1, "uncertainty_query": 1, **COLLECT},
+    "mesh/mesh.ply": {"mvs_mesh": 1, **READ_THE_MESH, **COLLECT},
+    "mesh/fused.ply": {"mvs_fuse": 1, "mvs_mesh": 1, **READ_THE_MESH, **COLLECT},
+    "sfm/base": None,
+}
+
+
+def test_a_deleted_output_is_rebuilt_with_what_reads_it(checkout, tiny_dataset, tmp_path):
+    """Snakemake checks only a target's producer for missing outputs: a deleted intermediate that no
+    target names gave "Nothing to be done". On a stand-in results tree (every output of a complete run as
+    a placeholder, marked up to date with ``snakemake --touch``: no job runs), deleting one query's
+    refine/<query>.json, mesh.ply, fused.ply or sfm/base plans exactly the job that writes it and those
+    that read it, directly or not. (tests/test_workflow.py checks the same on a real run's outputs.)"""
+    from collections import Counter
+
+    from tests.test_workflow import _rules_run
+
+    name = "deleted_outputs"
+    shutil.copytree(
+        tiny_dataset, checkout / "data" / name, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg")
+    )
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text(yaml.safe_dump({"dataset": name, "datasets": {name: {}}}))
+    rc, out = snakemake(checkout, "-n", "--configfile", str(cfg))
+    assert rc == 0, out[-3000:]
+    fresh = Counter(_rules_run(out))
+    rc, out = snakemake(checkout, "-n", "--summary", "--configfile", str(cfg))
+    assert rc == 0, out[-3000:]
+    res = checkout / "results" / name
+    outputs = [line.split("\t")[0] for line in out.splitlines() if line.startswith(f"results/{name}/")]
+    assert f"results/{name}/refine/query__night__0001.jpg.json" in outputs and len(outputs) > 50
+
+    def make(rel_path):
+        p = checkout / rel_path
+        if rel_path.removeprefix(f"results/{name}/") in DIRECTORY_OUTPUTS:
+            p.mkdir(parents=True, exist_ok=True)
+            (p / "placeholder").write_text("x\n")
+        else:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.write_text("x\n")
+
+    def touch():
+        rc, out = snakemake(checkout, "--touch", "--configfile", str(cfg))
+        assert rc == 0, out[-3000:]
+
+    for f in outputs:
+        make(f)
+    touch()
+    rc, out = snakemake(checkout, "-n", "--configfile", str(cfg))
+    assert rc == 0 and "Nothing to be done" in out, out[-3000:]
+    for deleted, expected in AFTER_DELETING.items():
+        p = res / deleted
+        shutil.rmtree(p) if p.is_dir() else p.unlink()
+        rc, out = snakemake(checkout, "-n", "--configfile", str(cfg))
+        assert rc == 0, out[-3000:]
+        if expected is None:
+            expected = fresh - Counter({"check_dataset": 1, "scene_difficulty": 1})
+        assert Counter(_rules_run(out)) == Counter(expected), (deleted, out[-3000:])
+        make(f"results/{name}/{deleted}")
+        touch()

@@ -397,6 +397,20 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     (root / "images" / "notes.txt").write_text("not an image of the dataset\n")
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
     assert dry.returncode == 0 and "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout[-2000:]
+    # a deleted output is rebuilt, with every job that reads it, directly or not (issue 21, item 4): each is
+    # moved out of results/, the dry run lists those jobs, then it is moved back (same content and time)
+    from collections import Counter
+
+    moved = tmp_path / "moved"
+    moved.mkdir()
+    for deleted, expected in DELETED_OUTPUTS.items():
+        shutil.move(res / deleted, moved / "out")
+        dry = snakemake(checkout, "-n", "--configfile", str(cfg))
+        assert dry.returncode == 0, dry.stdout[-3000:] + dry.stderr[-3000:]
+        assert Counter(_rules_run(dry.stdout + dry.stderr)) == Counter(expected), (deleted, dry.stdout[-3000:])
+        shutil.move(moved / "out", res / deleted)
+    dry = snakemake(checkout, "-n", "--configfile", str(cfg))
+    assert dry.returncode == 0 and "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout[-2000:]
     io.write_image(root / "images" / query, io.read_image(root / "images" / query)[:, ::-1].copy())  # mirrored: new content
     # (Snakemake re-runs on content: a file merely touched keeps its recorded checksum and re-runs nothing)
     dry = snakemake(checkout, "-n", "--configfile", str(cfg))
@@ -408,6 +422,34 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
         "initial_poses"
     }, planned
 
+
+# the jobs that read the mesh (one per query each), and the collections of the per-query results
+_MESH_READERS = {"refine_query": 3, "baseline_figure": 3, "uncertainty_query": 3}
+_COLLECT = {"refined_poses": 1, "baseline_differences": 1, "uncertainty_table": 1, "all": 1}
+# an output of the complete tinycopy run (3 queries; extra/day/0002.jpg localized on its own) -> the jobs a
+# dry run plans once it is deleted: the one that writes it and those that read it, directly or not
+DELETED_OUTPUTS = {
+    "refine/query__night__0001.jpg.json": {"refine_query": 1, "baseline_figure": 1, "uncertainty_query": 1, **_COLLECT},
+    "mesh/mesh.ply": {"mvs_mesh": 1, **_MESH_READERS, **_COLLECT},
+    "mesh/fused.ply": {"mvs_fuse": 1, "mvs_mesh": 1, **_MESH_READERS, **_COLLECT},
+    "sfm/base": {
+        "sfm_base": 1,
+        "sfm_extend": 1,
+        "sfm_reference": 1,
+        "localize_day_photo": 1,
+        "initial_pose": 3,
+        "initial_poses": 1,
+        "mvs_depth": 1,
+        "mvs_fuse": 1,
+        "mvs_mesh": 1,
+        "baseline_model": 1,
+        "baseline_learned_model": 1,
+        "baseline_query": 6,
+        "baseline_poses": 2,
+        **_MESH_READERS,
+        **_COLLECT,
+    },
+}
 
 # the cheap checks and the collections of the per-query results, which re-run when a query is added
 COLLECTIONS = {

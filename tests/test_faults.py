@@ -601,6 +601,31 @@ def refine_mesh_not_a_ply(ds, cfg):
     return Outcome(out, "failed", f"mesh {mesh} could not be used: not a PLY file (no 'ply ... end_header' header)")
 
 
+@case("query")
+def every_query_failed(ds, cfg):
+    """refpose.refine.collect and check_some_accepted (rule refined_poses): a run in which every query
+    fails alike (here: a mesh that is no PLY file) is an error naming the common reason, not exit 0."""
+    from refpose import io
+    from refpose.errors import RefposeError
+    from refpose.refine import check_some_accepted, collect
+
+    mesh = ds / "mesh.ply"
+    mesh.write_bytes(os.urandom(4096))
+    paths = []
+    for q in io.read_camera_records(ds / Q):
+        paths.append(ds / f"{q.replace('/', '__')}.json")
+        io.write_json(paths[-1], _refine(ds, ds / "images" / q, name=q, mesh=mesh))
+    poses, summary = collect(paths)
+    assert summary["failed"] == 3 and summary["kept_initial"] == 3 and len(poses) == 3  # they keep their initial poses
+    with pytest.raises(RefposeError) as err:
+        check_some_accepted(summary)
+    return Outcome(
+        {"status": "error", "reason": str(err.value)},
+        "error",
+        f"no query was accepted (3 failed, 0 skipped); the most common reason: 'mesh {mesh} could not be used'",
+    )
+
+
 def _baseline(ds, initial: dict):
     """refpose.baselines.register.run_query as rule baseline_query calls it for the learned baseline, with
     a stand-in for the model (the query's day photo registered, nothing else) and the learned source's

@@ -236,73 +236,54 @@ def day_camera(w):
     return plan(w.ds).day_cameras.get(from_wildcard(w.image))
 
 
+# The rules whose jobs a dataset needs, by kind; all_targets names their outputs from the rules
+# themselves (the file names' one home is each rule's output).
+DATASET_RULES = (
+    "check_dataset",
+    "sfm_base",
+    "sfm_extend",
+    "sfm_reference",
+    "initial_poses",
+    "mvs_depth",
+    "mvs_fuse",
+    "mvs_mesh",
+    "refined_poses",
+    "baseline_model",
+    "baseline_learned_model",
+    "baseline_differences",
+    "uncertainty_table",
+)
+QUERY_RULES = ("initial_pose", "refine_query", "baseline_figure", "uncertainty_query")  # {query}
+METHOD_RULES = ("baseline_poses",)  # {method}
+QUERY_METHOD_RULES = ("baseline_query",)  # {query} and {method}
+GROUND_TRUTH_RULES = ("gt_sfm", "gt_mesh", "gt_refine", "gt_baselines", "gt_uncertainty")
+
+
+def rule_outputs(name, **wildcards):
+    """The output files of rule ``name``'s job with these wildcards."""
+    return [str(p).format(**wildcards) for p in getattr(rules, name).output]
+
+
 def all_targets(ds):
     """Every output of every job the dataset needs, the intermediate ones included: Snakemake checks only
     a target's producer for missing outputs, so a deleted intermediate that no target names (a query's
     refine/<query>.json, mesh.ply, fused.ply, sfm/base) would give "Nothing to be done"; as targets, a
     deleted one is rebuilt, and so is everything that reads it."""
-    r = f"results/{ds}"
-    t = [
-        f"{r}/dataset_check.json",
-        f"{r}/sfm/base",
-        f"{r}/sfm/base_report.json",
-        f"{r}/sfm/work_base/database.db",
-        f"{r}/sfm/extended",
-        f"{r}/sfm/extended_report.json",
-        f"{r}/sfm/work_extended/database.db",
-        f"{r}/sfm/reference",
-        f"{r}/sfm/stats.json",
-        f"{r}/initial_poses.txt",
-        f"{r}/initial_report.json",
-        f"{r}/mvs",
-        f"{r}/mesh/depth_report.json",
-        f"{r}/mesh/fused.ply",
-        f"{r}/mesh/fusion_report.json",
-        f"{r}/mesh/mesh.ply",
-        f"{r}/mesh/stats.json",
-        f"{r}/refined_poses.txt",
-        f"{r}/refine_summary.json",
-        f"{r}/baselines/model",
-        f"{r}/baselines/model_stats.json",
-        f"{r}/baselines/learned/model",
-        f"{r}/baselines/learned/features.npz",
-        f"{r}/baselines/learned/report.json",
-        f"{r}/baselines/sift_poses.txt",
-        f"{r}/baselines/sift_summary.json",
-        f"{r}/baselines/learned_poses.txt",
-        f"{r}/baselines/learned_summary.json",
-        f"{r}/baselines/differences.parquet",
-        f"{r}/baselines/differences_summary.json",
-        f"{r}/figures/baselines_cumulative.png",
-        f"{r}/uncertainty.parquet",
-        f"{r}/uncertainty_summary.json",
-        *(
-            path
-            for pattern in (
-                "initial/{query}.json",
-                "refine/{query}.json",
-                "refine/{query}_inliers.parquet",
-                "figures/{query}.jpg",
-                "baselines/sift/{query}.json",
-                "baselines/learned/{query}.json",
-                "figures/baselines/{query}.jpg",
-                "uncertainty/{query}.json",
-            )
-            for path in per_query(ds, f"results/{{ds}}/{pattern}")
-        ),
-        *sorted({loc for q in plan(ds).queries.values() if (loc := localization(ds, q))} if plan(ds).from_lists else ()),
+    from refpose.baselines.conf import METHODS
+
+    queries = query_wildcards(ds)
+    t = [f for name in DATASET_RULES for f in rule_outputs(name, ds=ds)]
+    t += [f for name in QUERY_RULES for q in queries for f in rule_outputs(name, ds=ds, query=q)]
+    t += [f for name in METHOD_RULES for m in METHODS for f in rule_outputs(name, ds=ds, method=m)]
+    t += [
+        f for name in QUERY_METHOD_RULES for m in METHODS for q in queries for f in rule_outputs(name, ds=ds, method=m, query=q)
     ]
+    if plan(ds).from_lists:  # the day photos localized on their own
+        t += sorted({loc for q in plan(ds).queries.values() if (loc := localization(ds, q))})
     if has_pairs(ds):
-        t.append(f"{r}/scene/difficulty.json")
+        t += rule_outputs("scene_difficulty", ds=ds)
     if is_synthetic(ds):
-        t.append(f"{dataset_dir(ds)}/preview.jpg")
+        t.append(str(rules.synthesize_scene.output.preview).format(ds=ds))
     if has_ground_truth(ds):
-        t += [
-            f"{r}/gt/sfm.json",
-            f"{r}/gt/mesh.json",
-            f"{r}/gt/refine.json",
-            f"{r}/gt/baselines.json",
-            f"{r}/gt/uncertainty.json",
-            f"{r}/figures/uncertainty_calibration.png",
-        ]
+        t += [f for name in GROUND_TRUTH_RULES for f in rule_outputs(name, ds=ds)]
     return t

@@ -25,7 +25,7 @@ from typing import Callable
 import pytest
 import yaml
 
-from tests.test_workflow import tracked_files
+from tests.test_workflow import copy_checkout
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -686,11 +686,7 @@ def initial_pose_without_any_source(ds, cfg):
 @pytest.fixture(scope="module")
 def checkout(tmp_path_factory):
     """One fresh checkout (the repository's files) for every case; each case has its own dataset name."""
-    dst = tmp_path_factory.mktemp("faults") / "refpose"
-    for f in tracked_files():
-        (dst / f).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(REPO / f, dst / f)
-    return dst
+    return copy_checkout(tmp_path_factory.mktemp("faults") / "refpose")
 
 
 def snakemake(cwd, *args, timeout=300):

@@ -29,14 +29,18 @@ def tracked_files():
         return [str(p.relative_to(REPO)) for p in REPO.rglob("*") if p.is_file() and not (set(p.relative_to(REPO).parts) & skip)]
 
 
-@pytest.fixture(scope="module")
-def checkout(tmp_path_factory):
-    """A fresh checkout: the repository's files, nothing generated."""
-    dst = tmp_path_factory.mktemp("checkout") / "refpose"
+def copy_checkout(dst: Path) -> Path:
+    """The repository's files copied to ``dst``: a fresh checkout, nothing generated."""
     for f in tracked_files():
         (dst / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / f, dst / f)
     return dst
+
+
+@pytest.fixture(scope="module")
+def checkout(tmp_path_factory):
+    """A fresh checkout: the repository's files, nothing generated."""
+    return copy_checkout(tmp_path_factory.mktemp("checkout") / "refpose")
 
 
 def snakemake(cwd, *args, timeout=900, shadow=False):

@@ -123,14 +123,15 @@ def perturbed_pose(pose: Pose, delta: np.ndarray) -> Pose:
     return Pose.from_Rt(dR @ pose.R, pose.t + np.asarray(delta[3:], float))
 
 
-def first_order(points2D, points3D, camera, reference: Pose, samples: int, rng) -> dict:
+def first_order(points2D, points3D, camera, reference: Pose, samples: int, rng, sigma: float | None = None) -> dict:
     """The first-order estimate: pycolmap's 6×6 pose covariance at ``reference`` (unit pixel noise)
     times the residual variance, ``samples`` poses drawn from it, their spread, and σ per world axis
-    of the camera centre (metres) and of the rotation vector (degrees)."""
+    of the camera centre (metres) and of the rotation vector (degrees). ``sigma``: the residuals' σ where
+    the caller has it (residual_sigma)."""
     ans = _refine(points2D, points3D, camera, reference, covariance=True)
     if ans is None or "covariance" not in ans:
         return {"estimator": "first_order", "status": "failed", **spread([], reference)}
-    sigma = residual_sigma(points2D, points3D, camera, reference)
+    sigma = residual_sigma(points2D, points3D, camera, reference) if sigma is None else sigma
     cov = np.asarray(ans["covariance"], float) * sigma**2
     cov = 0.5 * (cov + cov.T)
     deltas = rng.multivariate_normal(np.zeros(6), cov, size=samples, method="eigh")
@@ -148,10 +149,10 @@ def first_order(points2D, points3D, camera, reference: Pose, samples: int, rng) 
     }
 
 
-def monte_carlo(points2D, points3D, camera, reference: Pose, runs: int, rng) -> dict:
-    """The Monte Carlo estimate: the observations perturbed with Gaussian noise of the residuals' σ,
-    the pose re-refined from ``reference``, ``runs`` times; the spread."""
-    sigma = residual_sigma(points2D, points3D, camera, reference)
+def monte_carlo(points2D, points3D, camera, reference: Pose, runs: int, rng, sigma: float | None = None) -> dict:
+    """The Monte Carlo estimate: the observations perturbed with Gaussian noise of the residuals' σ
+    (``sigma`` where the caller has it), the pose re-refined from ``reference``, ``runs`` times; the spread."""
+    sigma = residual_sigma(points2D, points3D, camera, reference) if sigma is None else sigma
     poses = []
     for _ in range(runs):
         ans = _refine(points2D + rng.normal(0, sigma, points2D.shape), points3D, camera, reference)
@@ -215,11 +216,11 @@ def estimate(refine_record: dict, inliers, camera, conf: UncertaintyConf, accept
     p2 = np.c_[inliers["u"], inliers["v"]].astype(np.float64)
     p3 = np.c_[inliers["X"], inliers["Y"], inliers["Z"]].astype(np.float64)
     rng = query_rng(name, conf.seed)
-    out["residual_sigma_px"] = residual_sigma(p2, p3, camera, reference)
+    out["residual_sigma_px"] = sigma = residual_sigma(p2, p3, camera, reference)
     out["estimates"] = [
         *sampling(p2, p3, camera, reference, accept, conf.sampling_fractions, conf.draws, rng),
-        first_order(p2, p3, camera, reference, conf.first_order_samples, rng),
-        monte_carlo(p2, p3, camera, reference, conf.monte_carlo_runs, rng),
+        first_order(p2, p3, camera, reference, conf.first_order_samples, rng, sigma),
+        monte_carlo(p2, p3, camera, reference, conf.monte_carlo_runs, rng, sigma),
         prev_iter(refine_record),
     ]
     if any(r["status"] == "too_few_inliers" for r in out["estimates"]):

@@ -239,13 +239,15 @@ class LearnedSource(Source):
         return self.extractor(rgb)
 
     def model_features(self, names):
+        from ..sfm.localize import point3D_ids
+
         feats = load_features(self.features_path, names)
         out = {}
         for n, f in feats.items():
             im = self.rec.find_image_with_name(n)
             if im is None or len(im.points2D) != len(f):
                 continue
-            out[n] = (f, np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64))
+            out[n] = (f, point3D_ids(im))
         return out
 
     def match(self, f0, f1):

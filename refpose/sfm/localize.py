@@ -182,17 +182,21 @@ def model_features(database: Path, rec, exclude: str | None = None, names=None) 
                         f"{len(im.points2D)} points in the model: not this model's SIFT database",
                         database,
                     )
-                ids3d = np.array([p.point3D_id if p.has_point3D() else 0 for p in im.points2D], np.int64)
                 out[im.name] = _ModelImage(
                     np.frombuffer(kp, np.float32).reshape(n, c)[:, :2].copy(),
                     np.frombuffer(desc, np.uint8).reshape(n, 128),
-                    ids3d,
+                    point3D_ids(im),
                 )
         finally:
             con.close()
     except sqlite3.Error as e:
         raise InputError(f"not a readable COLMAP database: {e}", database) from None
     return out
+
+
+def point3D_ids(image) -> np.ndarray:
+    """The model's 3D point id of each keypoint of a pycolmap image (0: none), in keypoint order."""
+    return np.array([p.point3D_id if p.has_point3D() else 0 for p in image.points2D], np.int64)
 
 
 def photo_features(tmp: Path, images: Path, name: str, camera, sift: features.SiftConf):

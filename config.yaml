@@ -25,6 +25,10 @@ datasets:
 # default. Thread counts are not set here: they are each rule's `threads` (e.g. --set-threads mvs_depth=8,
 # or a profile), and the code gets them.
 
+# Byte-identical outputs from the same inputs: COLMAP seeded and on one thread, the Poisson mesh on one thread
+# (docs/determinism.md: what it costs). auto: on for the synthetic presets, off for your own datasets.
+reproducible: auto
+
 # Structure from motion (pycolmap, CPU SIFT). Database images with db_intrinsics.txt keep those cameras.
 sfm:
   max_num_features: 2048          # SIFT per image: 2048 registers as many images as 4096 on synthtown, in 40 % of the time

@@ -45,6 +45,7 @@ rule baseline_learned_model:
     params:
         images=lambda w: image_root(w.ds),
         conf=lambda w: baseline_conf("learned_model"),
+        reproducible=lambda w: reproducible(w.ds),
         d2net_weights=lambda w: config["refine"]["d2net_weights"],
     script:
         "../scripts/baseline_learned_model.py"

@@ -50,6 +50,13 @@ def is_synthetic(ds):
     return ds in SYNTHETIC
 
 
+def reproducible(ds):
+    """Whether ``ds``'s run is reproducible (config ``reproducible``; refpose.reproducible)."""
+    from refpose.reproducible import resolve
+
+    return resolve(config["reproducible"], is_synthetic(ds))
+
+
 def synthetic_params(ds):
     return config["datasets"][ds]["synthetic"]
 
@@ -121,6 +128,13 @@ def has_pairs(ds):
 
 def has_ground_truth(ds):
     return is_synthetic(ds) or Path(dataset_dir(ds), "ground_truth", "poses.txt").exists()
+
+
+def ground_truth_mesh(ds):
+    """{"gt_mesh": path} where the dataset has its true surface (ground_truth/mesh.ply; a synthetic one
+    always does)."""
+    p = f"{dataset_dir(ds)}/ground_truth/mesh.ply"
+    return {"gt_mesh": p} if is_synthetic(ds) or Path(p).exists() else {}
 
 
 def ground_truth_extra(ds, key):

@@ -49,18 +49,26 @@ rule gt_mesh:
 
 rule gt_refine:
     input:
+        unpack(lambda w: list_files(w.ds, "queries")),
+        unpack(lambda w: ground_truth_mesh(w.ds)),
         gt_poses="data/{ds}/ground_truth/poses.txt",
         summary="results/{ds}/refine_summary.json",
         poses="results/{ds}/refined_poses.txt",
+        mesh="results/{ds}/mesh/mesh.ply",
     output:
         "results/{ds}/gt/refine.json",
     log:
         "logs/{ds}/gt_refine.log",
+    benchmark:
+        "benchmarks/{ds}/gt_refine.tsv"
     shadow:
         SHADOW
     conda:
         "../envs/refpose.yaml"
     threads: 1
+    resources:
+        mem_mb=mem_mb("gt_refine"),
+        runtime=runtime("gt_refine"),
     script:
         "../scripts/gt_refine.py"
 

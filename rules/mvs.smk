@@ -73,6 +73,7 @@ rule mvs_mesh:
         mem_mb=mem_mb("mvs_mesh"),
         runtime=runtime("mvs_mesh"),
     params:
+        reproducible=lambda w: reproducible(w.ds),
         conf=lambda w: mvs_params("mesh"),
     script:
         "../scripts/mvs_mesh.py"

@@ -25,6 +25,7 @@ rule sfm_base:
         mem_mb=mem_mb("sfm_base"),
         runtime=runtime("sfm_base"),
     params:
+        reproducible=lambda w: reproducible(w.ds),
         images=lambda w: image_root(w.ds),
         cameras=lambda w: camera_params(w.ds, plan(w.ds).db),
         conf=lambda w: config["sfm"],
@@ -57,6 +58,7 @@ rule sfm_extend:
         mem_mb=mem_mb("sfm_extend"),
         runtime=runtime("sfm_extend"),
     params:
+        reproducible=lambda w: reproducible(w.ds),
         images=lambda w: image_root(w.ds),
         cameras=lambda w: camera_params(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences]),
         conf=lambda w: config["sfm"],

@@ -1,6 +1,6 @@
 # The defaults here repeat the library's, their one home: refpose.sfm.conf.SfmConf (sfm), the dataclasses
 # of refpose.mvs.conf.STEP_CONFS (mvs), refpose.refine.RefineConf (refine),
-# refpose.initial.InitialConf (initial), refpose.baselines.BaselineConf (baselines), refpose.uncertainty.UncertaintyConf (uncertainty), refpose.sensitivity.SensitivityConf (sensitivity), refpose.evaluate.conf.EvaluateConf (evaluate), refpose.package.PackageConf (package), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
+# refpose.initial.InitialConf (initial), refpose.baselines.BaselineConf (baselines), refpose.uncertainty.UncertaintyConf (uncertainty), refpose.sensitivity.SensitivityConf (sensitivity), refpose.evaluate.conf.EvaluateConf (evaluate), refpose.package.PackageConf (package), refpose.reproducible (reproducible: its AUTO), and the keyword defaults of refpose.synthetic.scene.synthesize (datasets.*.synthetic).
 # They are here so that validation fills in every key (rules pass whole sections as params, whose changes
 # Snakemake detects); tests/test_config.py checks that both name the same keys with the same defaults.
 # Thread counts are no keys: each rule's `threads` (--set-threads, a profile) is what the code gets.
@@ -14,6 +14,10 @@ properties:
     type: string
     description: name of the dataset to build (a key of `datasets`; its files live in data/<name>/)
     pattern: "^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+  reproducible:
+    enum: [auto, true, false, "true", "false"]  # the strings: what `--config reproducible=true` passes
+    default: auto
+    description: "true: the same inputs give byte-identical outputs (COLMAP seeded and on one thread, Poisson on one thread: refpose.reproducible, docs/determinism.md); auto: true for the synthetic presets, false for a user's dataset"
   sfm:
     type: object
     description: structure from motion (pycolmap)
@@ -92,7 +96,7 @@ properties:
       max_depth_jump: {type: number, exclusiveMinimum: 0, default: 0.03, description: "rendered keypoints are lifted only where the 2x2 depth block varies less than this (relative): no points across depth edges"}
       stop_position_m: {type: number, minimum: 0, default: 0.002, description: stop early when an iteration moves the camera less than this ...}
       stop_rotation_deg: {type: number, minimum: 0, default: 0.02, description: "... and rotates it less than this"}
-      select: {type: string, enum: [best, last], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties) or of the last iteration (the paper)"}
+      select: {type: string, enum: [best, last, pooled], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties), of the last iteration (the paper), or solved from the pooled inliers of the iterations after the first, each real keypoint at the mean of its lifted points (pooled; docs/refine.md)"}
       refine_focal_length: {type: boolean, default: false}
       refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
   baselines:

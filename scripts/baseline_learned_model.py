@@ -13,6 +13,7 @@ import torch
 from refpose import io
 from refpose.baselines import BaselineConf
 from refpose.baselines.learned import triangulate
+from refpose.reproducible import colmap_threads
 from refpose.smk import rule_log
 
 with rule_log(snakemake):
@@ -27,6 +28,6 @@ with rule_log(snakemake):
             Path(work),
             BaselineConf.from_conf(snakemake.params.conf),
             d2net_weights=snakemake.params.d2net_weights,
-            threads=snakemake.threads,
+            threads=colmap_threads(snakemake.threads, snakemake.params.reproducible),
         )
     io.write_json(out.report, report)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from refpose import io
 from refpose.mvs.pipeline import run_mesh
+from refpose.reproducible import colmap_threads
 from refpose.smk import rule_log
 
 with rule_log(snakemake):
@@ -16,6 +17,6 @@ with rule_log(snakemake):
         Path(snakemake.output.mesh),
         snakemake.params.conf,
         [Path(p) for p in snakemake.input.reports],
-        threads=snakemake.threads,
+        threads=colmap_threads(snakemake.threads, snakemake.params.reproducible),
     )
     io.write_json(snakemake.output.stats, stats)

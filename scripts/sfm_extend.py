@@ -7,6 +7,7 @@ sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent)) 
 from pathlib import Path
 
 from refpose import io
+from refpose.reproducible import colmap_threads
 from refpose.sfm.extend import extend
 from refpose.smk import known_cameras, rule_log
 
@@ -22,6 +23,6 @@ with rule_log(snakemake):
         snakemake.params.conf,
         **opt,
         cameras=known_cameras(snakemake),
-        threads=snakemake.threads,
+        threads=colmap_threads(snakemake.threads, snakemake.params.reproducible),
     )
     io.write_json(snakemake.output.report, report)

@@ -256,6 +256,54 @@ def test_refinement_on_a_textured_wall_recovers_the_pose(small_mesh):
     assert dpos < 0.02 and drot < 0.1, (dpos, drot)
 
 
+def test_pooled_selection_averages_the_lifted_points_of_each_real_keypoint():
+    """``select: pooled``: two iterations lift each real keypoint to its true point plus and minus the same
+    error; pooled, each keypoint sits at the mean (its true point) and the pose comes out exact, which
+    neither iteration alone gives. The first iteration (lifted from the initial pose: garbage here) is left out."""
+    from types import SimpleNamespace
+
+    from refpose.cameras import COLMAP_FROM_OPENCV
+    from refpose.refine.loop import Kept, RefineResult
+
+    cam = make_camera("PINHOLE", 640, 480, [500, 500, 320, 240])
+    truth = Pose.look_at([0.2, 0.1, 0.0], [0.0, 0.0, 8.0], up=(0, -1, 0))
+    rng = np.random.default_rng(3)
+    uv = rng.uniform([20, 20], [620, 460], (150, 2))
+    z = rng.uniform(5, 12, 150)
+    rays = np.c_[(uv - [320, 240]) / 500, np.ones(150)]
+    X = truth.inverse().transform(rays * z[:, None])  # world points seen at uv
+    real = SimpleNamespace(keypoints=(uv - COLMAP_FROM_OPENCV).astype(np.float32))
+    err = rng.normal(0, 0.05, X.shape)
+    ids = np.arange(150)
+    pool = [(1, ids, X + rng.normal(0, 1.0, X.shape)), (2, ids, X + err), (3, ids[::-1], (X - err)[::-1])]
+    conf = RefineConf(select="pooled")
+    ref = Refiner(None, None, None, conf)
+    kept = Kept(truth, uv, X + err, cam, {"iteration": 2, "effective_inliers": 40})
+    res = RefineResult("failed", "", truth, truth)
+    out = ref._pooled(kept, pool, real, cam, res)
+    dpos, drot = pose_difference(out.pose, truth)
+    assert dpos < 1e-4 and drot < 1e-3, (dpos, drot)
+    assert res.pooled["used"] and res.pooled["iterations"] == [2, 3] and res.pooled["correspondences"] == 150
+    assert len(out.points2D) == 150 and len(np.unique(out.points2D, axis=0)) == 150  # each keypoint once
+    np.testing.assert_allclose(np.sort(out.points3D, axis=0), np.sort(X, axis=0), atol=1e-9)
+    # one iteration alone is off by its lifting error
+    alone = solve_pose(uv, X + err, cam, conf)[0]
+    assert pose_difference(alone, truth)[0] > 10 * dpos
+
+
+def test_pooled_selection_keeps_the_best_iteration_with_one_iteration_to_pool():
+    from refpose.refine.loop import Kept, RefineResult
+
+    cam = make_camera("PINHOLE", 64, 48, [50, 50, 32, 24])
+    pose = Pose(np.array([1.0, 0, 0, 0]), np.zeros(3))
+    kept = Kept(pose, np.zeros((0, 2)), np.zeros((0, 3)), cam, {"iteration": 1, "effective_inliers": 20})
+    res = RefineResult("failed", "", pose, pose)
+    out = Refiner(None, None, None, RefineConf(select="pooled"))._pooled(
+        kept, [(1, np.arange(3), np.zeros((3, 3)))], None, cam, res
+    )
+    assert out is kept and res.pooled["used"] is False
+
+
 # --- feature registry ---------------------------------------------------------------------------------
 
 

@@ -1,31 +1,25 @@
-"""kill -9 and resume (issue 21): a run killed with SIGKILL (Snakemake's whole process group, its jobs
-included) while ``mvs_depth`` runs, and again while ``refine_query`` runs, then resumed as ``make demo``
-resumes (``python -m refpose.smk unlock-stale``, then ``snakemake --rerun-incomplete``), ends with the
-outputs of an uninterrupted run, apart from the time fields (:data:`TIME_FIELDS`).
+"""Two fresh runs give the same outputs (issue 19), also when the second is killed with kill -9 and
+resumed (issue 21).
 
-The tiny preset is laid out as a user's dataset (``data/resume/``, no ground truth) and built only as far as
-``results/resume/refined_poses.txt``, with cheap settings (:data:`CHEAP`). SfM is not deterministic (the
-mapper is multi-threaded), so the interrupted run shares the uninterrupted run's SfM outputs: the first,
-uninterrupted run is kept, everything downstream of the SfM (:data:`DOWNSTREAM_OF_SFM`) is deleted, and
-the killed-and-resumed run rebuilds it.
-
-Determinism of the stages given the same inputs, measured on this dataset (2 cores; docs/mvs.md):
-``mvs_depth`` (2 worker processes), ``mvs_fuse`` (2 worker processes), ``initial_pose`` and
-``refine_query`` (pycolmap's LO-RANSAC, XFeat, pyrender) write byte-identical files, apart from their
-time fields; Open3D's screened Poisson reconstruction is not on 2 threads (3 runs on the same fused
-cloud: 181338, 181341 and 181342 faces) and is on 1 (3 runs: identical vertices and faces). Every job
-downstream reads the mesh, so with a 2-thread mesh every later file would differ by a little
-(measured: one face of 181 347 more, and the three refined poses 0.5, 3.1 and 3.3 cm and 0.01-0.17° apart, with this test's 2 refinement iterations on a depth-8 mesh). The test runs ``mvs_mesh`` on one thread
-(``--set-threads mvs_mesh=1``), in the uninterrupted and in the interrupted run alike, so that every
-output is compared exactly, the mesh included; the thread count does not touch what is tested here
-(no kill lands in ``mvs_mesh``).
+The tiny preset is laid out as a user's dataset (``data/resume/``, no ground truth) in two fresh copies
+of the repository, and built as far as the packaged tables (:data:`TARGETS`: ``refined_poses.txt`` and
+every table of rule ``package``) with cheap settings (:data:`CHEAP`) and ``reproducible: true`` (a user's
+dataset is not reproducible by default: refpose.reproducible). The first copy runs uninterrupted. The
+second runs from nothing too, is killed (SIGKILL to Snakemake's whole process group, its jobs included)
+while ``mvs_depth`` runs, resumed as ``make demo`` resumes (``python -m refpose.smk unlock-stale``, then
+``snakemake --rerun-incomplete``), killed again while ``refine_query`` runs, and resumed to the end.
 
 Compared: every file under ``results/resume/``, byte for byte; a JSON file after dropping
-:data:`TIME_FIELDS` at any depth. A temporary file of an interrupted atomic write (refpose.io.atomic_path:
-``.<name>.<random>.tmp<suffix>`` beside its target, never read under any other name) is not an output;
-Snakemake deletes an incomplete job's outputs (``mvs/``, a directory written view by view) before it
-reruns the job, which is why the resume needs ``--rerun-incomplete`` (``make demo`` passes it). The jobs run
-without a shadow directory, as a user's run does (``REFPOSE_SHADOW`` unset)."""
+:data:`TIME_FIELDS` at any depth, a Parquet table after dropping the columns of the same names and
+refpose.package.schema.TIME_COLUMNS. With ``reproducible: false`` the SfM models already differ (COLMAP
+numbers the images in the order its extraction threads finish, and its matcher and mapper are not
+deterministic on several threads), and the Poisson mesh with them (docs/determinism.md).
+
+A temporary file of an interrupted atomic write (refpose.io.atomic_path: ``.<name>.<random>.tmp<suffix>``
+beside its target, never read under any other name) is not an output; Snakemake deletes an incomplete
+job's outputs (``mvs/``, a directory written view by view) before it reruns the job, which is why the
+resume needs ``--rerun-incomplete`` (``make demo`` passes it). The jobs run without a shadow directory, as
+a user's run does (``REFPOSE_SHADOW`` unset)."""
 
 from __future__ import annotations
 
@@ -45,20 +39,27 @@ import yaml
 
 from refpose import io
 from refpose.names import to_wildcard
+from refpose.package.schema import TABLES
+from refpose.package.schema import TIME_COLUMNS as SCHEMA_TIME_COLUMNS
 from tests.test_workflow import _rules_run, copy_checkout
 
 DS = "resume"
-TARGET = f"results/{DS}/refined_poses.txt"
-# a cheap mesh and refinement: the test is about the resume, not about accuracy
+TARGETS = [f"results/{DS}/refined_poses.txt"] + [
+    f"results/{DS}/dataset/{TABLES[t][0]}"
+    for t in TABLES
+    if t != "provenance"  # rule package's tables
+]
+# a cheap mesh, refinement and uncertainty: the test is about what the runs write, not about accuracy
 CHEAP = {
+    "reproducible": True,
     "mvs": {"max_image_size": 256, "coarse_planes": 48, "poisson_depth": 8},
     "refine": {"num_iterations": 2, "fallback_features": None},
+    "uncertainty": {"draws": 5, "first_order_samples": 100, "monte_carlo_runs": 5, "compare_features": None},
 }
-ONE_THREAD_POISSON = ("--set-threads", "mvs_mesh=1")  # Open3D's Poisson is deterministic on one thread only
-# what the jobs after the SfM write under results/<ds>/ (for the target): deleted before the killed run
-DOWNSTREAM_OF_SFM = ("mvs", "mesh", "initial", "refine", "figures", "refined_poses.txt", "refine_summary.json")
-# the JSON keys that hold measured times (seconds), at any depth: the only fields allowed to differ
+# the JSON keys that hold measured times (seconds), at any depth, and the table columns of these names:
+# with schema.TIME_COLUMNS the only fields allowed to differ
 TIME_FIELDS = frozenset({"seconds", "seconds_per_view", "seconds_per_iteration", "seconds_real_features"})
+TABLE_TIME_COLUMNS = TIME_FIELDS.union(*SCHEMA_TIME_COLUMNS.values())
 TEMPORARY = re.compile(r"^\..+\.[A-Za-z0-9_]+\.tmp(\.\w+)?$")  # refpose.io.atomic_path's temporary files
 
 
@@ -71,7 +72,7 @@ def without_time(value):
     return value
 
 
-def differences(ref: Path, got: Path) -> list[str]:
+def differences(ref: Path, got: Path, names=("the uninterrupted run", "the resumed run")) -> list[str]:
     """What differs between the two result trees: files only in one, files whose bytes differ (JSON: whose
     content without :data:`TIME_FIELDS` differs). Temporary files of interrupted atomic writes are skipped."""
 
@@ -79,16 +80,25 @@ def differences(ref: Path, got: Path) -> list[str]:
         return {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and not TEMPORARY.match(p.name)}
 
     a, b = files(ref), files(got)
-    out = [f"only in the uninterrupted run: {f}" for f in sorted(a - b)]
-    out += [f"only in the resumed run: {f}" for f in sorted(b - a)]
+    out = [f"only in {names[0]}: {f}" for f in sorted(a - b)]
+    out += [f"only in {names[1]}: {f}" for f in sorted(b - a)]
     for f in sorted(a & b):
         x, y = (ref / f).read_bytes(), (got / f).read_bytes()
         if x == y:
             continue
         if f.endswith(".json") and without_time(json.loads(x)) == without_time(json.loads(y)):
             continue
+        if f.endswith(".parquet") and _table_without_time(ref / f).equals(_table_without_time(got / f)):
+            continue
         out.append(f"differs: {f}")
     return out
+
+
+def _table_without_time(path: Path):
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(path)
+    return t.drop_columns([c for c in t.column_names if c in TABLE_TIME_COLUMNS])
 
 
 def test_differences_drop_time_fields_only(tmp_path):
@@ -105,6 +115,18 @@ def test_differences_drop_time_fields_only(tmp_path):
     assert differences(a, b) == ["only in the resumed run: extra.txt", "differs: poses.txt", "differs: refine/q.json"]
 
 
+def test_differences_drop_time_columns_of_tables_only(tmp_path):
+    import pandas as pd
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for root, sec in ((a, [1.5, 2.0]), (b, [2.5, 0.5])):
+        root.mkdir()
+        pd.DataFrame({"query": ["q", "r"], "inliers": [10, 20], "seconds": sec}).to_parquet(root / "t.parquet")
+    assert differences(a, b) == []
+    pd.DataFrame({"query": ["q", "r"], "inliers": [10, 21], "seconds": [1.5, 2.0]}).to_parquet(b / "t.parquet")
+    assert differences(a, b) == ["differs: t.parquet"]
+
+
 # --- the run -----------------------------------------------------------------------------------------
 
 
@@ -113,7 +135,7 @@ def _env():
 
 
 def _args(cfg, *extra):
-    return [sys.executable, "-m", "snakemake", TARGET, "--cores", "2", *ONE_THREAD_POISSON, "--configfile", str(cfg), *extra]
+    return [sys.executable, "-m", "snakemake", *TARGETS, "--cores", "2", "--configfile", str(cfg), *extra]
 
 
 def snakemake(cwd, cfg, *extra, timeout=1800):
@@ -173,35 +195,37 @@ def refused_as_incomplete(cwd, cfg, path):
     assert rc != 0 and "IncompleteFilesException" in out and path in out, out[-3000:]
 
 
-@pytest.mark.slow
-def test_kill_9_in_mvs_and_in_refine_then_resume_gives_the_same_outputs(tmp_path_factory, tiny_dataset):
-    checkout = copy_checkout(tmp_path_factory.mktemp("resume") / "refpose")
+def fresh_copy(root: Path, tiny_dataset: Path) -> tuple[Path, Path]:
+    """A fresh checkout under ``root`` with the tiny preset as the user's dataset ``data/resume/``, and its
+    config file (:data:`CHEAP`)."""
+    checkout = copy_checkout(root / "refpose")
     shutil.copytree(
         tiny_dataset, checkout / "data" / DS, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg")
     )
     cfg = checkout / "resume.yaml"
     cfg.write_text(yaml.safe_dump({"dataset": DS, "datasets": {DS: {}}, **CHEAP}))
-    res, logs = checkout / "results" / DS, checkout / "logs" / DS
+    return checkout, cfg
 
-    # the uninterrupted run, kept
-    rc, out = snakemake(checkout, cfg)
+
+@pytest.mark.slow
+def test_two_fresh_runs_the_second_killed_twice_and_resumed_give_the_same_outputs(tmp_path_factory, tiny_dataset):
+    # the uninterrupted run, in a fresh copy
+    first, cfg = fresh_copy(tmp_path_factory.mktemp("uninterrupted"), tiny_dataset)
+    rc, out = snakemake(first, cfg)
     assert rc == 0, out[-3000:]
-    ref = tmp_path_factory.mktemp("uninterrupted")
-    shutil.copytree(res, ref / DS)
-    summary = json.loads((res / "refine_summary.json").read_text())
+    ref = first / "results" / DS
+    summary = json.loads((ref / "refine_summary.json").read_text())
     assert summary["accepted"] == 3, summary  # a resume test of failed queries would compare little
 
-    # everything after the SfM again, killed in mvs_depth once it has written depth maps
-    for rel in DOWNSTREAM_OF_SFM:
-        p = res / rel
-        shutil.rmtree(p) if p.is_dir() else p.unlink()
-    shutil.rmtree(logs)  # the kills watch the new run's logs
+    # the second run, in another fresh copy, from nothing: killed in mvs_depth once it has written depth maps
+    checkout, cfg = fresh_copy(tmp_path_factory.mktemp("resumed"), tiny_dataset)
+    res, logs = checkout / "results" / DS, checkout / "logs" / DS
     depth_log = logs / "mvs_depth.log"
     run_and_kill(checkout, cfg, lambda: depth_log.exists() and "photometric 3/" in depth_log.read_text(), "mvs_depth")
     assert not (res / "mesh" / "depth_report.json").exists()
     assert any((res / "mvs" / "depth" / "photometric").glob("*.npz"))  # it was killed at work, maps half done
 
-    # resumed (SfM kept, mvs_depth from the start), and killed again in refine_query once one query is done
+    # resumed (the SfM kept, mvs_depth from the start), and killed again in refine_query once one query is done
     queries = sorted(io.read_camera_records(checkout / "data" / DS / "queries_with_intrinsics.txt"))
     jsons = {q: res / "refine" / f"{to_wildcard(q)}.json" for q in queries}
     qlogs = {q: logs / "refine" / f"{to_wildcard(q)}.log" for q in queries}
@@ -237,4 +261,4 @@ def test_kill_9_in_mvs_and_in_refine_then_resume_gives_the_same_outputs(tmp_path
     kept = [q for q in done if jsons[q].stat().st_mtime_ns == done[q]]
     assert len(kept) == len(queries) - ran["refine_query"], (kept, ran)
 
-    assert differences(ref / DS, res) == []
+    assert differences(ref, res) == []

@@ -14,8 +14,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from refpose import io
-from refpose.poses import pose_difference
 from refpose.resources import DEFAULT, Scale, estimate
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,6 +26,7 @@ datasets: {{{DS}: {{}}}}
 mvs: {{max_image_size: 192, coarse_planes: 48, propagation: false, poisson_depth: 8}}
 refine: {{num_iterations: 2, fallback_features: null}}
 uncertainty: {{compare_features: null, draws: 5}}
+reproducible: true
 """
 TARGET = f"results/{DS}/refined_poses.txt"
 # the jobs of that target, one SLURM job each
@@ -101,28 +100,12 @@ def test_every_job_ran_under_slurm(slurm_run):
 
 
 def test_slurm_outputs_equal_the_local_run(slurm_run, local_run):
-    """The same files; the same statuses; the poses within what a second SfM run moves them: pycolmap's
-    SfM is not deterministic from run to run (nor is everything after it: the model, the mesh, the initial
-    poses), so files are compared by name and records by content where that is meaningful."""
+    """The same files with the same contents, apart from time fields (tests/test_resume.py's comparison):
+    both runs are reproducible (``reproducible: true``), so where a job runs does not change what it writes."""
+    from test_resume import differences
 
-    def files(root):
-        return sorted(str(p.relative_to(root)) for p in (root / "results" / DS).rglob("*") if p.is_file())
-
-    assert files(slurm_run) == files(local_run)
-    res = Path("results") / DS
-    s_poses, l_poses = (io.read_poses(r / TARGET) for r in (slurm_run, local_run))
-    assert sorted(s_poses) == sorted(l_poses) == sorted(io.read_cameras(slurm_run / "data" / DS / "queries_with_intrinsics.txt"))
-    for name in s_poses:
-        dpos, drot = pose_difference(s_poses[name], l_poses[name])
-        assert dpos < 0.25 and drot < 1.0, (name, dpos, drot)
-    for root in (slurm_run, local_run):
-        assert (root / res / "mesh" / "mesh.ply").stat().st_size > 100_000
-    import json
-
-    def statuses(root):
-        return {p.name: json.loads(p.read_text())["status"] for p in sorted((root / res / "refine").glob("*.json"))}
-
-    assert statuses(slurm_run) == statuses(local_run)
+    assert differences(local_run / "results" / DS, slurm_run / "results" / DS, ("the local run", "the SLURM run")) == []
+    assert (slurm_run / "results" / DS / "mesh" / "mesh.ply").stat().st_size > 100_000
 
 
 # --- without a cluster -------------------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from ..poses import Pose
 from .common import errors, fraction, median, p90, within
 
@@ -42,3 +44,45 @@ def evaluate(summary: dict, refined: dict[str, Pose], truth: dict[str, Pose]) ->
     # accepted poses that are wrong (false accepts) and failed queries whose pose was right
     out["accepted_but_outside_0.5m_5deg"] = sorted(q for q in accepted if q in e1 and not (e1[q][0] <= 0.5 and e1[q][1] <= 5))
     return out
+
+
+MESH_TOLERANCE_M = 0.10  # "within 10 cm of the true surface", as gt/mesh.json's completeness
+
+
+def mesh_in_view(mesh_renderer, truth_renderer, camera, pose: Pose, tolerance: float = MESH_TOLERANCE_M) -> dict:
+    """What the reconstructed mesh gives a query seen from its true ``pose``, against the true surface:
+    ``rendered_fraction`` (pixels with mesh depth), ``true_surface_fraction`` (pixels with a true surface),
+    ``complete_within`` (of the true-surface pixels, those whose mesh depth lies within ``tolerance``
+    metres of the true surface along the pixel's ray) and ``accurate_within`` (of the mesh pixels, those
+    within ``tolerance`` of the true surface). Renderers: refpose.render's (``render(camera, pose)`` ->
+    colour, z-depth with NaN where no surface)."""
+    from ..cameras import pixel_grid, pixel_rays
+
+    _, dm = mesh_renderer.render(camera, pose)
+    _, dt = truth_renderer.render(camera, pose)
+    ray_length = np.linalg.norm(pixel_rays(camera, pixel_grid(camera.width, camera.height)), axis=1).reshape(dm.shape)
+    mesh, true = np.isfinite(dm), np.isfinite(dt)
+    close = mesh & true
+    close[close] = np.abs(dm[close] - dt[close]) * ray_length[close] <= tolerance
+    return {
+        "rendered_fraction": float(mesh.mean()),
+        "true_surface_fraction": float(true.mean()),
+        "complete_within": float(close.sum() / true.sum()) if true.any() else None,
+        "accurate_within": float(close.sum() / mesh.sum()) if mesh.any() else None,
+        "tolerance_m": tolerance,
+    }
+
+
+def add_mesh_in_view(report: dict, summary: dict, in_view: dict[str, dict]) -> dict:
+    """``report`` (:func:`evaluate`'s) with each query's mesh coverage: the refinement record's
+    ``rendered_fraction`` at the final pose, and ``mesh_at_true_pose`` (:func:`mesh_in_view`); with the
+    medians over the queries."""
+    from .common import median
+
+    for q, r in report["per_query"].items():
+        r["rendered_fraction"] = summary["queries"][q].get("rendered_fraction")
+        if q in in_view:
+            r["mesh_at_true_pose"] = in_view[q]
+    for key in ("rendered_fraction", "complete_within", "accurate_within"):
+        report[f"mesh_at_true_pose_{key}_median"] = median(v[key] for v in in_view.values() if v[key] is not None)
+    return report

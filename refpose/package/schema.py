@@ -197,7 +197,8 @@ TABLES: dict[str, tuple[str, pa.Schema]] = {
     "dcre_points": ("withheld/dcre_points.parquet", DCRE_POINTS),
     "baselines": ("withheld/baselines.parquet", BASELINES),
 }
-TIME_COLUMNS = {"provenance": ("start_time", "end_time")}  # the only columns that differ between two runs
+# the only columns that differ between two reproducible runs (tests/test_resume.py)
+TIME_COLUMNS = {"provenance": ("start_time", "end_time"), "iterations": ("seconds",)}
 
 # the public release's files (in dataset/public/)
 PUBLIC_MODEL = "public/model"  # COLMAP binary (and public/model_text/ with package.text_model)

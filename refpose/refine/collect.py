@@ -32,6 +32,7 @@ def collect(json_paths) -> tuple[dict, dict]:
             "selected_iteration": sel,
             "effective_inliers": its[sel - 1 if sel else -1].get("effective_inliers") if its else None,
             "seconds_per_iteration": float(np.median(totals)) if totals else None,
+            "rendered_fraction": r.get("rendered_fraction"),  # of the view, at the final pose
         }
     n_acc = sum(s["status"] == "accepted" for s in queries.values())
     n_skip = sum(s["status"] == "skipped" for s in queries.values())

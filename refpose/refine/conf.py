@@ -17,7 +17,7 @@ class RefineConf:
     max_depth_jump: float = 0.03  # lift only where the 2×2 depth block varies less than this (relative)
     stop_position_m: float = 0.002  # stop when an iteration moves the camera less than this ...
     stop_rotation_deg: float = 0.02  # ... and rotates it less than this
-    select: str = "best"  # the final pose: "best" (most effective inliers) or "last" iteration
+    select: str = "best"  # the final pose: "best" (most effective inliers), "last" iteration, or "pooled" (refine.loop)
     fallback_features: str | None = None  # a second configuration tried when the first fails (None: none)
     refine_focal_length: bool = False
     refine_extra_params: bool = False

@@ -16,6 +16,8 @@ from .geometry import effective_inliers, lift, reprojection_errors, solve_pose
 
 log = logging.getLogger(__name__)
 
+SELECT = ("best", "last", "pooled")  # refine.select
+
 
 @dataclass
 class RefineResult:
@@ -30,6 +32,7 @@ class RefineResult:
     seconds_real_features: float = 0.0
     selected_iteration: int | None = None  # the iteration whose pose is the final one
     renders: dict = field(default_factory=dict)  # 'initial' / 'final' -> rgb (for the figure)
+    pooled: dict | None = None  # select: pooled: what the pooled solve used and gave
 
     @property
     def nothing_rendered(self) -> bool:
@@ -48,6 +51,12 @@ class RefineResult:
             "iterations": self.iterations,
             "seconds_real_features": round(self.seconds_real_features, 4),
         }
+        # how much of the view the mesh covers at the final pose (a pose the mesh limits shows here): the
+        # verification's rendering where there is one, else the last iteration's (at its starting pose)
+        covered = self.verification or (self.iterations[-1] if self.iterations else None)
+        out["rendered_fraction"] = None if covered is None else covered["rendered_fraction"]
+        if self.pooled is not None:
+            out["pooled"] = self.pooled
         if self.camera_params is not None:
             out["camera_params"] = self.camera_params
         if self.verification is not None:
@@ -65,6 +74,7 @@ class Correspondences:
     points2D: np.ndarray  # (N, 2) real-image keypoints of the lifted matches
     points3D: np.ndarray  # (N, 3) their world points, through the rendered depth
     rendered2D: np.ndarray  # (N, 2) the matched rendered keypoints
+    real_index: np.ndarray  # (N,) which of the real image's keypoints each row is
 
 
 @dataclass
@@ -119,20 +129,22 @@ class Refiner:
         }
         p2 = real.keypoints[m[ok, 0]].astype(np.float64) + COLMAP_FROM_OPENCV
         pr = feats.keypoints[m[ok, 1]].astype(np.float64) + COLMAP_FROM_OPENCV if len(m) else np.zeros((0, 2))
-        return Correspondences(rgb, {"render": t1 - t0, "extract": t2 - t1, "match": t3 - t2}, info, p2, X[ok], pr)
+        secs = {"render": t1 - t0, "extract": t2 - t1, "match": t3 - t2}
+        return Correspondences(rgb, secs, info, p2, X[ok], pr, m[ok, 0].astype(np.int64))
 
     def refine(self, image: np.ndarray, camera, initial_pose: Pose, real=None, verify: bool = True) -> RefineResult:
         """The loop from ``initial_pose``. ``real``: the image's features when the caller has them already
         (many starts of one query: refpose.sensitivity); ``verify``: check the accepted pose against a
         rendering at it (the record's ``verification``)."""
         c = self.conf
-        if c.select not in ("best", "last"):
-            raise ValueError(f"refine.select must be 'best' or 'last', got {c.select!r}")
+        if c.select not in SELECT:
+            raise ValueError(f"refine.select must be one of {', '.join(SELECT)}, got {c.select!r}")
         t = time.perf_counter()
         real = self.extractor(image) if real is None else real
         res = RefineResult("failed", "", initial_pose, initial_pose, seconds_real_features=time.perf_counter() - t)
         pose, cam = initial_pose, camera
         kept: Kept | None = None
+        pool = []  # (iteration, real keypoint ids, world points) of each iteration's inliers (select: pooled)
         for it in range(1, c.num_iterations + 1):
             t_it = time.perf_counter()
             view = self._correspondences(real, cam, pose)
@@ -179,11 +191,14 @@ class Refiner:
             # iteration that loses matches and jumps away from a converged pose does not get the last word)
             if kept is None or c.select == "last" or rec["effective_inliers"] >= kept.effective_inliers:
                 kept = Kept(new_pose, p2[inl], X[inl], cam_new, rec)
+            pool.append((it, view.real_index[inl], X[inl]))
             pose, cam = new_pose, (cam_new if c.refines_intrinsics else cam)
             if dpos < c.stop_position_m and drot < c.stop_rotation_deg:
                 break
         if kept is not None and not res.reason:
             res.selected_iteration = kept.iteration
+            if c.select == "pooled":
+                kept = self._pooled(kept, pool, real, cam if c.refines_intrinsics else camera, res)
             if kept.effective_inliers > c.min_effective_inliers:
                 res.status, res.pose = "accepted", kept.pose
                 res.reason = (
@@ -202,6 +217,46 @@ class Refiner:
             else:
                 res.reason = f"{kept.effective_inliers} effective inliers (needs > {c.min_effective_inliers})"
         return res
+
+    def _pooled(self, kept: Kept, pool: list, real, camera, res: RefineResult) -> Kept:
+        """``select: pooled``: the pose solved once more from the inliers of the iterations that started at
+        a pose the loop had found (the 2nd on; the 1st started at the initial pose), each real keypoint
+        once, at the mean of the world points its iterations lifted it to: the renderings' own noise
+        averages out, the real keypoints are not counted twice. The best iteration's pose is kept where
+        fewer than two iterations pool or the solve fails; ``res.pooled`` says what was done."""
+        c = self.conf
+        used = [(it, ids, X) for it, ids, X in pool if it >= 2]
+        if len(used) < 2:
+            res.pooled = {"iterations": [it for it, _, _ in used], "used": False, "why": "fewer than 2 iterations to pool"}
+            return kept
+        ids = np.concatenate([u[1] for u in used])
+        X = np.concatenate([u[2] for u in used])
+        uid, inv, count = np.unique(ids, return_inverse=True, return_counts=True)
+        mean = np.zeros((len(uid), 3))
+        np.add.at(mean, inv, X)
+        mean /= count[:, None]
+        p2 = real.keypoints[uid].astype(np.float64) + COLMAP_FROM_OPENCV
+        sol = solve_pose(p2, mean, camera, c)
+        info = {"iterations": [it for it, _, _ in used], "correspondences": int(len(uid))}
+        if sol is None:
+            res.pooled = {**info, "used": False, "why": "LO-RANSAC found no pose from the pooled inliers"}
+            return kept
+        pose, inl, cam = sol
+        dpos, drot = pose_difference(kept.pose, pose)
+        eff = effective_inliers(p2[inl], c.cell_px)
+        res.pooled = {
+            **info,
+            "used": True,
+            "pose": pose.to_record(center=False),
+            "inliers": int(inl.sum()),
+            "effective_inliers": eff,
+            "change_from_selected_m": dpos,
+            "change_from_selected_deg": drot,
+        }
+        log.info(
+            f"  pooled {len(uid)} keypoints of iterations {info['iterations']}: {int(inl.sum())} inliers, {dpos:.4f} m / {drot:.4f} deg from the best iteration's pose"
+        )
+        return Kept(pose, p2[inl], mean[inl], cam, {**kept.record, "effective_inliers": kept.effective_inliers}, None)
 
     def verify(self, real, camera, pose: Pose, view: Correspondences | None = None) -> dict:
         """Matches between the real image and the rendering at ``pose``: their 2D offsets (real minus

@@ -74,6 +74,8 @@ refine:
   select: best                # final pose: the iteration with the most effective inliers (best) or the last
   refine_focal_length: false
   refine_extra_params: false
+  group_size: 1               # queries per refinement job (1: one job per query; more: one mesh load per batch, docs/scaling.md)
+  tiles: false                # render from the mesh's tiles the view reaches (results/<ds>/mesh/tiles/, docs/scaling.md)
 
 # Registration baselines (the paper's Sect. 5.3): each night query registered directly against the model
 # with COLMAP SIFT and with learned features, accepted with the refine thresholds above.

@@ -153,7 +153,7 @@ rule baseline_figure:
     threads: 1
     params:
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
-        refine=lambda w: config["refine"],
+        refine=lambda w: refine_settings(),
     script:
         "../scripts/baseline_figure.py"
 

@@ -196,6 +196,71 @@ def runtime(rule):
     return lambda wildcards, attempt: estimate(rule, job_scale(rule, wildcards), attempt)["runtime"]
 
 
+# --- refinement in batches (refpose.scale) -------------------------------------------------------
+
+from refpose.scale import ScaleConf, batches
+from refpose.scale import refine_settings as _without_scale_keys
+
+SCALE = ScaleConf.from_conf(config["refine"])
+
+
+def refine_settings():
+    """The refine settings a refinement's result depends on (the rules' params): without
+    group_size and the tile settings (refpose.scale.ScaleConf)."""
+    return _without_scale_keys(config["refine"])
+
+
+def query_batches(ds):
+    """{batch id: its query wildcards} (refine.group_size queries a batch, in the plan's order)."""
+    return batches(query_wildcards(ds), SCALE.group_size)
+
+
+def batch_queries(w):
+    b = query_batches(w.ds)
+    if w.batch not in b:
+        raise WorkflowError(f"dataset '{w.ds}' has no refinement batch {w.batch!r} (batches: {', '.join(b)})")
+    return b[w.batch]
+
+
+def query_batch(w):
+    """The folder of the batch that refines query ``w.query`` (rule refine_batch)."""
+    for b, qs in query_batches(w.ds).items():
+        if w.query in qs:
+            return f"results/{w.ds}/refine_batches/{b}"
+    raise WorkflowError(f"dataset '{w.ds}' has no query {from_wildcard(w.query)!r}")
+
+
+def refine_mesh(w):
+    """What a refinement job renders: the mesh, or with refine.tiles its tiles' folder (rule mesh_tiles)."""
+    if SCALE.tiles:
+        return {"tiles": f"results/{w.ds}/mesh/tiles"}
+    return {"mesh": f"results/{w.ds}/mesh/mesh.ply"}
+
+
+def tile_settings():
+    """The tile settings a refinement job's renderer takes (None: the whole mesh)."""
+    return SCALE.tile_settings()
+
+
+def batch_inputs(w):
+    """A batch's query images and initial-pose records (in the batch's order)."""
+    qs = batch_queries(w)
+    return {
+        **image_files(w.ds, [from_wildcard(q) for q in qs]),
+        "initial": [f"results/{w.ds}/initial/{q}.json" for q in qs],
+    }
+
+
+def batch_runtime():
+    """A batch's ``runtime``: that of one query's job times its queries."""
+    from refpose.resources import estimate
+
+    return (
+        lambda wildcards, attempt: len(batch_queries(wildcards))
+        * estimate("refine_query", job_scale("refine_query", wildcards), attempt)["runtime"]
+    )
+
+
 REFINE_FIGURE_CATEGORY = "Refinement"
 BASELINE_FIGURE_CATEGORY = "Registration baselines"
 EVALUATION_FIGURE_CATEGORY = "Evaluation"
@@ -279,7 +344,7 @@ def compare_features():
 def compare_refine_settings():
     """The refine settings of the comparison refinement: the refinement's, with the second features and
     no fallback (a pure second configuration)."""
-    return {**config["refine"], "features": compare_features(), "fallback_features": None}
+    return {**refine_settings(), "features": compare_features(), "fallback_features": None}
 
 
 def compare_record(w):
@@ -480,6 +545,10 @@ def all_targets(ds, exclude=()):
     t += [
         f for name in QUERY_METHOD_RULES for m in METHODS for q in queries for f in rule_outputs(name, ds=ds, method=m, query=q)
     ]
+    if SCALE.tiles:
+        t += rule_outputs("mesh_tiles", ds=ds)
+    if SCALE.group_size > 1:  # the batches' folders (rule refine_batch)
+        t += [f for b in query_batches(ds) for f in rule_outputs("refine_batch", ds=ds, batch=b)]
     if compare_features():
         t += rule_outputs("compare_poses", ds=ds)
         t += [f for q in queries for f in rule_outputs("refine_compare", ds=ds, query=q)]

@@ -29,7 +29,7 @@ rule sensitivity_cell:
     params:
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         conf=lambda w: config["sensitivity"],
-        refine=lambda w: config["refine"],
+        refine=lambda w: refine_settings(),
     script:
         "../scripts/sensitivity_cell.py"
 

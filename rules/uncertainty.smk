@@ -8,7 +8,7 @@ rule refine_compare:
     refine_query, its settings aside."""
     input:
         unpack(query_image),
-        mesh="results/{ds}/mesh/mesh.ply",
+        unpack(refine_mesh),
         initial="results/{ds}/initial/{query}.json",
     output:
         json="results/{ds}/compare/refine/{query}.json",
@@ -31,6 +31,7 @@ rule refine_compare:
     params:
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         refine=lambda w: compare_refine_settings(),
+        tiles=tile_settings(),
     script:
         "../scripts/refine_query.py"
 

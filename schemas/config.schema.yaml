@@ -95,6 +95,12 @@ properties:
       select: {type: string, enum: [best, last], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties) or of the last iteration (the paper)"}
       refine_focal_length: {type: boolean, default: false}
       refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
+      group_size: {type: integer, minimum: 1, maximum: 10000, default: 1, description: "queries a refinement job refines (1: one job per query, rule refine_query; more: rule refine_batch, whose one job loads the mesh and the networks once for its queries, then refine_query copies each query's outputs; docs/scaling.md)"}
+      tiles: {type: boolean, default: false, description: "render from the mesh's tiles (rule mesh_tiles, results/<ds>/mesh/tiles/): a job loads only those its query's view reaches (docs/scaling.md)"}
+      tile_size_m: {type: number, exclusiveMinimum: 0, default: 20.0, description: "side of a tile's grid cell in the mesh's x and y (metres); a face belongs to the cell of its centroid"}
+      tile_margin_m: {type: number, minimum: 0, default: 5.0, description: "tiles are loaded for the view from anywhere this close to the current pose; when the pose leaves them they are loaded anew"}
+      tile_margin_deg: {type: number, minimum: 0, maximum: 45, default: 10.0, description: "... and with a field of view this much wider on every side"}
+      tile_far_m: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "tiles farther than this are not loaded (null: the renderer's far plane, 400 m: the rendering equals the whole mesh's; a smaller distance drops what lies beyond it)"}
   baselines:
     type: object
     description: "registration baselines (SIFT and learned features against the model); they accept a pose with the refine section's ransac_max_error_px, cell_px and min_effective_inliers"

@@ -63,6 +63,7 @@ def _homes():
     from refpose.mvs.conf import STEP_CONFS
     from refpose.package import PackageConf
     from refpose.refine import RefineConf
+    from refpose.scale import ScaleConf
     from refpose.sensitivity import SensitivityConf
     from refpose.sfm.conf import SfmConf
     from refpose.synthetic.scene import synthesize
@@ -72,7 +73,7 @@ def _homes():
     return {
         ("sfm",): [SfmConf],
         ("mvs",): mvs,
-        ("refine",): [RefineConf],
+        ("refine",): [RefineConf, ScaleConf],
         ("initial",): [InitialConf],
         ("baselines",): [BaselineConf],
         ("uncertainty",): [UncertaintyConf],

@@ -15,7 +15,7 @@ loggers (see refpose.log)."""
 from .collect import check_some_accepted, collect
 from .conf import RefineConf, conf_dict
 from .geometry import effective_inliers, lift, reprojection_errors, solve_pose
-from .job import INLIER_COLUMNS, make_refiner, not_refined, run_query
+from .job import INLIER_COLUMNS, batch_file_names, make_refiner, not_refined, query_job, run_batch, run_query, write_query_outputs
 from .loop import Correspondences, Kept, Refiner, RefineResult
 
 __all__ = [
@@ -31,6 +31,10 @@ __all__ = [
     "RefineResult",
     "INLIER_COLUMNS",
     "run_query",
+    "query_job",
+    "run_batch",
+    "batch_file_names",
+    "write_query_outputs",
     "not_refined",
     "make_refiner",
     "collect",

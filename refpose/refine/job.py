@@ -3,11 +3,13 @@ job's outputs (JSON record, inlier table, figure) — also when the query's inpu
 
 from __future__ import annotations
 
+import functools
 import logging
 
 import numpy as np
 
 from ..errors import InputError
+from ..names import from_wildcard
 from ..poses import Pose
 from .conf import RefineConf, conf_dict
 from .loop import Refiner
@@ -18,11 +20,19 @@ INLIER_COLUMNS = ("u", "v", "X", "Y", "Z")
 
 
 def run_query(
-    name: str, image_path, camera, initial_pose: Pose | None, mesh_path, conf: RefineConf, refiner: Refiner | None = None
+    name: str,
+    image_path,
+    camera,
+    initial_pose: Pose | None,
+    mesh_path,
+    conf: RefineConf,
+    refiner: Refiner | None = None,
+    tiles=None,
 ):
     """Refine one query; never raises for bad input of this query (missing or unreadable image, no
-    initial pose, a mesh that does not load, nothing rendered): the result then has status 'failed'
-    (or 'skipped' without an initial pose) and a reason. Returns (json dict, inliers table (pandas), figure RGB)."""
+        initial pose, a mesh that does not load, nothing rendered): the result then has status 'failed'
+        (or 'skipped' without an initial pose) and a reason. ``tiles``: render from the mesh's tiles,
+    ``mesh_path`` their index (refpose.render.tiles). Returns (json dict, inliers table (pandas), figure RGB)."""
     import pandas as pd
 
     from ..figures import refinement_figure
@@ -55,7 +65,7 @@ def run_query(
         from ..render import make_renderer
 
         try:
-            renderer = make_renderer(conf.renderer, mesh_path)
+            renderer = make_renderer(conf.renderer, mesh_path, tiles=tiles)
         except Exception as e:  # the mesh rule checks the mesh it writes (refpose.mvs.mesh.check_mesh)
             why = e.problem if isinstance(e, InputError) else f"{type(e).__name__}: {e}"
             return failed(f"mesh {mesh_path} could not be used: {why}", initial_pose, real)
@@ -125,12 +135,96 @@ def _no_inliers():
 
 
 def _features(name: str, conf: RefineConf):
+    """(extractor, matcher) of the configuration ``name``, made once per process: the queries of a batch
+    (and their fallback attempts) share the networks."""
+    return _made_features(name, conf.d2net_weights if name == "d2net" else None)
+
+
+@functools.lru_cache(maxsize=4)
+def _made_features(name: str, weights):
     from .. import features
 
-    return features.make(name, weights=conf.d2net_weights if name == "d2net" else None)
+    return features.make(name, weights=weights)
 
 
-def make_refiner(mesh_path, conf: RefineConf) -> Refiner:
+def make_refiner(mesh_path, conf: RefineConf, tiles=None) -> Refiner:
+    """The renderer of ``mesh_path`` (or, with ``tiles`` (refpose.render.tiles.TileSettings), of the
+    mesh's tiles, ``mesh_path`` then their index) and the networks of ``conf.features``."""
     from ..render import make_renderer
 
-    return Refiner(make_renderer(conf.renderer, mesh_path), *_features(conf.features, conf), conf)
+    return Refiner(make_renderer(conf.renderer, mesh_path, tiles=tiles), *_features(conf.features, conf), conf)
+
+
+def query_job(init: dict, image_path, mesh_path, conf: RefineConf, refiner: Refiner | None = None, tiles=None):
+    """One query's job from its initial-pose record (results/<ds>/initial/<query>.json): its record
+    (with ``initial_source``), inlier table and figure. Bad intrinsics or no initial pose end the query
+    here; everything else is run_query's. ``refiner``: one shared by the queries of a batch."""
+    from .. import io
+
+    name, cam = init["query"], init["camera"]
+    size = (cam["width"], cam["height"]) if cam and cam["width"] > 0 and cam["height"] > 0 else None
+    try:
+        camera, why = io.camera_from_record(cam), None
+    except InputError as e:  # bad intrinsics fail this query only
+        camera, why = None, f"its line in queries_with_intrinsics.txt: {e}"
+    if init["pose"] is None:  # no initial pose: this query is skipped, with the reason
+        out, table, fig = not_refined(name, size, conf, "skipped", f"no initial pose: {init['reason']}")
+    elif camera is None:
+        out, table, fig = not_refined(name, size, conf, "failed", why, Pose.from_record(init["pose"]))
+    else:
+        log.info(f"{name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}")
+        out, table, fig = run_query(name, image_path, camera, Pose.from_record(init["pose"]), mesh_path, conf, refiner, tiles)
+    out["initial_source"] = init["source"]
+    return out, table, fig
+
+
+def write_query_outputs(out: dict, table, fig, json_path, inliers_path, figure_path) -> None:
+    """A query's three outputs, each atomically; the record last: its presence means the query is done."""
+    from .. import io
+
+    with io.atomic_path(inliers_path) as tmp:
+        table.to_parquet(tmp, index=False)
+    io.write_image(figure_path, fig, quality=90)
+    io.write_json(json_path, out)
+
+
+def batch_file_names(wildcard: str) -> tuple[str, str, str]:
+    """The names of a query's record, inlier table and figure in a batch's folder (rule refine_batch):
+    those of rule refine_query's outputs."""
+    return f"{wildcard}.json", f"{wildcard}_inliers.parquet", f"{wildcard}.jpg"
+
+
+def run_batch(queries: list[dict], mesh_path, conf: RefineConf, out_dir, tiles=None) -> dict:
+    """Refine a batch of queries with one renderer and one set of networks (the mesh and the weights
+    loaded once): ``queries``, each {"initial": record path, "image": image path, "wildcard": file stem},
+    in order. Each query's outputs go to ``out_dir`` under :func:`batch_file_names`, the same contents as
+    rule refine_query's. A query whose refinement raises ends failed with the reason; the batch goes on.
+    A mesh that does not load fails every query as it fails a single one. Returns {wildcard: status}."""
+    from .. import io
+    from ..render import make_renderer
+
+    refiner = None
+    try:
+        renderer = make_renderer(conf.renderer, mesh_path, tiles=tiles)
+    except Exception as e:  # run_query reports it for each query, as in its own job
+        log.warning(f"mesh {mesh_path} could not be used ({type(e).__name__}: {e}); every query of the batch fails")
+    else:
+        refiner = Refiner(renderer, *_features(conf.features, conf), conf)  # a configuration error stops the job
+    status = {}
+    for q in queries:
+        names = [f"{out_dir}/{n}" for n in batch_file_names(q["wildcard"])]
+        try:
+            init = io.read_json(q["initial"])
+            out, table, fig = query_job(init, q["image"], mesh_path, conf, refiner, tiles)
+        except Exception as e:  # this query only
+            out, table, fig = not_refined(
+                from_wildcard(q["wildcard"]),
+                None,
+                conf,
+                "failed",
+                f"error in the batch job: {type(e).__name__}: {e}",
+                exc_info=True,
+            )
+        write_query_outputs(out, table, fig, *names)
+        status[q["wildcard"]] = out["status"]
+    return status

@@ -48,6 +48,10 @@ class RaycastRenderer:
     name = "raycast"
 
     def __init__(self, V, F, C):
+        self.set_mesh(V, F, C)
+
+    def set_mesh(self, V, F, C):
+        """Render this mesh from now on (refpose.render.tiles swaps the tiles in view)."""
         import open3d as o3d
 
         self.scene = o3d.t.geometry.RaycastingScene()
@@ -82,15 +86,25 @@ class PyrenderRenderer:
 
     def __init__(self, V, F, C, samples: int = 0):
         import pyrender
-        import trimesh
 
-        tm = trimesh.Trimesh(vertices=V, faces=F, vertex_colors=(np.asarray(C) * 255).astype(np.uint8), process=False)
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
-        self.scene.add(pyrender.Mesh.from_trimesh(tm, smooth=False))
+        self.mesh_node = None
+        self.set_mesh(V, F, C)
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
         self.samples = int(samples)
         self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
+
+    def set_mesh(self, V, F, C):
+        """Render this mesh from now on, in the same OpenGL context (refpose.render.tiles swaps the tiles
+        in view; pyrender frees the buffers of a mesh that left the scene at the next render)."""
+        import pyrender
+        import trimesh
+
+        tm = trimesh.Trimesh(vertices=V, faces=F, vertex_colors=(np.asarray(C) * 255).astype(np.uint8), process=False)
+        if self.mesh_node is not None:
+            self.scene.remove_node(self.mesh_node)
+        self.mesh_node = self.scene.add(pyrender.Mesh.from_trimesh(tm, smooth=False))
 
     @contextlib.contextmanager
     def _samples(self):
@@ -140,7 +154,13 @@ DEPTH_SAMPLE_OFFSET = (-0.125, 0.375)
 BACKENDS = {"pyrender": PyrenderRenderer, "raycast": RaycastRenderer}
 
 
-def make_renderer(backend: str, mesh_path):
+def make_renderer(backend: str, mesh_path, tiles=None):
+    """The ``backend`` renderer of the mesh ``mesh_path``; with ``tiles`` (refpose.render.tiles.TileSettings)
+    ``mesh_path`` is a tile index (rule mesh_tiles) and the renderer loads the tiles each view reaches."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown renderer {backend!r}; choose one of {', '.join(BACKENDS)}")
+    if tiles is not None:
+        from .tiles import TiledRenderer
+
+        return TiledRenderer(mesh_path, backend, tiles)
     return BACKENDS[backend](*load_mesh(mesh_path))

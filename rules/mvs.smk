@@ -76,3 +76,28 @@ rule mvs_mesh:
         conf=lambda w: mvs_params("mesh"),
     script:
         "../scripts/mvs_mesh.py"
+
+
+rule mesh_tiles:
+    """The mesh cut into tiles on a grid (refpose.render.tiles; refine.tiles): the tiles' PLY files and
+    index.json (each tile's cell, bounds, file, face and vertex counts)."""
+    input:
+        mesh="results/{ds}/mesh/mesh.ply",
+    output:
+        tiles=directory("results/{ds}/mesh/tiles"),
+    log:
+        "logs/{ds}/mesh_tiles.log",
+    benchmark:
+        "benchmarks/{ds}/mesh_tiles.tsv"
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1
+    resources:
+        mem_mb=mem_mb("mesh_tiles"),
+        runtime=runtime("mesh_tiles"),
+    params:
+        tile_size_m=SCALE.tile_size_m,
+    script:
+        "../scripts/mesh_tiles.py"

@@ -138,7 +138,7 @@ def test_dry_run_plans_batch_jobs_with_group_size(tmp_path):
     from tests.test_workflow import copy_checkout
 
     co = copy_checkout(tmp_path / "refpose")
-    (co / "scale.yaml").write_text("refine: {group_size: 5}\n")
+    (co / "scale.yaml").write_text("refine: {group_size: 5, tiles: true}\n")
     r = subprocess.run(
         [
             sys.executable,
@@ -166,6 +166,142 @@ def test_dry_run_plans_batch_jobs_with_group_size(tmp_path):
             counts[parts[0]] = int(parts[1])
     assert counts.get("refine_batch") == 5, counts  # 24 queries, 5 a batch
     assert counts.get("refine_query") == 24, counts  # the copies to the per-query files
+    assert counts.get("mesh_tiles") == 1, counts
     assert counts.get("refined_poses") == 1 and counts.get("uncertainty_query") == 24, counts
     json.dumps(counts)
 
+
+# --- mesh tiles ----------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def block_mesh(tmp_path_factory):
+    """A 60 m x 60 m ground grid (1 m cells) with 12 boxes on it, random vertex colours: a scene that
+    spans many 10 m tiles, with faces that straddle tile borders (the boxes)."""
+    import open3d as o3d
+    import trimesh
+
+    rng = np.random.default_rng(0)
+    n = 61
+    u, v = np.meshgrid(np.linspace(-30, 30, n), np.linspace(-30, 30, n))
+    V = [np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], 1)]
+    idx = np.arange(n * n).reshape(n, n)
+    F = [
+        np.concatenate(
+            [
+                np.stack([idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1]], -1).reshape(-1, 3),
+                np.stack([idx[1:, :-1], idx[:-1, 1:], idx[1:, 1:]], -1).reshape(-1, 3),
+            ]
+        )
+    ]
+    off = len(V[0])
+    for _ in range(12):
+        b = trimesh.creation.box(extents=rng.uniform([3, 3, 4], [9, 9, 12]))
+        b = b.subdivide().subdivide()
+        b.apply_translation([*rng.uniform(-25, 25, 2), b.extents[2] / 2])
+        V.append(np.asarray(b.vertices))
+        F.append(np.asarray(b.faces) + off)
+        off += len(b.vertices)
+    V, F = np.concatenate(V), np.concatenate(F)
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F))
+    m.vertex_colors = o3d.utility.Vector3dVector(rng.integers(0, 256, (len(V), 3)) / 255.0)
+    path = tmp_path_factory.mktemp("blocks") / "mesh.ply"
+    o3d.io.write_triangle_mesh(str(path), m)
+    return path
+
+
+def test_tiles_hold_every_face_once_unchanged(block_mesh, tmp_path):
+    from refpose.render import load_mesh
+    from refpose.render.tiles import cut_tiles, read_index
+
+    V, F, C = load_mesh(block_mesh)
+    index = cut_tiles(block_mesh, tmp_path / "tiles", 10.0)
+    assert index["axes"] == [0, 1] and index["faces"] == len(F)
+    assert sum(t["faces"] for t in index["tiles"]) == len(F) and len(index["tiles"]) >= 36
+
+    def faces_as_points(V, F, C):  # each face as its vertices' coordinates and colours, order-free
+        rows = np.concatenate([V[F].reshape(len(F), 9), np.round(C[F] * 255).reshape(len(F), 9)], 1)
+        return rows[np.lexsort(rows.T[::-1])]
+
+    parts = [load_mesh(tmp_path / "tiles" / t["file"]) for t in index["tiles"]]
+    together = [np.concatenate(a) for a in zip(*[(faces_as_points(*p),) for p in parts])][0]
+    assert np.array_equal(faces_as_points(V, F, C), together[np.lexsort(together.T[::-1])])
+    for t, (Vt, Ft, _) in zip(index["tiles"], parts):
+        assert t["faces"] == len(Ft) and t["vertices"] == len(Vt)
+        lo, hi = np.asarray(t["bounds"])
+        assert np.array_equal(lo, Vt.min(0)) and np.array_equal(hi, Vt.max(0))
+        # every face's centroid lies in the tile's cell (10 m from the index's origin)
+        cell = np.floor((Vt[Ft].mean(1)[:, :2] - index["origin"]) / 10.0)
+        assert (cell == t["cell"]).all()
+    folder, again = read_index(tmp_path / "tiles")
+    assert again == index and folder == tmp_path / "tiles"
+
+
+def test_frustum_keeps_the_boxes_in_view():
+    from refpose.render.tiles import boxes_in_view, frustum_planes
+
+    cam = make_camera("PINHOLE", 200, 100, [100, 100, 100, 50])  # 90 deg wide, 53 deg high
+    pose = Pose.identity()  # at the origin, looking along +z, x right, y down
+    boxes = np.array(
+        [
+            [[-1, -1, 9], [1, 1, 11]],  # ahead
+            [[-1, -1, -11], [1, 1, -9]],  # behind
+            [[-30, -1, 9], [-20, 1, 11]],  # ahead, 64-72 deg to the left: outside the 45 deg half-width
+            [[-14, -1, 9], [-12, 1, 11]],  # 47.5-57 deg to the left: outside, but inside with a 5 deg margin
+            [[-1, -1, 500], [1, 1, 502]],  # ahead beyond 400 m
+            [[-1, 8, 9], [1, 9, 11]],  # below: 36-45 deg down, outside the 26.6 deg half-height
+        ],
+        float,
+    )
+    n, d = frustum_planes(cam, pose)
+    assert boxes_in_view(boxes, n, d).tolist() == [True, False, False, False, True, False]
+    n, d = frustum_planes(cam, pose, margin_deg=5.0, far=400.0)
+    assert boxes_in_view(boxes, n, d).tolist() == [True, False, False, True, False, False]
+    # a box 2 m behind the camera is kept when the camera may be 3 m from its pose
+    assert boxes_in_view(boxes[1:2] + [0, 0, 8.5], *frustum_planes(cam, pose), grow=3.0).tolist() == [True]
+    # the same view from a camera turned and moved: the planes follow the pose
+    moved = Pose.look_at([5.0, 0.0, 0.0], [5.0, 10.0, 0.0], up=(0, 0, 1))  # looking along +y
+    ahead = np.array([[[4, 9, -1], [6, 11, 1]], [[4, -11, -1], [6, -9, 1]]], float)
+    assert boxes_in_view(ahead, *frustum_planes(cam, moved)).tolist() == [True, False]
+
+
+@pytest.mark.parametrize("backend", ["raycast", "pyrender"])
+def test_rendering_from_tiles_equals_the_whole_mesh(block_mesh, tmp_path, backend):
+    from refpose.render import make_renderer
+    from refpose.render.tiles import cut_tiles
+
+    index = cut_tiles(block_mesh, tmp_path / "tiles", 10.0)
+    cam = make_camera("SIMPLE_RADIAL", 320, 240, [220, 160, 120, 0.03])
+    whole = make_renderer(backend, block_mesh)
+    tiled = make_renderer(backend, tmp_path / "tiles", tiles={"margin_m": 1.0, "margin_deg": 2.0, "far_m": None})
+    poses = [
+        Pose.look_at([0.0, -28.0, 1.7], [3.0, 0.0, 1.5], up=(0, 0, 1)),
+        Pose.look_at([0.3, -27.5, 1.6], [3.5, 0.0, 1.4], up=(0, 0, 1)),  # a small step: the tiles loaded serve
+        Pose.look_at([20.0, 25.0, 2.0], [0.0, 0.0, 0.0], up=(0, 0, 1)),  # far away, turned: loaded anew
+    ]
+    reloads = []
+    for pose in poses:
+        rgb_w, d_w = whole.render(cam, pose)
+        rgb_t, d_t = tiled.render(cam, pose)
+        reloads.append(tiled.reloads)
+        assert np.isfinite(d_w).mean() > 0.5
+        assert np.array_equal(rgb_w, rgb_t)
+        assert np.array_equal(np.isnan(d_w), np.isnan(d_t)) and np.array_equal(d_w[np.isfinite(d_w)], d_t[np.isfinite(d_t)])
+        assert 0 < tiled.faces < index["faces"]  # fewer faces than the whole mesh: those behind the camera are not loaded
+    assert reloads == [1, 1, 2]
+    # not closed: pyrender's EGL clean-up of one renderer ends the display the other uses
+
+
+def test_a_batch_rendering_from_tiles_gives_the_whole_mesh_outputs(wall_queries, small_mesh, tmp_path):
+    from refpose.render.tiles import cut_tiles
+
+    index = cut_tiles(small_mesh, tmp_path / "tiles", 2.0)
+    assert len(index["tiles"]) == 16  # the 8 m x 6 m wall on the 2 m grid from multiples of 2 m: x and y -4..4
+    conf = RefineConf(renderer="raycast", num_iterations=3)
+    tiles = {"margin_m": 0.5, "margin_deg": 2.0, "far_m": None}
+    run_batch(wall_queries[:2], small_mesh, conf, tmp_path / "whole")
+    run_batch(wall_queries[:2], tmp_path / "tiles", conf, tmp_path / "tiled", tiles=tiles)
+    for q in wall_queries[:2]:
+        a, b = _read_outputs(tmp_path / "whole", q["wildcard"]), _read_outputs(tmp_path / "tiled", q["wildcard"])
+        assert a[0]["status"] == "accepted" and _without_times(a[0]) == _without_times(b[0])
+        pd.testing.assert_frame_equal(a[1], b[1])

@@ -1,0 +1,222 @@
+"""The mesh cut into tiles on a grid (rule mesh_tiles, ``results/<ds>/mesh/tiles/``), and a renderer
+that loads only the tiles a view reaches (refine.tiles; docs/scaling.md).
+
+Cutting: the grid runs over the two axes along which the mesh extends most (a town's ground: x and y
+of synthtown), cells ``tile_size_m`` on a side. Each face goes whole to the cell of its centroid: no
+face is clipped, split or repeated, so the tiles together hold exactly the mesh's faces, each with its
+own copy of the vertices it uses (same coordinates and colours). A tile's ``bounds`` in the index are
+the box of its faces' vertices — the faces may reach beyond their cell — so a view that sees any part
+of a face sees that face's tile's box.
+
+Loading: the tiles whose box meets the view frustum (the pinhole view the renderer draws, from the
+camera centre out to the renderer's far plane or ``far_m``) widened by ``margin_deg`` on every side,
+for any camera centre within ``margin_m`` of the pose. Before every rendering the renderer checks that
+the tiles this exact view meets are loaded, and loads the set anew around the current pose when not
+(``reloads`` counts it): the refinement's pose may move as it likes. With ``far_m`` None the rendering
+equals the whole mesh's; tiles are fewer only where the scene extends beyond the far plane or behind the
+camera."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+
+INDEX = "index.json"
+VERSION = 1
+
+
+@dataclass(frozen=True)
+class TileSettings:
+    margin_m: float = 5.0
+    margin_deg: float = 10.0
+    far_m: float | None = None  # None: the renderer's far plane (pyrender's ZFAR; the ray caster has none)
+
+
+def grid_axes(V: np.ndarray) -> tuple[int, int]:
+    """The two axes along which the vertices extend most, in axis order."""
+    ext = V.max(0) - V.min(0)
+    a, b = sorted(np.argsort(ext)[-2:].tolist())
+    return a, b
+
+
+def cut_tiles(mesh_path, out_dir, tile_size_m: float) -> dict:
+    """Cut the PLY mesh ``mesh_path`` into tiles of ``tile_size_m`` in ``out_dir`` (PLY files and
+    ``index.json``); returns the index. Each face goes to the cell of its centroid."""
+    import open3d as o3d
+
+    from .. import io
+    from . import load_mesh
+
+    if not tile_size_m > 0:
+        raise ValueError(f"tile_size_m must be positive, got {tile_size_m}")
+    V, F, C = load_mesh(mesh_path)
+    axes = grid_axes(V)
+    cen = V[F].mean(1)[:, axes]
+    origin = np.floor(cen.min(0) / tile_size_m) * tile_size_m
+    cell = np.floor((cen - origin) / tile_size_m).astype(np.int64)
+    key = cell[:, 0] * (cell[:, 1].max() + 1) + cell[:, 1]
+    order = np.argsort(key, kind="stable")  # faces of a tile in the mesh's order
+    keys, starts = np.unique(key[order], return_index=True)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tiles = []
+    for k, (s, e) in enumerate(zip(starts, list(starts[1:]) + [len(order)])):
+        faces = order[s:e]
+        ij = cell[faces[0]].tolist()
+        used, local = np.unique(F[faces], return_inverse=True)
+        m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V[used]), o3d.utility.Vector3iVector(local.reshape(-1, 3)))
+        m.vertex_colors = o3d.utility.Vector3dVector(C[used])
+        name = f"tile_{ij[0]:04d}_{ij[1]:04d}.ply"
+        with io.atomic_path(out_dir / name) as tmp:  # tmp ends in .ply: Open3D's format
+            if not o3d.io.write_triangle_mesh(str(tmp), m, write_ascii=False, compressed=False):
+                raise OSError(f"could not write {out_dir / name}")
+        tiles.append(
+            {
+                "file": name,
+                "cell": ij,
+                "faces": int(len(faces)),
+                "vertices": int(len(used)),
+                "bounds": [V[used].min(0).tolist(), V[used].max(0).tolist()],
+            }
+        )
+    index = {
+        "version": VERSION,
+        "mesh": str(mesh_path),
+        "tile_size_m": float(tile_size_m),
+        "axes": list(axes),
+        "origin": origin.tolist(),
+        "faces": int(len(F)),
+        "vertices": int(len(V)),
+        "tiles": tiles,
+    }
+    io.write_json(out_dir / INDEX, index)
+    return index
+
+
+def read_index(path) -> tuple[Path, dict]:
+    """(folder, index) of a tile folder or its index.json; InputError naming the file and what is wrong.
+    The tile files must lie in the folder (no path leaves it)."""
+    path = Path(path)
+    index_path = path / INDEX if path.is_dir() else path
+    try:
+        index = json.loads(index_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("tile index not found (rule mesh_tiles writes it)", index_path) from None
+    except (OSError, ValueError) as e:
+        raise InputError(f"not a tile index: {e}", index_path) from None
+    if not isinstance(index, dict) or index.get("version") != VERSION or not isinstance(index.get("tiles"), list):
+        raise InputError(f"not a version-{VERSION} tile index (rule mesh_tiles)", index_path)
+    for i, t in enumerate(index["tiles"]):
+        f = t.get("file") if isinstance(t, dict) else None
+        b = np.asarray(t.get("bounds"), dtype=float) if isinstance(t, dict) else None
+        if not isinstance(f, str) or Path(f).name != f or not f.endswith(".ply"):
+            raise InputError(f"tile {i}: 'file' must be a .ply file name in the index's folder, got {f!r}", index_path)
+        if b is None or b.shape != (2, 3) or not np.isfinite(b).all():
+            raise InputError(f"tile {i} ({f}): 'bounds' must be [[x, y, z], [x, y, z]]", index_path)
+    return index_path.parent, index
+
+
+def frustum_planes(camera, pose, margin_deg: float = 0.0, far: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
+    """(normals (k, 3), offsets (k,)) of the world-frame half-spaces n·x + d >= 0 whose intersection is
+    the view of the renderer's pinhole image of ``camera`` (refpose.render.gl.pinhole_for, one pixel more
+    on every side) at ``pose``, each side turned ``margin_deg`` outwards, from the camera centre to
+    ``far`` (inf: no far plane)."""
+    from .gl import pinhole_for
+
+    K, w, h = pinhole_for(camera)[:3]
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    lim = math.radians(89.0)
+
+    def side(t, sign):  # tan of a side's angle from the axis, turned outwards by the margin
+        a = math.atan(t) + sign * math.radians(margin_deg)
+        return math.tan(min(max(a, -lim), lim))
+
+    tl, tr = side((-1 - cx) / fx, -1), side((w + 1 - cx) / fx, 1)
+    tt, tb = side((-1 - cy) / fy, -1), side((h + 1 - cy) / fy, 1)
+    n = [[1, 0, -tl], [-1, 0, tr], [0, 1, -tt], [0, -1, tb], [0, 0, 1]]  # x/z > tl, x/z < tr, ..., z > 0
+    d = [0.0] * 5
+    if math.isfinite(far):
+        n.append([0, 0, -1])
+        d.append(far)
+    n_cam, d_cam = np.asarray(n, float), np.asarray(d)
+    # n_c · (R x + t) + d = (Rᵀ n_c) · x + (n_c · t + d)
+    return n_cam @ pose.R, n_cam @ pose.t + d_cam
+
+
+def boxes_in_view(bounds: np.ndarray, normals: np.ndarray, offsets: np.ndarray, grow: float = 0.0) -> np.ndarray:
+    """Which boxes ``bounds`` (k, 2, 3), each grown by ``grow`` on every side, are not wholly outside one
+    of the half-spaces: every box that meets their intersection is kept (some near its edges that do not,
+    too: a superset)."""
+    lo, hi = bounds[:, 0] - grow, bounds[:, 1] + grow
+    # the corner of each box farthest along each normal
+    far_corner = np.where(normals[None] > 0, hi[:, None], lo[:, None])  # (k, planes, 3)
+    return ((far_corner * normals[None]).sum(-1) + offsets[None] >= 0).all(1)
+
+
+class TiledRenderer:
+    """A renderer (``render(camera, pose)`` -> colour, z-depth) of a tiled mesh that holds only the tiles
+    the current view reaches (see the module's doc)."""
+
+    def __init__(self, index_path, backend: str = "pyrender", settings: TileSettings | dict | None = None):
+        from . import BACKENDS
+        from .gl import ZFAR
+
+        self.folder, self.index = read_index(index_path)
+        self.settings = TileSettings(**settings) if isinstance(settings, dict) else (settings or TileSettings())
+        self.bounds = np.asarray([t["bounds"] for t in self.index["tiles"]], float).reshape(-1, 2, 3)
+        self.far = self.settings.far_m or (ZFAR if backend == "pyrender" else math.inf)
+        self.name = backend
+        self._backend_cls = BACKENDS[backend]
+        self.backend = None  # created at the first view with tiles
+        self.loaded: frozenset[int] = frozenset()
+        self.reloads = 0
+        self.faces = 0  # of the tiles loaded
+
+    def tiles_for(self, camera, pose, margin: bool = True) -> frozenset[int]:
+        """The tiles the view of ``camera`` at ``pose`` meets (``margin``: with the settings' margins)."""
+        s = self.settings
+        normals, offsets = frustum_planes(camera, pose, s.margin_deg if margin else 0.0, self.far + (s.margin_m if margin else 0))
+        keep = boxes_in_view(self.bounds, normals, offsets, s.margin_m if margin else 0.0)
+        return frozenset(np.flatnonzero(keep).tolist())
+
+    def _load(self, tiles: frozenset[int]) -> None:
+        from .. import io
+
+        parts = []
+        for i in sorted(tiles):
+            t = self.index["tiles"][i]
+            m = io.read_mesh(self.folder / t["file"])
+            V, F = np.asarray(m.vertices), np.asarray(m.triangles)
+            C = np.asarray(m.vertex_colors) if m.has_vertex_colors() else np.full((len(V), 3), 0.6)
+            parts.append((V, F, C))
+        offs = np.cumsum([0] + [len(p[0]) for p in parts])[:-1]
+        V = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
+        F = np.concatenate([p[1] + o for p, o in zip(parts, offs)]) if parts else np.zeros((0, 3), np.int64)
+        C = np.concatenate([p[2] for p in parts]) if parts else np.zeros((0, 3))
+        if len(F):
+            if self.backend is None:
+                self.backend = self._backend_cls(V, F, C)
+            else:
+                self.backend.set_mesh(V, F, C)
+        self.loaded, self.faces = tiles, int(len(F))
+        self.reloads += 1
+
+    def render(self, camera, pose):
+        needed = self.tiles_for(camera, pose, margin=False)
+        if self.reloads == 0 or not needed <= self.loaded:
+            self._load(self.tiles_for(camera, pose))
+        if self.faces == 0:  # no tile in view: nothing rendered
+            return np.zeros((camera.height, camera.width, 3), np.uint8), np.full(
+                (camera.height, camera.width), np.nan, np.float32
+            )
+        return self.backend.render(camera, pose)
+
+    def close(self):
+        if self.backend is not None and hasattr(self.backend, "close"):
+            self.backend.close()

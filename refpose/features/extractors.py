@@ -5,13 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Extractor, network_weights
+from .base import Extractor, network_weights, torch_device
 
 
-def _tensor(rgb: np.ndarray):
+def _tensor(rgb: np.ndarray, device: str = "cpu"):
     import torch
 
-    return torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0
+    return (torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float() / 255.0).to(device)
+
+
+def _numpy(*tensors):
+    return tuple(t.detach().cpu().numpy() for t in tensors)
 
 
 class XFeatExtractor(Extractor):
@@ -24,11 +28,15 @@ class XFeatExtractor(Extractor):
 
         self.net = XFeat(top_k=self.max_keypoints, detection_threshold=detection_threshold)
         self.net.net.load_state_dict(torch.load(network_weights("xfeat"), map_location="cpu", weights_only=True))
-        self.net.eval()
+        self.device = torch_device()
+        self.net.to(self.device).eval()
 
     def _extract(self, rgb):
-        out = self.net.detectAndCompute(_tensor(rgb), top_k=self.max_keypoints)[0]
-        return out["keypoints"].numpy(), out["descriptors"].numpy(), out["scores"].numpy(), None
+        import torch
+
+        with torch.inference_mode():
+            out = self.net.detectAndCompute(_tensor(rgb, self.device), top_k=self.max_keypoints)[0]
+        return *_numpy(out["keypoints"], out["descriptors"], out["scores"]), None
 
 
 class DiskExtractor(Extractor):
@@ -46,7 +54,8 @@ class DiskExtractor(Extractor):
             weights_only=True,
         )
         self.net.load_state_dict(sd["extractor"])
-        self.net.eval()
+        self.device = torch_device()
+        self.net.to(self.device).eval()
         self.nms_window = nms_window
 
     def _extract(self, rgb):
@@ -54,9 +63,13 @@ class DiskExtractor(Extractor):
 
         with torch.inference_mode():
             f = self.net(
-                _tensor(rgb), n=self.max_keypoints, window_size=self.nms_window, score_threshold=0.0, pad_if_not_divisible=True
+                _tensor(rgb, self.device),
+                n=self.max_keypoints,
+                window_size=self.nms_window,
+                score_threshold=0.0,
+                pad_if_not_divisible=True,
             )[0]
-        return f.keypoints.numpy(), f.descriptors.numpy(), f.detection_scores.numpy(), None
+        return *_numpy(f.keypoints, f.descriptors, f.detection_scores), None
 
 
 class AlikedExtractor(Extractor):
@@ -81,14 +94,15 @@ class AlikedExtractor(Extractor):
                 weights_only=True,
             )
         )
-        self.net.eval()
+        self.device = torch_device()
+        self.net.to(self.device).eval()
 
     def _extract(self, rgb):
         import torch
 
         with torch.inference_mode():
-            f = self.net(_tensor(rgb))[0]
-        return f.keypoints.numpy(), f.descriptors.numpy(), f.keypoint_scores.numpy(), None
+            f = self.net(_tensor(rgb, self.device))[0]
+        return *_numpy(f.keypoints, f.descriptors, f.keypoint_scores), None
 
 
 class SiftExtractor(Extractor):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import WEIGHTS, Features, Matcher, network_weights
+from .base import WEIGHTS, Features, Matcher, network_weights, torch_device
 
 
 class MutualNN(Matcher):
@@ -89,21 +89,22 @@ class LightGlueMatcher(Matcher):
         params = dict(self.net.named_parameters())
         if any(m in params for m in missing):
             raise RuntimeError(f"LightGlue ({features}) weights incomplete: missing {[m for m in missing if m in params][:5]}")
-        self.net.eval()
+        self.device = torch_device()
+        self.net.to(self.device).eval()
 
     def _match(self, f0: Features, f1: Features):
         import torch
 
         def side(f):
             return {
-                "keypoints": torch.from_numpy(f.keypoints)[None],
-                "descriptors": torch.from_numpy(f.descriptors)[None],
-                "image_size": torch.tensor([f.image_size], dtype=torch.float32),
+                "keypoints": torch.from_numpy(f.keypoints)[None].to(self.device),
+                "descriptors": torch.from_numpy(f.descriptors)[None].to(self.device),
+                "image_size": torch.tensor([f.image_size], dtype=torch.float32, device=self.device),
             }
 
         with torch.inference_mode():
             out = self.net({"image0": side(f0), "image1": side(f1)})
-        return out["matches"][0].numpy()
+        return out["matches"][0].cpu().numpy()
 
 
 MATCHERS = {"mnn": MutualNN, "ratio": RatioTest, "lightglue": LightGlueMatcher}

@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 export PYOPENGL_PLATFORM ?= egl
 export PATH := $(abspath $(BIN)):$(PATH)
 
-.PHONY: setup demo test test-slurm lint bench dry-run clean help
+.PHONY: setup demo test test-slurm lint bench bench-scale dry-run clean help
 
 help:
 	@echo "make setup    install system libraries (root), the pinned .venv and refpose"
@@ -14,6 +14,7 @@ help:
 	@echo "make test-slurm  setup, then only the SLURM test (tests/test_slurm.py: a one-node cluster on localhost; root)"
 	@echo "make lint     setup, then ruff (check, format), snakefmt and snakemake --lint (all must be clean)"
 	@echo "make bench    setup, then the refinement benchmark (needs the default dataset's mesh: make demo) and the scoring benchmark"
+	@echo "make bench-scale  setup, then the scaling benchmark: the mesh replicated 1x, 4x, 16x, refinement with and without tiles (needs the default dataset's mesh; about 6 GB, docs/scaling.md)"
 	@echo "make dry-run  setup, then snakemake -n (what would run, and why)"
 	@echo "make clean    remove results/, logs/, benchmarks/ and generated synthetic datasets"
 
@@ -41,6 +42,9 @@ test-slurm: setup
 bench: setup
 	@$(BIN)/python -m refpose.bench --dataset synthtown --threads $(CORES)
 	@$(BIN)/python -m refpose.evaluate.bench --out benchmarks/evaluate_bench.json
+
+bench-scale: setup
+	@$(BIN)/python -m refpose.bench_scale --dataset synthtown --far-m 120 --out benchmarks/scale_bench.json
 
 dry-run: setup
 	@$(BIN)/snakemake -n --cores $(CORES)

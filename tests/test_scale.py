@@ -305,3 +305,23 @@ def test_a_batch_rendering_from_tiles_gives_the_whole_mesh_outputs(wall_queries,
         a, b = _read_outputs(tmp_path / "whole", q["wildcard"]), _read_outputs(tmp_path / "tiled", q["wildcard"])
         assert a[0]["status"] == "accepted" and _without_times(a[0]) == _without_times(b[0])
         pd.testing.assert_frame_equal(a[1], b[1])
+
+
+def test_the_scaling_benchmark_replicates_the_mesh_on_a_grid(tmp_path):
+    import open3d as o3d
+
+    from refpose.bench_scale import replicate
+    from refpose.render import load_mesh
+
+    # two triangles: 2 m along x, 1 m along y, 0.5 m high (z the smallest extent: the grid is x, y)
+    V = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0.5], [0, 1, 0.5]], float)
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(np.array([[0, 1, 2], [0, 2, 3]])))
+    m.vertex_colors = o3d.utility.Vector3dVector(np.full((4, 3), 0.5))
+    o3d.io.write_triangle_mesh(str(tmp_path / "m.ply"), m)
+    Vr, Fr, _ = load_mesh(replicate(str(tmp_path / "m.ply"), 2, tmp_path / "x4.ply"))
+    assert len(Fr) == 8 and len(Vr) == 16
+    # copies at offsets -1 and 0 extents: x shifted by -2 or 0, y by -1 or 0, z unchanged
+    shifts = {tuple(np.round(Vr[i] - V[0], 6)) for i in range(0, 16, 4)}
+    assert shifts == {(-2.0, -1.0, 0.0), (-2.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 0.0)}
+    Vg, _, _ = load_mesh(replicate(str(tmp_path / "m.ply"), 2, tmp_path / "x4gap.ply", gap_m=10.0))
+    assert {tuple(np.round(Vg[i] - V[0], 6)) for i in range(0, 16, 4)} == {(-12, -11, 0), (-12, 0, 0), (0, -11, 0), (0, 0, 0)}

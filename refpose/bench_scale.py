@@ -1,0 +1,223 @@
+"""Scaling benchmark (``make bench-scale``): per-query refinement time and peak memory as the scene grows,
+with and without mesh tiles (refine.tiles; docs/scaling.md).
+
+The dataset's mesh (decimated to ``--faces`` so that the 16x case fits a few GB) is replicated 1x, 4x and
+16x: translated copies on a 1 x 1, 2 x 2 and 4 x 4 grid over the mesh's two widest axes, each copy
+displaced by the mesh's extent (copies touch), the original inside the grid (offsets -k/2 .. k/2-1).
+With ``--gap-m`` the copies stand that far apart (beyond the far plane: each view sees what it sees at
+1x, and what is left of the growth is the tiles' own overhead). Each replica is cut into tiles (refpose.render.tiles). Every case (replica x whole mesh or tiles, and
+with ``--far-m`` also tiles with that far limit) runs in its own process, as a refinement job would: it
+loads the mesh (or the tiles the first view reaches), then refines the first ``--queries`` queries with
+an initial pose. Reported per case: seconds to create the renderer, median seconds per query, the job's
+seconds for one query (load + one query: what a one-query job costs), peak RSS, faces loaded.
+
+    python -m refpose.bench_scale --dataset synthtown [--faces 500000] [--queries 3] [--out benchmarks/scale_bench.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .log import logging_to
+
+log = logging.getLogger("refpose.bench_scale")  # not __name__: "__main__" under python -m
+
+SCALES = (1, 4, 16)
+
+
+def replicate(mesh: str, k: int, out: Path, gap_m: float = 0.0) -> str:
+    """``mesh`` copied on a k x k grid into ``out`` (kept when it exists): translated copies, each the
+    mesh's extent plus ``gap_m`` from the next (0: touching)."""
+    import open3d as o3d
+
+    from .render import load_mesh
+    from .render.tiles import grid_axes
+
+    if out.exists():
+        return str(out)
+    V, F, C = load_mesh(mesh)
+    a, b = grid_axes(V)
+    ext = V.max(0) - V.min(0)
+    Vs, Fs, Cs = [], [], []
+    for n, (i, j) in enumerate((i, j) for i in range(k) for j in range(k)):
+        shift = np.zeros(3)
+        shift[a], shift[b] = (i - k // 2) * (ext[a] + gap_m), (j - k // 2) * (ext[b] + gap_m)
+        Vs.append(V + shift)
+        Fs.append(F + n * len(V))
+        Cs.append(C)
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.concatenate(Vs)), o3d.utility.Vector3iVector(np.concatenate(Fs)))
+    m.vertex_colors = o3d.utility.Vector3dVector(np.concatenate(Cs))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.stem}.tmp.ply")
+    o3d.io.write_triangle_mesh(str(tmp), m)
+    tmp.replace(out)
+    return str(out)
+
+
+def run_case(case: dict) -> dict:
+    """One case, in this process."""
+    import torch
+
+    from . import io
+    from .refine import RefineConf, make_refiner
+
+    torch.set_num_threads(case["threads"])
+    data, results = Path(case["data"]), Path(case["results"])
+    cams = io.read_cameras(data / "queries_with_intrinsics.txt")
+    init = io.read_poses(results / "initial_poses.txt")
+    names = [q for q in cams if q in init][: case["queries"]]
+    conf = RefineConf(features=case["features"], renderer=case["renderer"], num_iterations=case["iterations"])
+    tiles = case.get("tiles")
+    t0 = time.perf_counter()
+    refiner = make_refiner(case["tiles_dir"] if tiles else case["mesh"], conf, tiles=tiles)
+    if tiles:  # the tiles of the first view, as a job's first rendering loads them
+        refiner.renderer.render(cams[names[0]], init[names[0]])
+    setup = time.perf_counter() - t0
+    per_query, poses, faces, reloads = [], {}, [], []
+    for q in names:
+        img = io.read_image(data / "images" / q)
+        t = time.perf_counter()
+        res = refiner.refine(img, cams[q], init[q])
+        per_query.append(time.perf_counter() - t)
+        poses[q] = {"status": res.status, "pose": res.pose.to_record(center=False)}
+        if tiles:
+            faces.append(refiner.renderer.faces)
+            reloads.append(refiner.renderer.reloads)
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return {
+        **{k: case[k] for k in ("scale", "label", "renderer", "features")},
+        "mesh_faces": case["mesh_faces"],
+        "faces_loaded": int(np.max(faces)) if faces else case["mesh_faces"],
+        "tile_reloads": reloads[-1] if reloads else None,
+        "queries": len(names),
+        "seconds_setup": setup,
+        "seconds_per_query": float(np.median(per_query)),
+        "seconds_job_one_query": setup + per_query[0],
+        "cpu_seconds_process": r.ru_utime + r.ru_stime,
+        "peak_rss_gb": r.ru_maxrss / 1024**2,
+        "poses": poses,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dataset", default="synthtown")
+    ap.add_argument("--data", help="the dataset's folder (default data/<dataset>)")
+    ap.add_argument("--results", help="its results folder, with mesh/mesh.ply and initial_poses.txt (default results/<dataset>)")
+    ap.add_argument("--faces", type=int, default=500_000, help="the mesh decimated to this many faces first (0: as it is)")
+    ap.add_argument("--queries", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--features", default="xfeat")
+    ap.add_argument("--renderer", default="pyrender")
+    ap.add_argument("--tile-size-m", type=float, default=20.0)
+    ap.add_argument("--far-m", type=float, default=None, help="also run tiles with this far limit (refine.tile_far_m)")
+    ap.add_argument("--gap-m", type=float, default=0.0, help="space between the copies (0: touching)")
+    ap.add_argument("--scales", type=int, nargs="+", default=list(SCALES), help="replicas: squares of 1, 2, 4, ...")
+    ap.add_argument("--work", default="benchmarks/bench_meshes", help="where the replicated meshes and their tiles go")
+    ap.add_argument("--out", default="benchmarks/scale_bench.json")
+    ap.add_argument("--case", help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.case:  # child process: one case; its last line on stdout is the result
+        print(json.dumps(run_case(json.loads(a.case))))
+        return 0
+    with logging_to(sys.stderr):
+        return bench(a)
+
+
+def bench(a: argparse.Namespace) -> int:
+    from .bench import decimated
+    from .poses import Pose, pose_difference
+    from .render.tiles import cut_tiles
+
+    results = Path(a.results or Path("results") / a.dataset)
+    data = Path(a.data or Path("data") / a.dataset)
+    mesh = results / "mesh" / "mesh.ply"
+    if not mesh.exists():
+        log.error(f"{mesh} not found: run the workflow for dataset {a.dataset!r} first (make demo)")
+        return 1
+    work = Path(a.work)
+    base = decimated(str(mesh), a.faces, work / f"{a.dataset}_{a.faces}.ply") if a.faces else str(mesh)
+    rows = []
+    for s in a.scales:
+        k = int(round(s**0.5))
+        if k * k != s:
+            log.error(f"scale {s} is not a square (copies on a k x k grid)")
+            return 1
+        gap = f"_gap{a.gap_m:g}m" if a.gap_m and s > 1 else ""
+        rep = replicate(base, k, work / f"{Path(base).stem}_x{s}{gap}.ply", a.gap_m)
+        tiles_dir = work / f"{Path(rep).stem}_tiles_{a.tile_size_m:g}m"
+        if not (tiles_dir / "index.json").exists():
+            t = time.perf_counter()
+            index = cut_tiles(rep, tiles_dir, a.tile_size_m)
+            log.info(f"x{s}: {index['faces']:,d} faces cut into {len(index['tiles'])} tiles in {time.perf_counter() - t:.1f} s")
+        index = json.loads((tiles_dir / "index.json").read_text())
+        variants = [("whole mesh", None), ("tiles", {"margin_m": 5.0, "margin_deg": 10.0, "far_m": None})]
+        if a.far_m:
+            variants.append((f"tiles, far {a.far_m:g} m", {"margin_m": 5.0, "margin_deg": 10.0, "far_m": a.far_m}))
+        for label, tiles in variants:
+            case = {
+                "scale": s,
+                "label": label,
+                "mesh": rep,
+                "tiles_dir": str(tiles_dir),
+                "tiles": tiles,
+                "mesh_faces": index["faces"],
+                "data": str(data),
+                "results": str(results),
+                "queries": a.queries,
+                "iterations": a.iterations,
+                "threads": a.threads,
+                "features": a.features,
+                "renderer": a.renderer,
+            }
+            t = time.perf_counter()
+            p = subprocess.run(
+                [sys.executable, "-m", "refpose.bench_scale", "--case", json.dumps(case)], capture_output=True, text=True
+            )
+            if p.returncode != 0:
+                log.error(f"x{s} {label}: failed\n{p.stderr[-2000:]}")
+                continue
+            row = json.loads(p.stdout.strip().splitlines()[-1])
+            row["seconds_process"] = time.perf_counter() - t
+            rows.append(row)
+            log.info(
+                f"x{s:<3d} {label:18s} {row['faces_loaded']:>11,d} of {row['mesh_faces']:>11,d} faces: setup {row['seconds_setup']:.1f} s, "
+                f"{row['seconds_per_query']:.1f} s/query, job of one query {row['seconds_job_one_query']:.1f} s, peak {row['peak_rss_gb']:.2f} GB"
+            )
+    # each case against the 1x whole mesh: ratios, and how far its poses are from that case's
+    ref = next((r for r in rows if r["scale"] == min(a.scales) and r["label"] == "whole mesh"), None)
+    for r in rows:
+        if ref is None:
+            break
+        for key in ("seconds_per_query", "seconds_job_one_query", "peak_rss_gb"):
+            r[f"{key}_vs_1x"] = r[key] / ref[key]
+        diffs = [
+            pose_difference(Pose.from_record(r["poses"][q]["pose"]), Pose.from_record(ref["poses"][q]["pose"]))
+            for q in r["poses"]
+            if q in ref["poses"]
+        ]
+        r["max_pose_difference_to_1x"] = [max(d[0] for d in diffs), max(d[1] for d in diffs)] if diffs else None
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(
+        json.dumps(
+            {"dataset": a.dataset, "base_mesh": base, "gap_m": a.gap_m, "cpu_count": os.cpu_count(), "cases": rows}, indent=1
+        )
+    )
+    log.info(f"written {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -14,7 +14,7 @@ help:
 	@echo "make test-slurm  setup, then only the SLURM test (tests/test_slurm.py: a one-node cluster on localhost; root)"
 	@echo "make lint     setup, then ruff (check, format), snakefmt and snakemake --lint (all must be clean)"
 	@echo "make bench    setup, then the refinement benchmark (needs the default dataset's mesh: make demo) and the scoring benchmark"
-	@echo "make bench-scale  setup, then the scaling benchmark: the mesh replicated 1x, 4x, 16x, refinement with and without tiles (needs the default dataset's mesh; about 6 GB, docs/scaling.md)"
+	@echo "make bench-scale  setup, then the scaling benchmark: the mesh replicated 1x, 4x, 16x, refinement with and without tiles (needs the default dataset's mesh; up to ~5 GB, ~10 min; docs/scaling.md)"
 	@echo "make dry-run  setup, then snakemake -n (what would run, and why)"
 	@echo "make clean    remove results/, logs/, benchmarks/ and generated synthetic datasets"
 
@@ -45,6 +45,7 @@ bench: setup
 
 bench-scale: setup
 	@$(BIN)/python -m refpose.bench_scale --dataset synthtown --far-m 120 --out benchmarks/scale_bench.json
+	@$(BIN)/python -m refpose.bench_scale --dataset synthtown --scales 1 16 --gap-m 400 --out benchmarks/scale_bench_gap.json
 
 dry-run: setup
 	@$(BIN)/snakemake -n --cores $(CORES)

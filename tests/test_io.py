@@ -174,3 +174,20 @@ def test_atomic_writes_get_the_mode_of_any_new_file(tmp_path):
     finally:
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o644
+
+
+def test_atomic_dir_appears_whole_or_not_at_all(tmp_path):
+    out = tmp_path / "folder"
+    with io.atomic_dir(out) as tmp:
+        assert tmp.parent == tmp_path and tmp.is_dir() and not out.exists()
+        (tmp / "a.txt").write_text("a")
+    assert (out / "a.txt").read_text() == "a"
+    with pytest.raises(RuntimeError):  # an error half-way: the old folder stays, the temporary one goes
+        with io.atomic_dir(out) as tmp:
+            (tmp / "b.txt").write_text("b")
+            raise RuntimeError("stop")
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
+    with io.atomic_dir(out) as tmp:  # a new folder replaces the old one whole
+        (tmp / "c.txt").write_text("c")
+    assert sorted(p.name for p in out.iterdir()) == ["c.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder"]

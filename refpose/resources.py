@@ -95,6 +95,8 @@ MODELS = {
     "mesh_tiles": (lambda s: 300 + 300 * s.faces / REF_FACES, lambda s: 13 * s.faces / REF_FACES),
     # gt_mesh: 734 MB, 16 s; scene_difficulty: 523 MB, 8.5 s
     "gt_mesh": (lambda s: 400 + 300 * s.faces / REF_FACES, lambda s: 16),
+    # gt_refine (both meshes ray cast at each query's true pose, 24 queries): 977 MB, 4 s CPU per 1600 x 1200 query
+    "gt_refine": (lambda s: 500 + 500 * s.faces / REF_FACES, lambda s: 10 + 4 * 24 * _render(s)),
     "scene_difficulty": (lambda s: 600, lambda s: 9),
 }
 

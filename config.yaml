@@ -74,6 +74,13 @@ refine:
   select: best                # final pose: the iteration with the most effective inliers (best) or the last
   refine_focal_length: false
   refine_extra_params: false
+  views: [mesh]               # renderings matched each iteration: [mesh], [invsfm] or [mesh, invsfm] (docs/invsfm.md)
+
+# invSfM rendering from the SfM points (docs/invsfm.md): trained by rule invsfm_train only when
+# refine.views names invsfm.
+invsfm:
+  train_minutes: 10      # wall-clock budget of the training loop
+  long_side: 256         # the network's grid (long side, pixels)
 
 # Registration baselines (the paper's Sect. 5.3): each night query registered directly against the model
 # with COLMAP SIFT and with learned features, accepted with the refine thresholds above.

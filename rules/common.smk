@@ -289,6 +289,28 @@ def compare_record(w):
     return {"compare": str(rules.refine_compare.output.json).format(ds=w.ds, query=w.query)}
 
 
+def invsfm_on():
+    """refine.views names the invSfM rendering: rule invsfm_train runs and the refinements read its weights."""
+    return "invsfm" in config["refine"]["views"]
+
+
+def invsfm_inputs(w):
+    """What a refinement job reads for its invSfM view (none with the mesh view alone): the trained
+    weights, the reference model's points and the SfM database holding their SIFT descriptors."""
+    if not invsfm_on():
+        return {}
+    return {
+        "invsfm_weights": str(rules.invsfm_train.output.weights).format(ds=w.ds),
+        "reference": f"results/{w.ds}/sfm/reference",
+        "database": f"results/{w.ds}/sfm/work_extended/database.db",
+    }
+
+
+def invsfm_settings():
+    """The invsfm settings a refinement job uses (None without the invSfM view: changing them re-runs nothing)."""
+    return config["invsfm"] if invsfm_on() else None
+
+
 def uncertainty_settings():
     """The uncertainty settings the per-query estimates depend on (choosing another reported estimate
     re-runs only the table)."""
@@ -458,6 +480,7 @@ GROUND_TRUTH_RULES = ("gt_sfm", "gt_mesh", "gt_refine", "gt_baselines", "gt_unce
 GROUND_TRUTH_QUERY_RULES = ("twin_dcre_points",)  # {query} and {ref} (TWIN_REFERENCES)
 TWIN_REFERENCES = ("initial", "truth")  # the Table-1 twin's references besides the refined poses (their DCRE points)
 SUBMISSION_RULES = ("evaluate",)  # where config evaluate.submissions names any
+INVSFM_RULES = ("invsfm_train",)  # where refine.views names invsfm
 
 
 def rule_outputs(name, **wildcards):
@@ -480,6 +503,8 @@ def all_targets(ds, exclude=()):
     t += [
         f for name in QUERY_METHOD_RULES for m in METHODS for q in queries for f in rule_outputs(name, ds=ds, method=m, query=q)
     ]
+    if invsfm_on():
+        t += [f for name in INVSFM_RULES for f in rule_outputs(name, ds=ds)]
     if compare_features():
         t += rule_outputs("compare_poses", ds=ds)
         t += [f for q in queries for f in rule_outputs("refine_compare", ds=ds, query=q)]

@@ -6,6 +6,7 @@
 rule refine_query:
     input:
         unpack(query_image),
+        unpack(invsfm_inputs),
         mesh="results/{ds}/mesh/mesh.ply",
         initial="results/{ds}/initial/{query}.json",
     output:
@@ -36,6 +37,7 @@ rule refine_query:
         # this query only (status and reason), and the query re-runs once the image is there
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         refine=lambda w: config["refine"],
+        invsfm=lambda w: invsfm_settings(),
     script:
         "../scripts/refine_query.py"
 

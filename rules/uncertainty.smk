@@ -8,6 +8,7 @@ rule refine_compare:
     refine_query, its settings aside."""
     input:
         unpack(query_image),
+        unpack(invsfm_inputs),
         mesh="results/{ds}/mesh/mesh.ply",
         initial="results/{ds}/initial/{query}.json",
     output:
@@ -31,6 +32,7 @@ rule refine_compare:
     params:
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         refine=lambda w: compare_refine_settings(),
+        invsfm=lambda w: invsfm_settings(),
     script:
         "../scripts/refine_query.py"
 

@@ -95,6 +95,33 @@ properties:
       select: {type: string, enum: [best, last], default: best, description: "the final pose: that of the iteration with the most effective inliers (best; a later one wins ties) or of the last iteration (the paper)"}
       refine_focal_length: {type: boolean, default: false}
       refine_extra_params: {type: boolean, default: false, description: refine the distortion parameters too}
+      views:
+        type: array
+        items: {type: string, enum: [mesh, invsfm]}
+        minItems: 1
+        uniqueItems: true
+        default: [mesh]
+        description: "the renderings each iteration matches the query against: mesh, invsfm (a network rendering the view from the reference model's SIFT points, trained by rule invsfm_train; settings in the invsfm section) or both, their 2D-3D matches concatenated before LO-RANSAC (the paper's Sect. 3.3; docs/invsfm.md)"
+  invsfm:
+    type: object
+    description: "invSfM rendering (docs/invsfm.md): a CoarseNet-style U-Net trained on the database images (rule invsfm_train, run only when refine.views names invsfm) renders a view from the visible SfM points' depth and SIFT descriptors"
+    additionalProperties: false
+    default: {}
+    properties:
+      train_minutes: {type: number, exclusiveMinimum: 0, default: 10.0, description: "wall-clock budget of the training loop (minutes; measured on 2 shared CPU cores in docs/invsfm.md)"}
+      max_steps: {type: [integer, "null"], minimum: 1, default: null, description: "also stop after this many optimizer steps (null: the time budget only; a fixed count makes the weights independent of the machine's speed)"}
+      long_side: {type: integer, minimum: 32, default: 256, description: "the network's grid: the long image side in pixels, at training and at rendering (the rendering is upsampled to the query's size)"}
+      base_channels: {type: integer, minimum: 1, default: 8, description: "channels of the U-Net's first level (doubled per level, at most 8x)"}
+      levels: {type: integer, minimum: 2, maximum: 8, default: 5, description: U-Net levels}
+      batch_size: {type: integer, minimum: 1, default: 8}
+      train_crop_px: {type: integer, minimum: 0, default: 128, description: "training takes random crops of this size (pixels of the grid; 0: whole images)"}
+      learning_rate: {type: number, exclusiveMinimum: 0, default: 0.002, description: Adam's learning rate}
+      gradient_weight: {type: number, minimum: 0, default: 1.0, description: "loss = L1 + gradient_weight x L1 of the image gradients (no perceptual loss: it needs VGG weights)"}
+      validation_fraction: {type: number, exclusiveMinimum: 0, exclusiveMaximum: 1, default: 0.1, description: "database images held out of the training (at least one)"}
+      point_dropout: {type: number, minimum: 0, maximum: 1, default: 0.3, description: "training: each sample drops a random fraction (0 .. this) of its points"}
+      depth_tolerance: {type: number, minimum: 0, default: 0.05, description: "a point is visible unless it lies more than this (relative) behind the mesh depth at its pixel (no VisibNet)"}
+      lift_radius_px: {type: number, exclusiveMinimum: 0, default: 8.0, description: "a keypoint of the invSfM rendering is lifted with the depth of the nearest projected point within this radius (query image pixels)"}
+      seed: {type: integer, minimum: 0, default: 0, description: "the network's initialisation, the validation split, the batches and the dropout"}
   baselines:
     type: object
     description: "registration baselines (SIFT and learned features against the model); they accept a pose with the refine section's ransac_max_error_px, cell_px and min_effective_inliers"

@@ -33,7 +33,15 @@ with rule_log(snakemake):
         logging.getLogger("refpose.refine").info(
             f"{name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}"
         )
-        out, table, fig = run_query(name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf)
+        invsfm = None
+        if "invsfm" in conf.views:  # the weights, the reference model and its database are inputs then
+            from refpose.invsfm import InvsfmConf, load_renderer
+
+            inp = snakemake.input
+            invsfm = load_renderer(inp.invsfm_weights, inp.reference, inp.database, InvsfmConf.from_conf(p.invsfm))
+        out, table, fig = run_query(
+            name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf, invsfm=invsfm
+        )
     out["initial_source"] = init["source"]
     with io.atomic_path(snakemake.output.inliers) as tmp:
         table.to_parquet(tmp, index=False)

@@ -60,6 +60,7 @@ def _homes():
     from refpose.dataset import check_image_links
     from refpose.evaluate.conf import EvaluateConf
     from refpose.initial import InitialConf
+    from refpose.invsfm import InvsfmConf
     from refpose.mvs.conf import STEP_CONFS
     from refpose.package import PackageConf
     from refpose.refine import RefineConf
@@ -74,6 +75,7 @@ def _homes():
         ("mvs",): mvs,
         ("refine",): [RefineConf],
         ("initial",): [InitialConf],
+        ("invsfm",): [InvsfmConf],
         ("baselines",): [BaselineConf],
         ("uncertainty",): [UncertaintyConf],
         ("sensitivity",): [SensitivityConf],

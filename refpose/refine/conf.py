@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+VIEWS = ("mesh", "invsfm")  # the view-synthesis sources (the paper's Sect. 3.3)
+
 
 @dataclass(frozen=True)
 class RefineConf:
@@ -23,6 +25,12 @@ class RefineConf:
     refine_extra_params: bool = False
     d2net_weights: str | None = None
     num_threads: int = 1
+    views: tuple = ("mesh",)  # the renderings matched in each iteration: mesh, invsfm (refpose.invsfm) or both
+
+    def __post_init__(self):
+        bad = [v for v in self.views if v not in VIEWS]
+        if not self.views or bad or len(set(self.views)) != len(self.views):
+            raise ValueError(f"refine.views must be distinct names of {', '.join(VIEWS)}, got {list(self.views)}")
 
     @property
     def refines_intrinsics(self) -> bool:
@@ -31,7 +39,7 @@ class RefineConf:
     @classmethod
     def from_conf(cls, conf: dict | None) -> "RefineConf":
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in (conf or {}).items() if k in names})
+        return cls(**{k: tuple(v) if k == "views" else v for k, v in (conf or {}).items() if k in names})
 
 
 def conf_dict(conf: RefineConf) -> dict:

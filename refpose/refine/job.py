@@ -18,11 +18,19 @@ INLIER_COLUMNS = ("u", "v", "X", "Y", "Z")
 
 
 def run_query(
-    name: str, image_path, camera, initial_pose: Pose | None, mesh_path, conf: RefineConf, refiner: Refiner | None = None
+    name: str,
+    image_path,
+    camera,
+    initial_pose: Pose | None,
+    mesh_path,
+    conf: RefineConf,
+    refiner: Refiner | None = None,
+    invsfm=None,
 ):
     """Refine one query; never raises for bad input of this query (missing or unreadable image, no
     initial pose, a mesh that does not load, nothing rendered): the result then has status 'failed'
-    (or 'skipped' without an initial pose) and a reason. Returns (json dict, inliers table (pandas), figure RGB)."""
+    (or 'skipped' without an initial pose) and a reason. ``invsfm``: the invSfM renderer where
+    ``conf.views`` names it (refpose.invsfm.load_renderer). Returns (json dict, inliers table (pandas), figure RGB)."""
     import pandas as pd
 
     from ..figures import refinement_figure
@@ -59,14 +67,14 @@ def run_query(
         except Exception as e:  # the mesh rule checks the mesh it writes (refpose.mvs.mesh.check_mesh)
             why = e.problem if isinstance(e, InputError) else f"{type(e).__name__}: {e}"
             return failed(f"mesh {mesh_path} could not be used: {why}", initial_pose, real)
-        refiner = Refiner(renderer, *_features(conf.features, conf), conf)  # a configuration error stops the job
+        refiner = Refiner(renderer, *_features(conf.features, conf), conf, invsfm)  # a configuration error stops the job
     attempts = []
     try:
         res = refiner.refine(real, camera, initial_pose)
         if res.status == "failed" and conf.fallback_features and not res.nothing_rendered:
             attempts.append({"features": conf.features, "status": res.status, "reason": res.reason, "iterations": res.iterations})
             log.info(f"{name}: {conf.features} failed ({res.reason}); trying {conf.fallback_features}")
-            fallback = Refiner(refiner.renderer, *_features(conf.fallback_features, conf), conf)
+            fallback = Refiner(refiner.renderer, *_features(conf.fallback_features, conf), conf, refiner.invsfm)
             res = fallback.refine(real, camera, initial_pose)
             base["features"] = conf.fallback_features
     except Exception as e:
@@ -130,7 +138,8 @@ def _features(name: str, conf: RefineConf):
     return features.make(name, weights=conf.d2net_weights if name == "d2net" else None)
 
 
-def make_refiner(mesh_path, conf: RefineConf) -> Refiner:
+def make_refiner(mesh_path, conf: RefineConf, invsfm=None) -> Refiner:
+    """``invsfm``: the invSfM renderer where ``conf.views`` names it (refpose.invsfm.load_renderer)."""
     from ..render import make_renderer
 
-    return Refiner(make_renderer(conf.renderer, mesh_path), *_features(conf.features, conf), conf)
+    return Refiner(make_renderer(conf.renderer, mesh_path), *_features(conf.features, conf), conf, invsfm)

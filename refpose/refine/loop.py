@@ -34,7 +34,7 @@ class RefineResult:
     @property
     def nothing_rendered(self) -> bool:
         """The loop ended because the camera saw no surface of the mesh."""
-        return bool(self.iterations) and self.iterations[-1]["rendered_fraction"] == 0
+        return bool(self.iterations) and _nothing_rendered(self.iterations[-1])
 
     def to_json(self, name: str) -> dict:
         out = {
@@ -48,6 +48,9 @@ class RefineResult:
             "iterations": self.iterations,
             "seconds_real_features": round(self.seconds_real_features, 4),
         }
+        sel = self.iterations[self.selected_iteration - 1] if self.selected_iteration else {}
+        if "views" in sel:  # more than the mesh view: the selected iteration's inliers per view
+            out["views"] = {v: {k: r[k] for k in ("inliers", "effective_inliers")} for v, r in sel["views"].items()}
         if self.camera_params is not None:
             out["camera_params"] = self.camera_params
         if self.verification is not None:
@@ -65,6 +68,9 @@ class Correspondences:
     points2D: np.ndarray  # (N, 2) real-image keypoints of the lifted matches
     points3D: np.ndarray  # (N, 3) their world points, through the rendered depth
     rendered2D: np.ndarray  # (N, 2) the matched rendered keypoints
+    view: np.ndarray | None = None  # (N,) the index in conf.views of each match's rendering
+    per_view: dict = field(default_factory=dict)  # view -> its keypoints_rendered, matches, lifted
+    rgbs: dict = field(default_factory=dict)  # view -> its rendering
 
 
 @dataclass
@@ -90,15 +96,47 @@ class Kept:
 class Refiner:
     """The per-job state reused across iterations and queries: renderer, extractor, matcher."""
 
-    def __init__(self, renderer, extractor, matcher, conf: RefineConf = RefineConf()):
-        self.renderer, self.extractor, self.matcher, self.conf = renderer, extractor, matcher, conf
+    def __init__(self, renderer, extractor, matcher, conf: RefineConf = RefineConf(), invsfm=None):
+        """``invsfm``: the invSfM renderer (refpose.invsfm.InvsfmRenderer) when ``conf.views`` names it."""
+        if "invsfm" in conf.views and invsfm is None:
+            from ..errors import ConfigError
+
+            raise ConfigError("refine.views names invsfm but no invSfM renderer was given (rule invsfm_train's weights)")
+        self.renderer, self.extractor, self.matcher, self.conf, self.invsfm = renderer, extractor, matcher, conf, invsfm
 
     def _correspondences(self, real, camera, pose: Pose) -> Correspondences:
-        """Render at ``pose``, extract, match with ``real``, lift."""
+        """Render at ``pose``, extract, match with ``real``, lift; for each view of ``conf.views`` (the mesh
+        rendering's depth also gives the invSfM view its visibility), the matches concatenated."""
         t0 = time.perf_counter()
         rgb, depth = self.renderer.render(camera, pose)
         t1 = time.perf_counter()
         valid = np.isfinite(depth)
+        secs = {"render": t1 - t0, "extract": 0.0, "match": 0.0}
+        parts, rgbs = [], {}
+        for view in self.conf.views:
+            if view == "mesh":
+                p2, X, pr, vinfo = self._mesh_view(real, camera, pose, rgb, depth, valid, secs)
+                rgbs[view] = rgb
+            else:
+                p2, X, pr, vinfo, rgbs[view] = self._invsfm_view(real, camera, pose, depth, secs)
+            parts.append((p2, X, pr, vinfo))
+        info = {
+            "rendered_fraction": float(valid.mean()),
+            **{k: sum(v[3][k] for v in parts) for k in ("keypoints_rendered", "matches", "lifted")},
+        }
+        if "invsfm" in self.conf.views:
+            info["points_visible"] = parts[self.conf.views.index("invsfm")][3]["points_visible"]
+        if len(parts) == 1:
+            p2, X, pr, _ = parts[0]
+        else:
+            p2, X, pr = (np.concatenate([q[k] for q in parts]) for k in range(3))
+        which = np.concatenate([np.full(len(q[0]), k, np.int64) for k, q in enumerate(parts)])
+        per_view = {v: q[3] for v, q in zip(self.conf.views, parts)}
+        return Correspondences(rgbs[self.conf.views[0]], secs, info, p2, X, pr, which, per_view, rgbs)
+
+    def _mesh_view(self, real, camera, pose, rgb, depth, valid, secs):
+        """(real keypoints, world points, rendered keypoints, info) of the mesh rendering."""
+        t1 = time.perf_counter()
         feats = self.extractor(rgb) if valid.any() else None
         if feats is not None and len(feats):  # keypoints on the background are of no use
             k = np.clip(np.round(feats.keypoints).astype(np.int64), 0, [depth.shape[1] - 1, depth.shape[0] - 1])
@@ -111,15 +149,42 @@ class Refiner:
             if len(m)
             else (np.zeros((0, 3)), np.zeros(0, bool))
         )
-        info = {
-            "rendered_fraction": float(valid.mean()),
-            "keypoints_rendered": 0 if feats is None else len(feats),
-            "matches": int(len(m)),
-            "lifted": int(ok.sum()),
-        }
+        secs["extract"] += t2 - t1
+        secs["match"] += t3 - t2
+        info = {"keypoints_rendered": 0 if feats is None else len(feats), "matches": int(len(m)), "lifted": int(ok.sum())}
         p2 = real.keypoints[m[ok, 0]].astype(np.float64) + COLMAP_FROM_OPENCV
         pr = feats.keypoints[m[ok, 1]].astype(np.float64) + COLMAP_FROM_OPENCV if len(m) else np.zeros((0, 2))
-        return Correspondences(rgb, {"render": t1 - t0, "extract": t2 - t1, "match": t3 - t2}, info, p2, X[ok], pr)
+        return p2, X[ok], pr, info
+
+    def _invsfm_view(self, real, camera, pose, depth, secs):
+        """(real keypoints, world points, rendered keypoints, info, rgb) of the invSfM rendering: its
+        keypoints lifted with the depth of the nearest projected point (refpose.invsfm.lift_nearest);
+        only those that lift are matched."""
+        from ..invsfm import lift_nearest
+
+        t0 = time.perf_counter()
+        rgb, proj = self.invsfm.render(camera, pose, depth)
+        t1 = time.perf_counter()
+        feats = self.extractor(rgb) if len(proj) else None
+        X = np.zeros((0, 3))
+        if feats is not None and len(feats):
+            X, ok = lift_nearest(feats.keypoints, proj, camera, pose, self.invsfm.conf.lift_radius_px)
+            feats, X = feats.subset(ok), X[ok]
+        t2 = time.perf_counter()
+        m = self.matcher(real, feats) if feats is not None and len(feats) else np.zeros((0, 2), np.int64)
+        t3 = time.perf_counter()
+        secs["render_invsfm"] = t1 - t0
+        secs["extract"] += t2 - t1
+        secs["match"] += t3 - t2
+        info = {
+            "points_visible": len(proj),
+            "keypoints_rendered": 0 if feats is None else len(feats),
+            "matches": int(len(m)),
+            "lifted": int(len(m)),
+        }
+        p2 = real.keypoints[m[:, 0]].astype(np.float64) + COLMAP_FROM_OPENCV
+        pr = feats.keypoints[m[:, 1]].astype(np.float64) + COLMAP_FROM_OPENCV if len(m) else np.zeros((0, 2))
+        return p2, X[m[:, 1]] if len(m) else np.zeros((0, 3)), pr, info, rgb
 
     def refine(self, image: np.ndarray, camera, initial_pose: Pose, real=None, verify: bool = True) -> RefineResult:
         """The loop from ``initial_pose``. ``real``: the image's features when the caller has them already
@@ -143,7 +208,7 @@ class Refiner:
                 kept.view = view
             rec = {"iteration": it, **info, "real_keypoints": len(real)}
             res.iterations.append(rec)
-            if info["rendered_fraction"] == 0:
+            if _nothing_rendered(rec):
                 res.reason = f"iteration {it}: nothing rendered at the current pose (the camera sees no surface of the mesh)"
                 rec["seconds"] = _rounded(secs)
                 break
@@ -151,6 +216,8 @@ class Refiner:
             sol = solve_pose(p2, X, cam, c) if len(p2) >= max(4, c.min_matches) else None
             secs["solve"] = time.perf_counter() - t_s
             if sol is None:
+                if c.views != ("mesh",):
+                    rec["views"] = _view_records(view, None, c.cell_px)
                 res.reason = (
                     f"iteration {it}: too few lifted matches ({len(p2)})"
                     if len(p2) < max(4, c.min_matches)
@@ -171,6 +238,8 @@ class Refiner:
                 change_rotation_deg=drot,
                 seconds=_rounded(secs),
             )
+            if c.views != ("mesh",):
+                rec["views"] = _view_records(view, inl, c.cell_px)
             log.info(
                 f"  iteration {it}: {info['matches']} matches, {rec['inliers']} inliers "
                 f"({rec['effective_inliers']} effective), moved {dpos:.3f} m / {drot:.3f} deg, {secs['total']:.2f} s"
@@ -220,6 +289,23 @@ class Refiner:
             "median_offset_px": float(np.median(np.linalg.norm(d, axis=1))) if len(d) else None,
             "mean_offset_px": d.mean(0).tolist() if len(d) else None,
         }
+
+
+def _nothing_rendered(rec: dict) -> bool:
+    """The iteration's camera saw no surface of the mesh (and, with the invSfM view, no point)."""
+    return rec["rendered_fraction"] == 0 and not rec.get("points_visible")
+
+
+def _view_records(view: Correspondences, inl: np.ndarray | None, cell_px: float) -> dict:
+    """view -> its keypoints_rendered, matches, lifted and (with the inlier mask ``inl``) inliers and
+    effective inliers among the iteration's."""
+    out = {}
+    for k, (v, info) in enumerate(view.per_view.items()):
+        out[v] = dict(info)
+        if inl is not None:
+            mine = inl & (view.view == k)
+            out[v].update(inliers=int(mine.sum()), effective_inliers=effective_inliers(view.points2D[mine], cell_px))
+    return out
 
 
 def _rounded(seconds: dict) -> dict:

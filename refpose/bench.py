@@ -3,6 +3,10 @@ outside one render + one extraction, and peak memory, for each renderer × featu
 mesh, side by side. Each case runs in its own process, so its peak memory is its own.
 
     python -m refpose.bench --dataset synthtown [--queries 3] [--features xfeat sift] [--out benchmarks/refine_bench.json]
+    python -m refpose.bench --features xfeat --renderers pyrender --small-faces 0 --views mesh mesh+invsfm  # invSfM's cost
+
+``--views``: the refine.views sets to time (``+`` joins views); one naming invsfm reads
+results/<ds>/invsfm/weights.pt (rule invsfm_train), the reference model and its SfM database.
 """
 
 from __future__ import annotations
@@ -24,7 +28,9 @@ from .log import logging_to
 log = logging.getLogger(__name__)
 
 
-def run_case(dataset: str, mesh: str, renderer: str, features: str, n_queries: int, iterations: int, threads: int) -> dict:
+def run_case(
+    dataset: str, mesh: str, renderer: str, features: str, n_queries: int, iterations: int, threads: int, views: str = "mesh"
+) -> dict:
     """One case, in this process: the loop on the first ``n_queries`` queries that have an initial pose."""
     import torch
 
@@ -36,9 +42,20 @@ def run_case(dataset: str, mesh: str, renderer: str, features: str, n_queries: i
     cams = io.read_cameras(root / "queries_with_intrinsics.txt")
     init = io.read_poses(Path("results") / dataset / "initial_poses.txt")
     names = [q for q in cams if q in init][:n_queries]
-    conf = RefineConf(features=features, renderer=renderer, num_iterations=iterations, stop_position_m=0, stop_rotation_deg=0)
+    vs = tuple(views.split("+"))
+    conf = RefineConf(
+        features=features, renderer=renderer, num_iterations=iterations, stop_position_m=0, stop_rotation_deg=0, views=vs
+    )
     t0 = time.perf_counter()
-    refiner = make_refiner(mesh, conf)
+    invsfm = None
+    if "invsfm" in vs:
+        from .invsfm import load_renderer
+
+        res_dir = Path("results") / dataset
+        invsfm = load_renderer(
+            res_dir / "invsfm" / "weights.pt", res_dir / "sfm" / "reference", res_dir / "sfm" / "work_extended" / "database.db"
+        )
+    refiner = make_refiner(mesh, conf, invsfm)
     setup = time.perf_counter() - t0
     its, real_feats, renders, extracts = [], [], [], []
     for q in names:
@@ -62,6 +79,7 @@ def run_case(dataset: str, mesh: str, renderer: str, features: str, n_queries: i
     return {
         "renderer": renderer,
         "features": features,
+        "views": views,
         "mesh": mesh,
         "faces": F,
         "queries": len(names),
@@ -98,13 +116,15 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=1, help="torch threads per case (a refine job's threads)")
     ap.add_argument("--features", nargs="+", default=["xfeat", "sift", "aliked+lightglue"])
     ap.add_argument("--renderers", nargs="+", default=["pyrender", "raycast"])
+    ap.add_argument("--views", nargs="+", default=["mesh"], help="refine.views sets, e.g. mesh mesh+invsfm")
     ap.add_argument("--small-faces", type=int, default=500_000, help="also run on the mesh decimated to this many faces (0: no)")
     ap.add_argument("--out", default="benchmarks/refine_bench.json")
     ap.add_argument("--case", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.case:  # child process: one case; its last line on stdout is the result
         c = json.loads(a.case)
-        print(json.dumps(run_case(a.dataset, c["mesh"], c["renderer"], c["features"], a.queries, a.iterations, a.threads)))
+        args = (a.dataset, c["mesh"], c["renderer"], c["features"], a.queries, a.iterations, a.threads, c.get("views", "mesh"))
+        print(json.dumps(run_case(*args)))
         return 0
     with logging_to(sys.stderr):
         return bench(a)
@@ -124,8 +144,8 @@ def bench(a: argparse.Namespace) -> int:
     rows = []
     for m in meshes:
         for r in a.renderers:
-            for f in a.features:
-                case = json.dumps({"mesh": m, "renderer": r, "features": f})
+            for f, v in ((f, v) for f in a.features for v in a.views):
+                case = json.dumps({"mesh": m, "renderer": r, "features": f, "views": v})
                 p = subprocess.run(
                     [
                         sys.executable,
@@ -146,12 +166,12 @@ def bench(a: argparse.Namespace) -> int:
                     text=True,
                 )
                 if p.returncode != 0:
-                    log.error(f"{r} {f} {m}: failed\n{p.stderr[-2000:]}")
+                    log.error(f"{r} {f} {v} {m}: failed\n{p.stderr[-2000:]}")
                     continue
                 row = json.loads(p.stdout.strip().splitlines()[-1])
                 rows.append(row)
                 log.info(
-                    f"{r:8s} {f:18s} {row['faces'] or 0:>9,d} faces: {row['seconds_per_iteration']:.3f} s/iteration "
+                    f"{r:8s} {f:18s} {v:12s} {row['faces'] or 0:>9,d} faces: {row['seconds_per_iteration']:.3f} s/iteration "
                     f"(render {row['seconds_render']:.3f}, extract {row['seconds_extract']:.3f}, ratio {row['overhead_ratio']:.2f}), "
                     f"peak {row['peak_rss_gb']:.2f} GB"
                 )

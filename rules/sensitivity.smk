@@ -7,6 +7,7 @@ rule sensitivity_cell:
     input:
         unpack(query_image),
         unpack(sensitivity_reference),
+        unpack(invsfm_inputs),
         mesh="results/{ds}/mesh/mesh.ply",
         initial="results/{ds}/initial/{query}.json",
     output:
@@ -30,6 +31,7 @@ rule sensitivity_cell:
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         conf=lambda w: config["sensitivity"],
         refine=lambda w: config["refine"],
+        invsfm=lambda w: invsfm_settings(),
     script:
         "../scripts/sensitivity_cell.py"
 

@@ -10,6 +10,7 @@ import torch
 
 from refpose import io
 from refpose.errors import InputError
+from refpose.invsfm import job_renderer
 from refpose.poses import Pose
 from refpose.refine import RefineConf, not_refined, run_query
 from refpose.smk import rule_log
@@ -33,12 +34,7 @@ with rule_log(snakemake):
         logging.getLogger("refpose.refine").info(
             f"{name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}"
         )
-        invsfm = None
-        if "invsfm" in conf.views:  # the weights, the reference model and its database are inputs then
-            from refpose.invsfm import InvsfmConf, load_renderer
-
-            inp = snakemake.input
-            invsfm = load_renderer(inp.invsfm_weights, inp.reference, inp.database, InvsfmConf.from_conf(p.invsfm))
+        invsfm = job_renderer(conf.views, snakemake.input, p.invsfm)  # None with the mesh view alone
         out, table, fig = run_query(
             name, p.image, camera, Pose.from_record(init["pose"]), snakemake.input.mesh, conf, invsfm=invsfm
         )

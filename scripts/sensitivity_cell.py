@@ -9,6 +9,7 @@ import torch
 
 from refpose import io
 from refpose.errors import InputError
+from refpose.invsfm import job_renderer
 from refpose.poses import Pose
 from refpose.refine import RefineConf
 from refpose.refine.job import make_refiner
@@ -40,5 +41,6 @@ with rule_log(snakemake):
     if reference is None or camera is None:
         out = no_reference(name, cell, why)
     else:
-        out = run_cell(make_refiner(inp.mesh, rconf), io.read_image(p.image), camera, reference, name, cell, conf)
+        refiner = make_refiner(inp.mesh, rconf, job_renderer(rconf.views, inp, p.invsfm))
+        out = run_cell(refiner, io.read_image(p.image), camera, reference, name, cell, conf)
     io.write_json(snakemake.output[0], out)

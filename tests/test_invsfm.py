@@ -312,5 +312,8 @@ def test_both_views_are_matched_and_reported_per_view(wall):
     # the mesh view alone: no per-view entries (the record as before)
     alone = Refiner(r, ext, match, RefineConf(renderer="raycast", num_iterations=1)).refine(real, cam, start, verify=False)
     assert "views" not in alone.iterations[0] and "views" not in alone.to_json("q")
+    from refpose.invsfm import job_renderer
+
+    assert job_renderer(("mesh",), None, None) is None  # a job with the mesh view alone reads no invSfM input
     with pytest.raises(ValueError, match="refine.views must be distinct names of mesh, invsfm"):
         RefineConf(views=("mesh", "mesh"))

@@ -10,7 +10,7 @@ keypoints through the nearest projected point). ``conf``: the settings (config `
 from .conf import InvsfmConf
 from .inputs import NUM_CHANNELS, Projection, grid_camera, input_tensor, visible_points
 from .points import SparseModel, load, medoid
-from .render import InvsfmRenderer, lift_nearest, load_renderer
+from .render import InvsfmRenderer, job_renderer, lift_nearest, load_renderer
 
 __all__ = [
     "InvsfmConf",
@@ -23,6 +23,7 @@ __all__ = [
     "load",
     "medoid",
     "InvsfmRenderer",
+    "job_renderer",
     "lift_nearest",
     "load_renderer",
 ]

@@ -57,3 +57,12 @@ def load_renderer(weights, model_dir, database, conf: InvsfmConf = InvsfmConf())
     from .train import load_weights
 
     return InvsfmRenderer(load_weights(Path(weights)), points.load(model_dir, database), conf)
+
+
+def job_renderer(views, inputs, settings: dict | None):
+    """A refinement job's invSfM renderer: None unless ``views`` names invsfm; then from the job's inputs
+    ``invsfm_weights``, ``reference`` and ``database`` (rules/common.smk: invsfm_inputs) and its
+    ``invsfm`` settings."""
+    if "invsfm" not in views:
+        return None
+    return load_renderer(inputs.invsfm_weights, inputs.reference, inputs.database, InvsfmConf.from_conf(settings))

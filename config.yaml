@@ -80,6 +80,13 @@ refine:
   refine_extra_params: false
   group_size: 1               # queries per refinement job (1: one job per query; more: one mesh load per batch, docs/scaling.md)
   tiles: false                # render from the mesh's tiles the view reaches (results/<ds>/mesh/tiles/, docs/scaling.md)
+  views: [mesh]               # renderings matched each iteration: [mesh], [invsfm] or [mesh, invsfm] (docs/invsfm.md)
+
+# invSfM rendering from the SfM points (docs/invsfm.md): trained by rule invsfm_train only when
+# refine.views names invsfm.
+invsfm:
+  train_minutes: 10      # wall-clock budget of the training loop
+  long_side: 256         # the network's grid (long side, pixels)
 
 # Registration baselines (the paper's Sect. 5.3): each night query registered directly against the model
 # with COLMAP SIFT and with learned features, accepted with the refine thresholds above.

@@ -14,6 +14,7 @@ if SCALE.group_size > 1:
         input:
             unpack(batch_inputs),
             unpack(refine_mesh),
+            unpack(invsfm_inputs),
         output:
             batch=directory("results/{ds}/refine_batches/{batch}"),
         log:
@@ -36,6 +37,7 @@ if SCALE.group_size > 1:
             images=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)],
             refine=lambda w: refine_settings(),
             tiles=tile_settings(),
+            invsfm=lambda w: invsfm_settings(),
         script:
             "../scripts/refine_batch.py"
 
@@ -73,6 +75,7 @@ else:
         input:
             unpack(query_image),
             unpack(refine_mesh),
+            unpack(invsfm_inputs),
             initial="results/{ds}/initial/{query}.json",
         output:
             json="results/{ds}/refine/{query}.json",
@@ -103,6 +106,7 @@ else:
             image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
             refine=lambda w: refine_settings(),
             tiles=tile_settings(),
+            invsfm=lambda w: invsfm_settings(),
         script:
             "../scripts/refine_query.py"
 

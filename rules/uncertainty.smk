@@ -9,6 +9,7 @@ rule refine_compare:
     input:
         unpack(query_image),
         unpack(refine_mesh),
+        unpack(invsfm_inputs),
         initial="results/{ds}/initial/{query}.json",
     output:
         json="results/{ds}/compare/refine/{query}.json",
@@ -32,6 +33,7 @@ rule refine_compare:
         image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
         refine=lambda w: compare_refine_settings(),
         tiles=tile_settings(),
+        invsfm=lambda w: invsfm_settings(),
     script:
         "../scripts/refine_query.py"
 

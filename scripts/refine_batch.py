@@ -9,6 +9,7 @@ sys.path.insert(0, str(__import__("pathlib").Path(snakemake.scriptdir).parent)) 
 import torch
 
 from refpose import io
+from refpose.invsfm import job_renderer
 from refpose.refine import RefineConf, run_batch
 from refpose.smk import rule_log
 
@@ -19,4 +20,4 @@ with rule_log(snakemake):
     mesh = snakemake.input.get("tiles", snakemake.input.get("mesh"))
     queries = [{"wildcard": q, "initial": f, "image": i} for q, f, i in zip(p.queries, snakemake.input.initial, p.images)]
     with io.atomic_dir(snakemake.output.batch) as tmp:  # the folder appears whole, with every query's outputs
-        run_batch(queries, mesh, conf, tmp, tiles=p.get("tiles"))
+        run_batch(queries, mesh, conf, tmp, tiles=p.get("tiles"), invsfm=job_renderer(conf.views, snakemake.input, p.invsfm))

@@ -28,11 +28,13 @@ def run_query(
     conf: RefineConf,
     refiner: Refiner | None = None,
     tiles=None,
+    invsfm=None,
 ):
     """Refine one query; never raises for bad input of this query (missing or unreadable image, no
-        initial pose, a mesh that does not load, nothing rendered): the result then has status 'failed'
-        (or 'skipped' without an initial pose) and a reason. ``tiles``: render from the mesh's tiles,
-    ``mesh_path`` their index (refpose.render.tiles). Returns (json dict, inliers table (pandas), figure RGB)."""
+    initial pose, a mesh that does not load, nothing rendered): the result then has status 'failed'
+    (or 'skipped' without an initial pose) and a reason. ``tiles``: render from the mesh's tiles,
+    ``mesh_path`` their index (refpose.render.tiles). ``invsfm``: the invSfM renderer where
+    ``conf.views`` names it (refpose.invsfm.load_renderer). Returns (json dict, inliers table (pandas), figure RGB)."""
     import pandas as pd
 
     from ..figures import refinement_figure
@@ -69,14 +71,14 @@ def run_query(
         except Exception as e:  # the mesh rule checks the mesh it writes (refpose.mvs.mesh.check_mesh)
             why = e.problem if isinstance(e, InputError) else f"{type(e).__name__}: {e}"
             return failed(f"mesh {mesh_path} could not be used: {why}", initial_pose, real)
-        refiner = Refiner(renderer, *_features(conf.features, conf), conf)  # a configuration error stops the job
+        refiner = Refiner(renderer, *_features(conf.features, conf), conf, invsfm)  # a configuration error stops the job
     attempts = []
     try:
         res = refiner.refine(real, camera, initial_pose)
         if res.status == "failed" and conf.fallback_features and not res.nothing_rendered:
             attempts.append({"features": conf.features, "status": res.status, "reason": res.reason, "iterations": res.iterations})
             log.info(f"{name}: {conf.features} failed ({res.reason}); trying {conf.fallback_features}")
-            fallback = Refiner(refiner.renderer, *_features(conf.fallback_features, conf), conf)
+            fallback = Refiner(refiner.renderer, *_features(conf.fallback_features, conf), conf, refiner.invsfm)
             res = fallback.refine(real, camera, initial_pose)
             base["features"] = conf.fallback_features
     except Exception as e:
@@ -147,15 +149,16 @@ def _made_features(name: str, weights):
     return features.make(name, weights=weights)
 
 
-def make_refiner(mesh_path, conf: RefineConf, tiles=None) -> Refiner:
+def make_refiner(mesh_path, conf: RefineConf, tiles=None, invsfm=None) -> Refiner:
     """The renderer of ``mesh_path`` (or, with ``tiles`` (refpose.render.tiles.TileSettings), of the
-    mesh's tiles, ``mesh_path`` then their index) and the networks of ``conf.features``."""
+    mesh's tiles, ``mesh_path`` then their index) and the networks of ``conf.features``; ``invsfm``: the
+    invSfM renderer where ``conf.views`` names it (refpose.invsfm.load_renderer)."""
     from ..render import make_renderer
 
-    return Refiner(make_renderer(conf.renderer, mesh_path, tiles=tiles), *_features(conf.features, conf), conf)
+    return Refiner(make_renderer(conf.renderer, mesh_path, tiles=tiles), *_features(conf.features, conf), conf, invsfm)
 
 
-def query_job(init: dict, image_path, mesh_path, conf: RefineConf, refiner: Refiner | None = None, tiles=None):
+def query_job(init: dict, image_path, mesh_path, conf: RefineConf, refiner: Refiner | None = None, tiles=None, invsfm=None):
     """One query's job from its initial-pose record (results/<ds>/initial/<query>.json): its record
     (with ``initial_source``), inlier table and figure. Bad intrinsics or no initial pose end the query
     here; everything else is run_query's. ``refiner``: one shared by the queries of a batch."""
@@ -173,7 +176,9 @@ def query_job(init: dict, image_path, mesh_path, conf: RefineConf, refiner: Refi
         out, table, fig = not_refined(name, size, conf, "failed", why, Pose.from_record(init["pose"]))
     else:
         log.info(f"{name}: features {conf.features}, renderer {conf.renderer}, initial pose from {init['source']}")
-        out, table, fig = run_query(name, image_path, camera, Pose.from_record(init["pose"]), mesh_path, conf, refiner, tiles)
+        out, table, fig = run_query(
+            name, image_path, camera, Pose.from_record(init["pose"]), mesh_path, conf, refiner, tiles, invsfm
+        )
     out["initial_source"] = init["source"]
     return out, table, fig
 
@@ -194,7 +199,7 @@ def batch_file_names(wildcard: str) -> tuple[str, str, str]:
     return f"{wildcard}.json", f"{wildcard}_inliers.parquet", f"{wildcard}.jpg"
 
 
-def run_batch(queries: list[dict], mesh_path, conf: RefineConf, out_dir, tiles=None) -> dict:
+def run_batch(queries: list[dict], mesh_path, conf: RefineConf, out_dir, tiles=None, invsfm=None) -> dict:
     """Refine a batch of queries with one renderer and one set of networks (the mesh and the weights
     loaded once): ``queries``, each {"initial": record path, "image": image path, "wildcard": file stem},
     in order. Each query's outputs go to ``out_dir`` under :func:`batch_file_names`, the same contents as
@@ -209,13 +214,13 @@ def run_batch(queries: list[dict], mesh_path, conf: RefineConf, out_dir, tiles=N
     except Exception as e:  # run_query reports it for each query, as in its own job
         log.warning(f"mesh {mesh_path} could not be used ({type(e).__name__}: {e}); every query of the batch fails")
     else:
-        refiner = Refiner(renderer, *_features(conf.features, conf), conf)  # a configuration error stops the job
+        refiner = Refiner(renderer, *_features(conf.features, conf), conf, invsfm)  # a configuration error stops the job
     status = {}
     for q in queries:
         names = [f"{out_dir}/{n}" for n in batch_file_names(q["wildcard"])]
         try:
             init = io.read_json(q["initial"])
-            out, table, fig = query_job(init, q["image"], mesh_path, conf, refiner, tiles)
+            out, table, fig = query_job(init, q["image"], mesh_path, conf, refiner, tiles, invsfm)
         except Exception as e:  # this query only
             out, table, fig = not_refined(
                 from_wildcard(q["wildcard"]),

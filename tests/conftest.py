@@ -25,7 +25,7 @@ def tiny_dataset(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def small_mesh(tmp_path_factory):
-    """(tests/test_refine.py, tests/test_scale.py) A textured wall (vertex colours from a real photo) 6 m in front of the origin camera."""
+    """(tests/test_refine.py, tests/test_scale.py, tests/test_invsfm.py) A textured wall (vertex colours from a real photo) 6 m in front of the origin camera."""
     import open3d as o3d
     from skimage import data as skdata
 

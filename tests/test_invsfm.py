@@ -260,31 +260,7 @@ class WallPoints:
         return rgb, visible_points(self.model, camera, pose, depth, self.conf.depth_tolerance)
 
 
-@pytest.fixture(scope="module")
-def wall(tmp_path_factory):
-    import open3d as o3d
-    from skimage import data as skdata
-
-    tex = skdata.astronaut()
-    n = 120
-    u, v = np.meshgrid(np.linspace(-4, 4, n), np.linspace(-3, 3, n))
-    V = np.stack([u.ravel(), v.ravel(), np.full(u.size, 6.0)], 1)
-    idx = np.arange(n * n).reshape(n, n)
-    F = np.concatenate(
-        [
-            np.stack([idx[:-1, :-1], idx[1:, :-1], idx[:-1, 1:]], -1).reshape(-1, 3),
-            np.stack([idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 3),
-        ]
-    )
-    rows, cols = np.meshgrid(np.linspace(0, 511, n).astype(int), np.linspace(0, 511, n).astype(int), indexing="ij")
-    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F))
-    m.vertex_colors = o3d.utility.Vector3dVector(tex[rows.ravel(), cols.ravel()] / 255.0)
-    path = tmp_path_factory.mktemp("mesh") / "wall.ply"
-    o3d.io.write_triangle_mesh(str(path), m)
-    return path
-
-
-def test_both_views_are_matched_and_reported_per_view(wall):
+def test_both_views_are_matched_and_reported_per_view(small_mesh):
     from refpose import features
     from refpose.poses import perturb, pose_difference
     from refpose.refine import RefineConf, Refiner
@@ -292,7 +268,7 @@ def test_both_views_are_matched_and_reported_per_view(wall):
 
     cam = make_camera("PINHOLE", 480, 360, [400, 400, 240, 180])
     truth = Pose.look_at([0.2, -0.1, 0.0], [0.0, 0.1, 6.0], up=(0, -1, 0))
-    r = make_renderer("raycast", wall)
+    r = make_renderer("raycast", small_mesh)  # the textured wall of tests/conftest.py
     real = r.render(cam, truth)[0]
     start = perturb(truth, 0.2, 1.5, np.random.default_rng(2))
     ext, match = features.make("xfeat")

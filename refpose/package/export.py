@@ -188,15 +188,8 @@ def colmap_queries(dataset, out) -> int:
         rec.add_image_with_trivial_frame(
             pycolmap.Image(name=n, points2D=pycolmap.Point2DList(), camera_id=i, image_id=i), p.to_rigid3d()
         )
-    import shutil
-
-    out = Path(out)
-    tmp = out.with_name(out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    rec.write(str(tmp))
-    shutil.rmtree(out, ignore_errors=True)
-    tmp.rename(out)
+    with io.atomic_dir(out) as tmp:
+        rec.write(str(tmp))
     return len(poses)
 
 

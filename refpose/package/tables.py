@@ -275,14 +275,10 @@ def write_public(out: Path, reference_model, recs, dec, text_model: bool) -> Non
     import pycolmap
 
     model_out = out / schema.PUBLIC_MODEL
-    tmp = model_out.with_name(model_out.name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    for f in sorted(Path(reference_model).iterdir()):
-        if f.is_file() and not f.name.startswith("."):  # not Snakemake's .snakemake_timestamp
-            shutil.copy2(f, tmp / f.name)
-    shutil.rmtree(model_out, ignore_errors=True)
-    tmp.rename(model_out)
+    with io.atomic_dir(model_out) as tmp:
+        for f in sorted(Path(reference_model).iterdir()):
+            if f.is_file() and not f.name.startswith("."):  # not Snakemake's .snakemake_timestamp
+                shutil.copy2(f, tmp / f.name)
     rec = pycolmap.Reconstruction(str(model_out))
     if text_model:
         t = out / schema.PUBLIC_MODEL_TEXT

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pycolmap
 
+from .. import io
 from ..errors import RefposeError
 
 
@@ -53,16 +53,9 @@ def incremental(
 
 
 def write_model(rec, out: Path) -> None:
-    """Write ``rec`` as a COLMAP binary model to the folder ``out``, atomically (a temporary folder
-    beside it, renamed into place)."""
-    tmp = out.parent / f".{out.name}.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    rec.write_binary(str(tmp))
-    if out.exists():
-        shutil.rmtree(out)
-    tmp.rename(out)
+    """Write ``rec`` as a COLMAP binary model to the folder ``out``, atomically (refpose.io.atomic_dir)."""
+    with io.atomic_dir(out) as tmp:
+        rec.write_binary(str(tmp))
 
 
 def pose_param_difference(a, b) -> float:

@@ -77,8 +77,6 @@ def add_mesh_in_view(report: dict, summary: dict, in_view: dict[str, dict]) -> d
     """``report`` (:func:`evaluate`'s) with each query's mesh coverage: the refinement record's
     ``rendered_fraction`` at the final pose, and ``mesh_at_true_pose`` (:func:`mesh_in_view`); with the
     medians over the queries."""
-    from .common import median
-
     for q, r in report["per_query"].items():
         r["rendered_fraction"] = summary["queries"][q].get("rendered_fraction")
         if q in in_view:

@@ -56,6 +56,12 @@ mvs:
   poisson_depth: 11
   trim_distance: 0.10    # metres
   max_faces: 2000000
+  texture: true          # render a texture baked from the best-facing day views (rule mesh_texture), not the vertex colours
+  texel_m: 0.015         # metres per texel on the surface
+  texture_max_square: 48
+  texture_max_atlas_px: 16384
+  texture_visibility_stride: 2
+  texture_occlusion_tolerance: 0.03
 
 # Sensitivity to the initial pose (the paper's Fig. 14), its own target: snakemake --cores 2 sensitivity
 sensitivity:

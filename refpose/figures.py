@@ -318,3 +318,21 @@ def calibration_plot(points: dict, path, title: str, multiples=(1, 3)) -> None:
     axes[0].legend(loc="upper left", fontsize=7)
     fig.suptitle(title)
     fig.savefig(path, format="png", dpi=110)
+
+
+def texture_figure(
+    photo: np.ndarray, vertex_colours: np.ndarray, textured: np.ndarray, name: str, width: int = 640
+) -> np.ndarray:
+    """One day view three ways, side by side: its photo, the mesh rendered at its pose with the vertex
+    colours, and with the texture (rule mesh_texture); below, the middle of each at full resolution."""
+    h, w = photo.shape[:2]
+    y0, x0 = h // 2 - h // 8, w // 2 - w // 6
+    rows = []
+    for crop in (False, True):
+        panels = []
+        for img, text in ((photo, f"photo {name}"), (vertex_colours, "mesh, vertex colours"), (textured, "mesh, texture")):
+            img = img[y0 : y0 + h // 4, x0 : x0 + w // 3] if crop else img
+            p, _ = _panel(np.ascontiguousarray(img), width)
+            panels.append(_label(p, text + (" (middle, full resolution)" if crop else "")))
+        rows.append(np.concatenate(panels, 1))
+    return np.concatenate(rows, 0)

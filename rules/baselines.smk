@@ -131,7 +131,7 @@ rule baseline_differences:
 rule baseline_figure:
     input:
         unpack(query_image),
-        mesh="results/{ds}/mesh/mesh.ply",
+        unpack(render_mesh),
         initial="results/{ds}/initial/{query}.json",
         refined="results/{ds}/refine/{query}.json",
         sift="results/{ds}/baselines/sift/{query}.json",

@@ -244,11 +244,27 @@ def query_batch(w):
     raise WorkflowError(f"dataset '{w.ds}' has no query {from_wildcard(w.query)!r}")
 
 
+def texture_on():
+    return bool(config["mvs"]["texture"])
+
+
+def render_mesh(w):
+    """{"mesh": the mesh the renderings draw}: with mvs.texture the textured mesh (rule mesh_texture,
+    its texture.png beside it), else the vertex-coloured mesh.ply."""
+    if texture_on():
+        return {
+            "mesh": rules.mesh_texture.output.mesh.format(ds=w.ds),
+            "texture": rules.mesh_texture.output.texture.format(ds=w.ds),
+        }
+    return {"mesh": f"results/{w.ds}/mesh/mesh.ply"}
+
+
 def refine_mesh(w):
-    """What a refinement job renders: the mesh, or with refine.tiles its tiles' folder (rule mesh_tiles)."""
+    """What a refinement job renders: the mesh (:func:`render_mesh`), or with refine.tiles its tiles'
+    folder (rule mesh_tiles; tiles are cut from the vertex-coloured mesh.ply)."""
     if SCALE.tiles:
         return {"tiles": f"results/{w.ds}/mesh/tiles"}
-    return {"mesh": f"results/{w.ds}/mesh/mesh.ply"}
+    return render_mesh(w)
 
 
 def tile_settings():
@@ -584,6 +600,8 @@ def all_targets(ds, exclude=()):
     ]
     if SCALE.tiles:
         t += rule_outputs("mesh_tiles", ds=ds)
+    if texture_on():
+        t += rule_outputs("mesh_texture", ds=ds)
     if SCALE.group_size > 1:  # the batches' folders (rule refine_batch)
         t += [f for b in query_batches(ds) for f in rule_outputs("refine_batch", ds=ds, batch=b)]
     if invsfm_on():

@@ -79,6 +79,43 @@ rule mvs_mesh:
         "../scripts/mvs_mesh.py"
 
 
+rule mesh_texture:
+    """A texture for the mesh from the best-facing day view of each face (refpose.mvs.texture;
+    mvs.texture): textured.ply (the mesh with per-face texture coordinates) and texture.png, which the
+    refinement renders instead of the vertex colours; a figure of one view rendered both ways."""
+    input:
+        unpack(lambda w: model_images(w.ds, plan(w.ds).model_images)),
+        mesh="results/{ds}/mesh/mesh.ply",
+        extended="results/{ds}/sfm/extended",
+    output:
+        mesh="results/{ds}/mesh/textured.ply",
+        texture="results/{ds}/mesh/texture.png",
+        report="results/{ds}/mesh/texture_report.json",
+        figure=report(
+            "results/{ds}/figures/texture.png",
+            caption="../report/texture.rst",
+            category="Mesh",
+            labels={"dataset": "{ds}", "figure": "vertex colours against the texture"},
+        ),
+    log:
+        "logs/{ds}/mesh_texture.log",
+    benchmark:
+        "benchmarks/{ds}/mesh_texture.tsv"
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 2
+    resources:
+        mem_mb=mem_mb("mesh_texture"),
+        runtime=runtime("mesh_texture"),
+    params:
+        images=lambda w: image_root(w.ds),
+        conf=lambda w: mvs_params("texture"),
+    script:
+        "../scripts/mesh_texture.py"
+
+
 rule mesh_tiles:
     """The mesh cut into tiles on a grid (refpose.render.tiles; refine.tiles): the tiles' PLY files and
     index.json (each tile's cell, bounds, file, face and vertex counts)."""

@@ -8,7 +8,7 @@ rule sensitivity_cell:
         unpack(query_image),
         unpack(sensitivity_reference),
         unpack(invsfm_inputs),
-        mesh="results/{ds}/mesh/mesh.ply",
+        unpack(render_mesh),
         initial="results/{ds}/initial/{query}.json",
     output:
         "results/{ds}/sensitivity/{query}/{cell}.json",

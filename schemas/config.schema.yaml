@@ -78,6 +78,12 @@ properties:
       density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}
       trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}
       max_faces: {type: integer, minimum: 1000, default: 2000000}
+      texture: {type: boolean, default: true, description: "bake a texture for the mesh from the best-facing day view of each face (rule mesh_texture, refpose.mvs.texture) and render it in the refinement; false: the vertex colours"}
+      texel_m: {type: number, exclusiveMinimum: 0, default: 0.015, description: "metres: a texel's side on the surface (grows where the atlas would exceed texture_max_atlas_px)"}
+      texture_max_square: {type: integer, minimum: 2, default: 48, description: a face's square of texels has at most this many on a side}
+      texture_max_atlas_px: {type: integer, minimum: 64, maximum: 16384, default: 16384, description: "the atlas's largest side (OpenGL's texture size limit on Mesa)"}
+      texture_visibility_stride: {type: integer, minimum: 1, default: 2, description: "one ray per stride x stride pixels of each view decides which view colours each face"}
+      texture_occlusion_tolerance: {type: number, minimum: 0, default: 0.03, description: "relative depth behind a view's surface at which a texel counts as occluded in that view (it then takes the vertex colours)"}
   refine:
     type: object
     description: per-query iterative refinement by view synthesis (render, match, lift, LO-RANSAC P3P, refine)

@@ -898,8 +898,8 @@ def test_a_bad_mesh_fails_what_reads_it_naming_the_file(damage, checkout, tiny_d
     for q in (Q1, "query/night/0002.jpg"):  # one query: Q3, with its given initial pose (no day photo)
         remove_line(ds, Q, q)
         remove_line(ds, "day_night_pairs.txt", q)
-    cfg = tmp_path / "config.yaml"
-    cfg.write_text(yaml.safe_dump({"dataset": name, "datasets": {name: {}}}))
+    cfg = tmp_path / "config.yaml"  # the vertex-coloured mesh.ply is what the refinement renders
+    cfg.write_text(yaml.safe_dump({"dataset": name, "datasets": {name: {}}, "mvs": {"texture": False}}))
     res, q = checkout / "results" / name, to_wildcard(Q3)
     targets = [
         f"results/{name}/refined_poses.txt",

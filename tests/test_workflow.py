@@ -541,8 +541,10 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     assert set(planned) <= {*PER_QUERY_RULES, *COLLECTIONS} - {"localize_day_photo", "initial_pose", "initial_poses"}, planned
 
 
-# the jobs that read the mesh (one per query each), and the collections of the per-query results
+# the jobs that read the mesh (one per query each; the texture once, mvs.texture), and the collections of
+# the per-query results
 _MESH_READERS = {
+    "mesh_texture": 1,
     "refine_query": 3,
     "refine_compare": 3,
     "baseline_figure": 3,
@@ -563,6 +565,7 @@ DELETED_OUTPUTS = {
         **_COLLECT,
     },
     "mesh/mesh.ply": {"mvs_mesh": 1, **_MESH_READERS, **_COLLECT},
+    "mesh/textured.ply": {**_MESH_READERS, **_COLLECT},
     "mesh/fused.ply": {"mvs_fuse": 1, "mvs_mesh": 1, **_MESH_READERS, **_COLLECT},
     "sfm/base": {
         "sfm_base": 1,

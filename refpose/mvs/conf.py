@@ -88,7 +88,24 @@ class MeshConf(Section):
     max_faces: int = 2_000_000  # decimate (quadric) above this
 
 
-STEP_CONFS = {"depth": (BackendConf, WorkspaceConf, StereoConf), "fuse": (BackendConf, FusionConf), "mesh": (MeshConf,)}
+@dataclass(frozen=True)
+class TextureConf(Section):
+    """The ``mvs`` settings of the texture step (rule mesh_texture)."""
+
+    texture: bool = True  # bake a texture and render it in the refinement (false: the vertex colours)
+    texel_m: float = 0.015  # metres: a texel's side on the surface
+    texture_max_square: int = 48  # a face's square of texels has at most this many on a side
+    texture_max_atlas_px: int = 16384  # the atlas's largest side (OpenGL's texture limit on Mesa)
+    texture_visibility_stride: int = 2  # one ray per stride × stride pixels picks each face's view
+    texture_occlusion_tolerance: float = 0.03  # relative depth behind the view's surface at which a texel is occluded
+
+
+STEP_CONFS = {
+    "depth": (BackendConf, WorkspaceConf, StereoConf),
+    "fuse": (BackendConf, FusionConf),
+    "mesh": (MeshConf,),
+    "texture": (TextureConf,),
+}
 
 
 def step_keys(step: str) -> list[str]:

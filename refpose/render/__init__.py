@@ -21,6 +21,7 @@ import os
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import contextlib  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -44,19 +45,52 @@ def load_mesh(path):
     return V, F, C
 
 
+def load_render_mesh(path):
+    """(V, F, C, texture) of a mesh to render: ``texture`` (uv (M, 3, 2), atlas (H, W, 3) uint8) where the
+    PLY names a texture (rule mesh_texture's ``textured.ply``, refpose.mvs.texture), else None."""
+    from ..mvs.texture import read_textured_mesh, texture_name
+
+    if Path(path).is_file() and texture_name(path) is not None:
+        V, F, C, uv, atlas = read_textured_mesh(path)
+        return V, F, C, (uv, atlas)
+    return (*load_mesh(path), None)
+
+
+def sample_texture(atlas: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear colours (N, 3) uint8 of ``atlas`` at texture coordinates ``uv`` (N, 2; u right, v up,
+    0..1), clamped at the atlas's border: what OpenGL's GL_LINEAR sampling with clamping returns."""
+    import cv2
+
+    h, w = atlas.shape[:2]
+    x = (uv[:, 0] * w - 0.5).astype(np.float32)
+    y = ((1 - uv[:, 1]) * h - 0.5).astype(np.float32)
+    out = np.zeros((len(uv), 3), np.uint8)
+    for s in range(0, len(uv), 1 << 20):  # cv2.remap's maps stay below its size limit
+        e = min(len(uv), s + (1 << 20))
+        n = e - s
+        rows = -(-n // 1024)
+        mx = np.zeros(rows * 1024, np.float32)
+        my = np.zeros(rows * 1024, np.float32)
+        mx[:n], my[:n] = x[s:e], y[s:e]
+        r = cv2.remap(atlas, mx.reshape(rows, 1024), my.reshape(rows, 1024), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        out[s:e] = r.reshape(-1, 3)[:n]
+    return out
+
+
 class RaycastRenderer:
     name = "raycast"
 
-    def __init__(self, V, F, C):
-        self.set_mesh(V, F, C)
+    def __init__(self, V, F, C, texture=None):
+        self.set_mesh(V, F, C, texture)
 
-    def set_mesh(self, V, F, C):
-        """Render this mesh from now on (refpose.render.tiles swaps the tiles in view)."""
+    def set_mesh(self, V, F, C, texture=None):
+        """Render this mesh from now on (refpose.render.tiles swaps the tiles in view); ``texture``:
+        (uv (M, 3, 2), atlas) (:func:`load_render_mesh`), drawn instead of the vertex colours."""
         import open3d as o3d
 
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
-        self.F, self.C = np.asarray(F), np.asarray(C, np.float32)
+        self.F, self.C, self.texture = np.asarray(F), np.asarray(C, np.float32), texture
 
     def render(self, camera, pose: Pose):
         import open3d as o3d
@@ -69,11 +103,17 @@ class RaycastRenderer:
         hit = np.isfinite(t)
         prim = ans["primitive_ids"].numpy()[hit]
         uv = ans["primitive_uvs"].numpy()[hit]
+        h, w = camera.height, camera.width
+        depth = np.where(hit, t, np.nan).astype(np.float32).reshape(h, w)
+        if self.texture is not None:
+            tuv = self.texture[0][prim]  # (n, 3, 2): the hit faces' corner coordinates
+            at = (1 - uv[:, :1] - uv[:, 1:]) * tuv[:, 0] + uv[:, :1] * tuv[:, 1] + uv[:, 1:] * tuv[:, 2]
+            rgb = np.zeros((len(t), 3), np.uint8)
+            rgb[hit] = sample_texture(self.texture[1], at)
+            return rgb.reshape(h, w, 3), depth
         tri = self.F[prim]
         col = np.zeros((len(t), 3), np.float32)
         col[hit] = (1 - uv[:, :1] - uv[:, 1:]) * self.C[tri[:, 0]] + uv[:, :1] * self.C[tri[:, 1]] + uv[:, 1:] * self.C[tri[:, 2]]
-        h, w = camera.height, camera.width
-        depth = np.where(hit, t, np.nan).astype(np.float32).reshape(h, w)
         return (np.clip(col, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(h, w, 3), depth
 
 
@@ -84,27 +124,42 @@ class PyrenderRenderer:
 
     name = "pyrender"
 
-    def __init__(self, V, F, C, samples: int = 0):
+    def __init__(self, V, F, C, texture=None, samples: int = 0):
         import pyrender
 
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
         self.mesh_node = None
-        self.set_mesh(V, F, C)
+        self.set_mesh(V, F, C, texture)
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
         self.samples = int(samples)
         self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
 
-    def set_mesh(self, V, F, C):
+    def set_mesh(self, V, F, C, texture=None):
         """Render this mesh from now on, in the same OpenGL context (refpose.render.tiles swaps the tiles
-        in view; pyrender frees the buffers of a mesh that left the scene at the next render)."""
+        in view; pyrender frees the buffers of a mesh that left the scene at the next render). With
+        ``texture`` (uv (M, 3, 2), atlas): the atlas, sampled bilinearly without mipmaps (the atlas's
+        coarser levels would mix neighbouring faces' texels), instead of the vertex colours."""
         import pyrender
         import trimesh
 
-        tm = trimesh.Trimesh(vertices=V, faces=F, vertex_colors=(np.asarray(C) * 255).astype(np.uint8), process=False)
+        if texture is None:
+            tm = trimesh.Trimesh(vertices=V, faces=F, vertex_colors=(np.asarray(C) * 255).astype(np.uint8), process=False)
+            mesh = pyrender.Mesh.from_trimesh(tm, smooth=False)
+        else:
+            from OpenGL.GL import GL_CLAMP_TO_EDGE, GL_LINEAR
+
+            uv, atlas = texture
+            sampler = pyrender.Sampler(magFilter=GL_LINEAR, minFilter=GL_LINEAR, wrapS=GL_CLAMP_TO_EDGE, wrapT=GL_CLAMP_TO_EDGE)
+            tex = pyrender.Texture(source=np.ascontiguousarray(atlas), source_channels="RGB", sampler=sampler)
+            material = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=1.0)
+            # each face its own corners: texture coordinates are per face corner
+            P = np.asarray(V, np.float32)[np.asarray(F)].reshape(-1, 3)
+            prim = pyrender.Primitive(positions=P, texcoord_0=np.asarray(uv, np.float32).reshape(-1, 2), material=material)
+            mesh = pyrender.Mesh([prim])
         if self.mesh_node is not None:
             self.scene.remove_node(self.mesh_node)
-        self.mesh_node = self.scene.add(pyrender.Mesh.from_trimesh(tm, smooth=False))
+        self.mesh_node = self.scene.add(mesh)
 
     @contextlib.contextmanager
     def _samples(self):
@@ -163,4 +218,4 @@ def make_renderer(backend: str, mesh_path, tiles=None):
         from .tiles import TiledRenderer
 
         return TiledRenderer(mesh_path, backend, tiles)
-    return BACKENDS[backend](*load_mesh(mesh_path))
+    return BACKENDS[backend](*load_render_mesh(mesh_path))

@@ -1,0 +1,497 @@
+"""A texture for the mesh, baked from the best-facing day view of each face (rule mesh_texture; the
+accuracy issue's "sharper renderings" lever, docs/mvs.md).
+
+The Poisson mesh's vertex colours hold one colour per vertex, about 7 cm apart on synthtown, where a day
+photo resolves about 1 cm at 10 m: rendered with vertex colours, a facade's windows and edges are a blur,
+and the refinement's keypoints on the rendering land where the blur puts them. The texture keeps the
+mesh's geometry and gives each face its own square of texels, ``texel_m`` on a side in the world:
+
+* **Which view.** Rays from every view of the model (one per ``texture_visibility_stride``² pixels, Open3D's
+  ray caster) say which face each pixel sees; a face takes its colour from the view in which it covers
+  the most pixels, the one that sees it nearest and most squarely, unoccluded; pixels that the photo's
+  exposure clipped do not count. A face no view sees keeps its vertex colours.
+* **The atlas.** A face of area a gets a square of s = ⌈√(2a)/texel_m⌉ + 1 texels (2 ≤ s ≤
+  ``texture_max_square``); its corners sit at the centres of three corner texels, so the face covers half the
+  square and bilinear sampling inside it never reads another face's texels. The squares are packed in
+  shelves, one size after the other, into an atlas at most ``texture_max_atlas_px`` on a side (texel_m grows
+  when the mesh would need more, and the report says so).
+* **Colour.** Each texel centre is a point of the face's plane; it is projected into the face's view
+  (its distortion included) and the photo is sampled bilinearly, times the view's exposure gain: the
+  photos' auto exposure differs from view to view, so each view's colours are scaled per channel by
+  the gain that makes the views agree on the faces they share (:func:`exposure_gains`), and faces of
+  neighbouring views meet without a step in brightness. A texel that the view sees behind
+  another surface (its depth more than ``texture_occlusion_tolerance`` behind the view's ray-cast depth) takes
+  the face's vertex colours instead.
+
+The result is ``mesh/textured.ply`` — the mesh's vertices and faces with per-face texture coordinates
+(MeshLab's ``texcoord`` face property, ``comment TextureFile texture.png``; readers that ignore the
+property see the vertex-coloured mesh) — and ``mesh/texture.png``. :func:`read_textured_mesh` reads them
+back; the renderers (refpose.render) draw the texture when given such a mesh."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .conf import TextureConf
+
+log = logging.getLogger(__name__)
+
+TEXTURE_COMMENT = "TextureFile"  # the PLY header comment naming the texture image (MeshLab's)
+
+
+# --- which view colours each face ------------------------------------------------------------------
+
+
+def _grid(camera, stride: int) -> np.ndarray:
+    """COLMAP pixel positions of every ``stride``-th pixel centre, row-major (h', w')."""
+    from ..cameras import COLMAP_FROM_OPENCV
+
+    u, v = np.meshgrid(
+        np.arange(0, camera.width, stride) + COLMAP_FROM_OPENCV, np.arange(0, camera.height, stride) + COLMAP_FROM_OPENCV
+    )
+    return np.stack([u.ravel(), v.ravel()], 1)
+
+
+SATURATED = 250  # a photo's pixel with a channel at or above this is clipped: no colour for a texture
+
+
+MIN_SAMPLE_PIXELS = 2  # pixels (at the visibility stride) a face needs in a view to sample its colour there
+DARK = 8  # pixels darker than this say nothing about the exposure
+
+
+def _face_means(samples: list, view: int, prim: np.ndarray, rgb: np.ndarray, n_faces: int) -> None:
+    n = np.bincount(prim, minlength=n_faces)
+    faces = np.flatnonzero(n >= MIN_SAMPLE_PIXELS)
+    if not len(faces):
+        return
+    mean = np.stack([np.bincount(prim, weights=rgb[:, c].astype(np.float64), minlength=n_faces)[faces] for c in range(3)], 1)
+    mean /= n[faces, None]
+    keep = (mean >= DARK).all(1)
+    samples.append((view, faces[keep].astype(np.int64), mean[keep].astype(np.float32)))
+
+
+def exposure_gains(samples: list, n_views: int, iterations: int = 4, outlier: float = 0.3) -> np.ndarray:
+    """Per view and channel, the gain (n_views, 3) that makes its photo agree with the others: the
+    photos' auto exposure (and white balance) differs from view to view, so one face seen by two views
+    has two colours. With x_fv the log of a face's mean colour in view v, the log gains g minimise
+    Σ w_fv (x_fv + g_v − m_f)² over the faces that several views see, m_f the face's weighted mean;
+    eliminating m gives a linear system in g alone (views × views), solved exactly. Iteratively
+    reweighted: samples whose residual exceeds ``outlier`` in log (a face that a view sees wrongly:
+    an occluder, a reflection) get weight outlier / |residual|. The median view's gain is 1; views
+    without shared samples keep gain 1."""
+    from scipy import sparse
+
+    gains = np.zeros((n_views, 3))
+    if not samples:
+        return np.ones((n_views, 3))
+    view = np.concatenate([np.full(len(f), v, np.int64) for v, f, _ in samples])
+    face = np.concatenate([f for _, f, _ in samples])
+    logc = np.log(np.concatenate([m for _, _, m in samples]).astype(np.float64))
+    uf, fi = np.unique(face, return_inverse=True)
+    shared = np.bincount(fi)[fi] >= 2  # only faces two views see compare exposures
+    view, logc = view[shared], logc[shared]
+    _, fi = np.unique(fi[shared], return_inverse=True)
+    if not len(view):
+        return np.ones((n_views, 3))
+    n_f = int(fi.max()) + 1
+    seen = np.bincount(view, minlength=n_views) > 0
+    for c in range(3):
+        x, w, g = logc[:, c], np.ones(len(view)), np.zeros(n_views)
+        for _ in range(iterations):
+            S = sparse.csr_matrix((w, (fi, view)), shape=(n_f, n_views))
+            W = np.asarray(S.sum(1)).ravel()
+            xbar = np.bincount(fi, weights=w * x, minlength=n_f) / W
+            A = sparse.diags(np.asarray(S.sum(0)).ravel()) - S.T @ sparse.diags(1.0 / W) @ S
+            b = np.bincount(view, weights=w * (x - xbar[fi]), minlength=n_views)
+            g = np.linalg.lstsq(A.toarray(), -b, rcond=None)[0]
+            m = np.bincount(fi, weights=w * (x + g[view]), minlength=n_f) / W
+            r = np.abs(x + g[view] - m[fi])
+            w = np.where(r > outlier, outlier / np.maximum(r, 1e-12), 1.0)
+        g[seen] -= np.median(g[seen])
+        g[~seen] = 0.0
+        gains[:, c] = g
+    return np.exp(gains)
+
+
+def face_views(V, F, views, stride: int, photos=None):
+    """(best view index per face (−1: none), its pixel count per face, per view its ray-cast z-depth at
+    the ``stride`` grid, colour samples): ``views`` is a list of (camera, pose) (pycolmap camera,
+    refpose Pose). With ``photos`` (view index -> image), a pixel counts only where the photo is not
+    clipped (SATURATED): a view whose auto exposure burns a sunlit wall out does not colour it; the
+    samples are then (view, faces, mean colour at the face's pixels) of the faces a view sees with at
+    least MIN_SAMPLE_PIXELS pixels (:func:`exposure_gains`)."""
+    import open3d as o3d
+
+    from ..cameras import pixel_rays
+    from ..poses import directions_to_world
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
+    best = np.full(len(F), -1, np.int64)
+    count = np.zeros(len(F), np.int64)
+    depths, samples = [], []
+    for k, (camera, pose) in enumerate(views):
+        uv = _grid(camera, stride)
+        d = directions_to_world(pixel_rays(camera, uv), pose.R)  # unit z in the camera: t_hit is the z-depth
+        rays = np.concatenate([np.broadcast_to(pose.center, d.shape), d], 1).astype(np.float32)
+        ans = scene.cast_rays(o3d.core.Tensor(rays))
+        t = ans["t_hit"].numpy()
+        prim = ans["primitive_ids"].numpy()
+        hit = np.isfinite(t)
+        counts = hit
+        if photos is not None:
+            img = photos(k)[::stride, ::stride].reshape(-1, 3)
+            counts = hit & (img.max(-1) < SATURATED)
+            _face_means(samples, k, prim[counts].astype(np.int64), img[counts], len(F))
+        c = np.bincount(prim[counts].astype(np.int64), minlength=len(F))
+        better = c > count
+        best[better], count[better] = k, c[better]
+        w = len(np.arange(0, camera.width, stride))
+        depths.append(np.where(hit, t, np.inf).astype(np.float32).reshape(-1, w))
+    return best, count, depths, samples
+
+
+# --- the atlas -------------------------------------------------------------------------------------
+
+
+def face_areas(V, F) -> np.ndarray:
+    V = np.asarray(V, np.float64)
+    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+
+
+def square_sizes(areas: np.ndarray, texel_m: float, max_texels: int) -> np.ndarray:
+    """Texels on a side of each face's square: the face covers half of it, its corners at the centres
+    of three corner texels (so s − 1 texels span a leg)."""
+    s = np.ceil(np.sqrt(2 * np.asarray(areas)) / texel_m) + 1
+    return np.clip(s, 2, max_texels).astype(np.int64)
+
+
+def pack(sizes: np.ndarray, max_px: int) -> tuple[np.ndarray, int, int] | None:
+    """Shelf packing of squares (largest first, faces of one size in face order): (top-left texel of
+    each square (M, 2) as x, y; atlas width; height), or None when no atlas within ``max_px`` holds
+    them. The width is the smallest power of two that leaves the atlas no taller than wide."""
+    total = float(np.sum(sizes.astype(np.float64) ** 2))
+    width = 1 << max(int(math.ceil(math.log2(max(math.sqrt(total), 2)))), int(sizes.max()).bit_length())
+    while width <= max_px:
+        origin = np.zeros((len(sizes), 2), np.int64)
+        y = 0
+        for s in np.unique(sizes)[::-1]:
+            faces = np.flatnonzero(sizes == s)
+            per_row = width // s
+            k = np.arange(len(faces))
+            origin[faces, 0] = (k % per_row) * s
+            origin[faces, 1] = y + (k // per_row) * s
+            y += int(math.ceil(len(faces) / per_row)) * s
+        if y <= width:
+            return origin, width, y
+        width *= 2
+    return None
+
+
+def layout(areas: np.ndarray, seen: np.ndarray, conf: TextureConf):
+    """(square sizes, origins, width, height, texel_m used): faces no view sees get 2 × 2 squares (their
+    vertex colours); texel_m grows by 10 % steps until the atlas fits ``texture_max_atlas_px``."""
+    texel = conf.texel_m
+    for _ in range(60):
+        sizes = np.where(seen, square_sizes(areas, texel, conf.texture_max_square), 2)
+        packed = pack(sizes, conf.texture_max_atlas_px)
+        if packed is not None:
+            return (sizes, *packed, texel)
+        texel *= 1.1
+    raise ValueError(f"the mesh's {len(areas)} faces do not fit a {conf.texture_max_atlas_px}-pixel atlas even as 2 × 2 squares")
+
+
+def corner_uvs(origin: np.ndarray, sizes: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(M, 3, 2) float32 texture coordinates of each face's corners (u right, v up, 0..1: OpenGL's and
+    MeshLab's convention): corner 0 at the centre of the square's top-left texel, 1 of its top-right, 2
+    of its bottom-left."""
+    x0 = origin[:, 0] + 0.5
+    y0 = origin[:, 1] + 0.5
+    L = sizes - 1.0
+    xy = np.stack([np.stack([x0, y0], 1), np.stack([x0 + L, y0], 1), np.stack([x0, y0 + L], 1)], 1)
+    uv = np.empty_like(xy)
+    uv[..., 0] = xy[..., 0] / width
+    uv[..., 1] = 1.0 - xy[..., 1] / height
+    return uv.astype(np.float32)
+
+
+# --- the colours ------------------------------------------------------------------------------------
+
+
+def _texel_grid(s: int):
+    """(i, j, a, b) of the texels of an s × s square that bilinear sampling inside its face can read:
+    a, b the face's barycentric coordinates of corners 1 and 2 at each texel centre (extrapolated on the
+    face's plane up to a texel beyond its edge)."""
+    j, i = np.mgrid[0:s, 0:s]
+    a, b = i / (s - 1), j / (s - 1)
+    keep = (a + b) <= 1 + 1.5 / (s - 1)
+    return i[keep], j[keep], a[keep], b[keep]
+
+
+def _vertex_colour(C, F, faces, a, b):
+    """Vertex colours interpolated at barycentric (a, b) clipped to the face: (n, k, 3) in 0..1."""
+    a, b = np.clip(a, 0, 1), np.clip(b, 0, 1)
+    over = np.maximum(a + b, 1.0)
+    a, b = a / over, b / over
+    c = C[F[faces]]  # (n, 3, 3)
+    return (1 - a - b)[None, :, None] * c[:, None, 0] + a[None, :, None] * c[:, None, 1] + b[None, :, None] * c[:, None, 2]
+
+
+def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
+    """The photo's colours (k, 3) in 0..1 at the texels (barycentric a, b of the faces P (n, 3, 3)) that
+    the view sees, the mask (n·t,) of those texels, and how many it sees behind another surface."""
+    import cv2
+
+    from ..cameras import COLMAP_FROM_OPENCV, project
+
+    X = P[:, None, 0] + a[None, :, None] * (P[:, None, 1] - P[:, None, 0]) + b[None, :, None] * (P[:, None, 2] - P[:, None, 0])
+    Xc = X.reshape(-1, 3) @ pose.R.T + pose.t
+    z = Xc[:, 2]
+    uv = np.full((len(z), 2), -1.0)
+    front = z > 1e-6
+    if front.any():
+        uv[front] = project(camera, Xc[front])
+    inside = (
+        front
+        & np.isfinite(uv).all(1)
+        & (uv[:, 0] >= 0)
+        & (uv[:, 1] >= 0)
+        & (uv[:, 0] < camera.width)
+        & (uv[:, 1] < camera.height)
+    )
+    st = conf.texture_visibility_stride
+    gx = np.clip(np.nan_to_num(uv[:, 0] // st).astype(np.int64), 0, depth.shape[1] - 1)
+    gy = np.clip(np.nan_to_num(uv[:, 1] // st).astype(np.int64), 0, depth.shape[0] - 1)
+    seen = inside & (z <= depth[gy, gx] * (1 + conf.texture_occlusion_tolerance) + 1e-3)
+    m = (uv[seen] - COLMAP_FROM_OPENCV).astype(np.float32)
+    rgb = np.zeros((len(m), 3))
+    if len(m):
+        rows = int(math.ceil(len(m) / 4096))
+        pad = np.full((rows * 4096, 2), -1, np.float32)
+        pad[: len(m)] = m
+        out = cv2.remap(
+            img, pad[:, 0].reshape(rows, 4096), pad[:, 1].reshape(rows, 4096), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        rgb = out.reshape(-1, 3)[: len(m)] / 255.0
+    return rgb, seen, int((inside & ~seen).sum())
+
+
+def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf()):
+    """(atlas (H, W, 3) uint8, uv (M, 3, 2) float32, report) for the mesh (V, F, vertex colours C in
+    0..1) from ``views`` (list of (name, camera, pose)) whose photos ``load_image(name)`` returns."""
+    t0 = time.perf_counter()
+    V, F, C = np.asarray(V, np.float64), np.asarray(F, np.int64), np.asarray(C, np.float64)
+    best, count, depths, samples = face_views(
+        V, F, [(c, p) for _, c, p in views], conf.texture_visibility_stride, lambda k: load_image(views[k][0])
+    )
+    view_gains = exposure_gains(samples, len(views))
+    t1 = time.perf_counter()
+    areas = face_areas(V, F)
+    sizes, origin, width, height, texel = layout(areas, best >= 0, conf)
+    log.info(
+        f"{len(F)} faces, {int((best >= 0).sum())} seen by one of {len(views)} views ({t1 - t0:.1f} s); "
+        f"atlas {width} × {height} at {texel * 100:.2f} cm per texel"
+    )
+    atlas = np.zeros((height, width, 3), np.uint8)
+    occluded = textured = 0
+    gains = {}
+    for k in np.unique(best):  # view by view: each photo is read once
+        fk = np.flatnonzero(best == k)
+        img = load_image(views[k][0]) if k >= 0 else None
+        gain = view_gains[k] if k >= 0 else np.ones(3)
+        if img is not None:
+            gains[views[k][0]] = np.round(gain, 4).tolist()
+        for s in np.unique(sizes[fk]):
+            i, j, a, b = _texel_grid(int(s))
+            faces = fk[sizes[fk] == s]
+            for chunk in np.array_split(faces, len(faces) * len(a) // 2_000_000 + 1):
+                col = _vertex_colour(C, F, chunk, a, b)  # (n, t, 3)
+                if img is not None:
+                    rgb, seen, hidden = _photo_colours(V[F[chunk]], a, b, views[k][1], views[k][2], depths[k], img, conf)
+                    flat = col.reshape(-1, 3)
+                    flat[seen] = np.minimum(rgb * gain, 1.0)
+                    col = flat.reshape(col.shape)
+                    occluded += hidden
+                    textured += int(seen.sum())
+                ox, oy = origin[chunk, 0], origin[chunk, 1]
+                atlas[oy[:, None] + j[None], ox[:, None] + i[None]] = np.clip(col * 255 + 0.5, 0, 255).astype(np.uint8)
+    uv = corner_uvs(origin, sizes, width, height)
+    report = {
+        "faces": int(len(F)),
+        "faces_seen": int((best >= 0).sum()),
+        "views": len(views),
+        "faces_per_view": {views[k][0]: int(n) for k, n in zip(*np.unique(best[best >= 0], return_counts=True))},
+        "atlas_px": [int(width), int(height)],
+        "texel_m": round(float(texel), 5),
+        "texels_from_photos": textured,
+        "texels_occluded": occluded,
+        "exposure_gains": gains,
+        "exposure_gain_range": [float(np.min(list(gains.values()) or [1.0])), float(np.max(list(gains.values()) or [1.0]))],
+        "seconds": {"visibility": round(t1 - t0, 1), "total": round(time.perf_counter() - t0, 1)},
+    }
+    return atlas, uv, report
+
+
+# --- the files ---------------------------------------------------------------------------------------
+
+_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+_FACE = np.dtype([("n", "u1"), ("v", "<i4", (3,)), ("m", "u1"), ("uv", "<f4", (6,))])
+_HEADER = [
+    "ply",
+    "format binary_little_endian 1.0",
+    "comment TextureFile {texture}",
+    "element vertex {vertices}",
+    "property float x",
+    "property float y",
+    "property float z",
+    "property uchar red",
+    "property uchar green",
+    "property uchar blue",
+    "element face {faces}",
+    "property list uchar int vertex_indices",
+    "property list uchar float texcoord",
+    "end_header",
+]
+
+
+def write_textured_mesh(ply_path, texture_path, V, F, C, uv, atlas) -> None:
+    """``ply_path`` (binary PLY, vertex colours kept, per-face ``texcoord``, naming ``texture_path`` by
+    its file name, which must sit beside it) and the atlas ``texture_path`` (PNG), each atomically."""
+    from .. import io
+
+    ply_path, texture_path = Path(ply_path), Path(texture_path)
+    if texture_path.parent.resolve() != ply_path.parent.resolve():
+        raise ValueError(f"the texture {texture_path} must sit beside the mesh {ply_path}")
+    io.write_image(texture_path, atlas)
+    v = np.empty(len(V), _VERTEX)
+    for k, c in enumerate("xyz"):
+        v[c] = V[:, k]
+    rgb = np.clip(np.asarray(C) * 255 + 0.5, 0, 255).astype(np.uint8)
+    v["red"], v["green"], v["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
+    f = np.empty(len(F), _FACE)
+    f["n"], f["v"], f["m"], f["uv"] = 3, F, 6, np.asarray(uv, np.float32).reshape(-1, 6)
+    head = "\n".join(_HEADER).format(texture=texture_path.name, vertices=len(V), faces=len(F)) + "\n"
+    io.write_bytes(ply_path, head.encode("ascii") + v.tobytes() + f.tobytes())
+
+
+def texture_name(path) -> str | None:
+    """The texture file a PLY header names (``comment TextureFile <name>``), None when it names none."""
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return None
+    for line in head[:end].decode("ascii", "replace").splitlines():
+        p = line.split(maxsplit=2)
+        if len(p) == 3 and p[0] == "comment" and p[1] == TEXTURE_COMMENT:
+            return p[2].strip()
+    return None
+
+
+def read_textured_mesh(path):
+    """(V (N, 3) float64, F (M, 3) int64, C (N, 3) in 0..1, uv (M, 3, 2) float32, atlas (H, W, 3) uint8)
+    of a mesh that :func:`write_textured_mesh` wrote. InputError naming the file when the header is not
+    that layout, the file is truncated, a face names a missing vertex, or the texture file is missing,
+    not beside the mesh, or unreadable."""
+    from .. import io
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("textured mesh not found", path)
+    data = path.read_bytes()
+    end = data.find(b"end_header\n")
+    if not data.startswith(b"ply") or end < 0:
+        raise InputError("not a PLY file (no 'ply ... end_header' header)", path)
+    lines = data[:end].decode("ascii", "replace").splitlines() + ["end_header"]
+    name = texture_name(path)
+    try:
+        n_v = int(lines[3].split()[2])
+        n_f = int(lines[10].split()[2])
+    except (IndexError, ValueError):
+        n_v = n_f = -1
+    expected = "\n".join(_HEADER).format(texture=name, vertices=n_v, faces=n_f).splitlines()
+    if name is None or lines != expected:
+        raise InputError(
+            "not a textured mesh of refpose's layout (binary PLY: vertex x y z red green blue, face "
+            "vertex_indices and texcoord lists, a TextureFile comment)",
+            path,
+        )
+    body = memoryview(data)[end + len(b"end_header\n") :]
+    need = n_v * _VERTEX.itemsize + n_f * _FACE.itemsize
+    if len(body) != need:
+        raise InputError(
+            f"truncated or corrupt: its header declares {n_v} vertices and {n_f} faces ({need} bytes), the file holds {len(body)}",
+            path,
+        )
+    v = np.frombuffer(body[: n_v * _VERTEX.itemsize], _VERTEX)
+    f = np.frombuffer(body[n_v * _VERTEX.itemsize :], _FACE)
+    if not ((f["n"] == 3).all() and (f["m"] == 6).all()):
+        raise InputError("a face is not a triangle with 3 texture coordinates", path)
+    V = np.stack([v["x"], v["y"], v["z"]], 1).astype(np.float64)
+    F = f["v"].astype(np.int64)
+    bad = np.flatnonzero(((F < 0) | (F >= n_v)).any(1))
+    if len(bad):
+        raise InputError(f"{len(bad)} of {n_f} faces name a vertex that does not exist (first: face {bad[0]})", path)
+    if Path(name).name != name:
+        raise InputError(f"its texture {name!r} is not a file name beside the mesh", path)
+    try:
+        atlas = io.read_image(path.parent / name)
+    except InputError as e:  # named with the mesh: the jobs report the mesh's problem
+        raise InputError(f"its texture {path.parent / name}: {e.problem}", path) from None
+    C = np.stack([v["red"], v["green"], v["blue"]], 1) / 255.0
+    return V, F, C, f["uv"].reshape(-1, 3, 2).copy(), atlas
+
+
+def texture_mesh(mesh_path, model_path, images_dir, out_ply, out_png, conf: TextureConf = TextureConf()) -> dict:
+    """Rule mesh_texture: bake ``mesh_path``'s texture from the registered images of the COLMAP model
+    ``model_path`` (photos under ``images_dir``) into ``out_ply`` and ``out_png``; returns the report."""
+    import pycolmap
+
+    from .. import io
+    from ..poses import image_pose
+    from ..render import load_mesh
+
+    V, F, C = load_mesh(mesh_path)
+    rec = pycolmap.Reconstruction(str(model_path))
+    views = sorted(
+        ((im.name, rec.cameras[im.camera_id], image_pose(im)) for im in rec.images.values() if im.has_pose), key=lambda v: v[0]
+    )
+    if not views:
+        raise InputError("the model has no registered images to colour the mesh from", model_path)
+    cache: dict = {}
+
+    def load(name):
+        if name not in cache:
+            cache.clear()
+            cache[name] = io.read_image(Path(images_dir) / name)
+        return cache[name]
+
+    atlas, uv, report = bake(V, F, C, views, load, conf)
+    write_textured_mesh(out_ply, out_png, V, F, C, uv, atlas)
+    return report
+
+
+def texture_sheet(mesh_path, textured_path, model_path, images_dir, report: dict) -> np.ndarray:
+    """The report's figure (refpose.figures.texture_figure): the view that colours the most faces, its
+    photo beside the mesh ray cast at its pose with vertex colours and with the texture."""
+    import pycolmap
+
+    from .. import io
+    from ..figures import texture_figure
+    from ..poses import image_pose
+    from ..render import make_renderer
+
+    per_view = report["faces_per_view"]
+    name = max(sorted(per_view), key=per_view.get)
+    rec = pycolmap.Reconstruction(str(model_path))
+    im = next(i for i in rec.images.values() if i.name == name)
+    camera, pose = rec.cameras[im.camera_id], image_pose(im)
+    plain = make_renderer("raycast", mesh_path).render(camera, pose)[0]
+    textured = make_renderer("raycast", textured_path).render(camera, pose)[0]
+    return texture_figure(io.read_image(Path(images_dir) / name), plain, textured, name)

@@ -67,6 +67,7 @@ mvs:
 sensitivity:
   trials: 10     # random directions per cell of the grid (rotations_deg x positions_m; the paper used 50)
   queries: 4
+  cells_per_job: 1   # 1: a job per query and cell (for a cluster); 25: a job per query, the mesh loaded once
 
 # Initial poses of the night queries: from initial_poses.txt ("given") or from the registered pose of
 # the day photo taken beside the query (day_night_pairs.txt); `prefer` decides when a query has both.

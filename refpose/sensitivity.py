@@ -33,6 +33,9 @@ class SensitivityConf(Section):
     seed: int = 0
     success_position_m: float = 0.25  # a start succeeds when it ends this close to the reference ...
     success_rotation_deg: float = 1.0  # ... and within this rotation
+    # cells of one query per job: 1, one job per cell (rule sensitivity_cell); more, rule sensitivity_batch
+    # runs them with the mesh, the networks and the query's features loaded once (results unchanged)
+    cells_per_job: int = 1
 
 
 def cell_name(rotation_deg: float, position_m: float) -> str:
@@ -105,14 +108,24 @@ def trial_record(result, start: Pose, reference: Pose, conf: SensitivityConf, mi
     }
 
 
-def run_cell(refiner, image, camera, reference: Pose, query: str, cell: str, conf: SensitivityConf) -> dict:
+JOB_KEYS = ("cells_per_job",)  # how the cells are spread over jobs: no cell's result depends on them
+
+
+def cell_settings(conf: dict) -> dict:
+    """The ``sensitivity`` section without JOB_KEYS: what a cell's record depends on (the jobs' params, so
+    that a new ``cells_per_job`` re-runs no cell)."""
+    return {k: v for k, v in conf.items() if k not in JOB_KEYS}
+
+
+def run_cell(refiner, image, camera, reference: Pose, query: str, cell: str, conf: SensitivityConf, real=None) -> dict:
     """All starts of one cell for one query, refined with ``refiner`` (its conf: the refinement's);
-    the image's features are extracted once. A start whose refinement raises is a failed trial with its
-    reason: one bad start never takes the cell down."""
+    the image's features are extracted once (``real``: already extracted, by a job that runs several
+    cells). A start whose refinement raises is a failed trial with its reason: one bad start never takes
+    the cell down."""
     rotation, position = parse_cell(cell)
     rng = cell_rng(query, cell, conf.seed)
     t0 = time.perf_counter()
-    real = refiner.extractor(image)
+    real = refiner.extractor(image) if real is None else real
     trials, todo = [], starts(reference, rotation, position, conf.trials, rng)
     for k, start in enumerate(todo):
         t = time.perf_counter()
@@ -138,6 +151,51 @@ def run_cell(refiner, image, camera, reference: Pose, query: str, cell: str, con
         "success_last": float(np.mean([t["success_last"] for t in trials])),
         "seconds": round(time.perf_counter() - t0, 3),
     }
+
+
+def query_cells(inputs, params, cell_names: list[str], threads: int = 1) -> dict[str, dict]:
+    """{cell: record} of one query's cells ``cell_names``, as rules sensitivity_cell and sensitivity_batch
+    run them: ``inputs`` (the rules' input: ``initial``, ``mesh``, ``truth`` or ``refined``, the invSfM
+    inputs) and ``params`` (``image``, ``conf``, ``refine``, ``invsfm``). The reference is the true pose
+    where the dataset has it, else the accepted refined pose; without one every cell says why. The
+    mesh, the networks and the query's features are loaded once for all the cells."""
+    from . import io
+    from .errors import InputError
+    from .invsfm import job_renderer
+    from .refine import RefineConf
+    from .refine.job import make_refiner
+
+    conf = SensitivityConf.from_conf(params.conf)
+    rconf = RefineConf.from_conf({**params.refine, "fallback_features": None, "num_threads": threads})
+    init = io.read_json(inputs.initial)
+    name = init["query"]
+    reference, why = None, None
+    if "truth" in inputs.keys():  # a dataset with ground truth: around the true pose
+        reference = io.read_poses(inputs.truth).get(name)
+        why = None if reference else f"{name} has no line in {inputs.truth}"
+    else:  # around the reference pose, where the refinement accepted one
+        rec = io.read_json(inputs.refined)
+        if rec["status"] == "accepted":
+            reference = Pose.from_record(rec["pose"])
+        else:
+            why = f"its refinement {rec['status']}: {rec['reason']}"
+    try:
+        camera = io.camera_from_record(init["camera"])
+    except InputError as e:
+        camera, why = None, f"its line in queries_with_intrinsics.txt: {e}"
+    if reference is None or camera is None:
+        return {c: no_reference(name, c, why) for c in cell_names}
+    refiner = make_refiner(inputs.mesh, rconf, invsfm=job_renderer(rconf.views, inputs, params.invsfm))
+    image = io.read_image(params.image)
+    real = refiner.extractor(image)
+    out = {}
+    for k, c in enumerate(cell_names, 1):
+        out[c] = run_cell(refiner, image, camera, reference, name, c, conf, real=real)
+        if len(cell_names) > 1:
+            log.info(
+                f"{name}: cell {c} done ({k}/{len(cell_names)}), success after the last iteration {out[c]['success_last']:.0%}"
+            )
+    return out
 
 
 def no_reference(query: str, cell: str, reason: str) -> dict:

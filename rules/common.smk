@@ -433,6 +433,36 @@ def sensitivity_cells(w):
     return [f"results/{w.ds}/sensitivity/{q}/{c}.json" for q in sensitivity_queries(w.ds) for c in cells(sensitivity_conf())]
 
 
+def sensitivity_settings():
+    """The sensitivity section without the keys that only spread the cells over jobs."""
+    from refpose.sensitivity import cell_settings
+
+    return cell_settings(config["sensitivity"])
+
+
+def sensitivity_batches(ds, query):
+    """{batch id: its cells} of one query's grid: sensitivity.cells_per_job cells a batch."""
+    from refpose.sensitivity import cells
+
+    conf = sensitivity_conf()
+    return batches(cells(conf), conf.cells_per_job)
+
+
+def sensitivity_batch_cells(w):
+    b = sensitivity_batches(w.ds, w.query)
+    if w.batch not in b:
+        raise WorkflowError(f"the sensitivity grid has no batch {w.batch!r} (batches: {', '.join(b)})")
+    return b[w.batch]
+
+
+def sensitivity_cell_batch(w):
+    """The folder of the batch that runs cell ``w.cell`` of query ``w.query`` (rule sensitivity_batch)."""
+    for b, cs in sensitivity_batches(w.ds, w.query).items():
+        if w.cell in cs:
+            return f"results/{w.ds}/sensitivity_batches/{w.query}/{b}"
+    raise WorkflowError(f"the sensitivity grid has no cell {w.cell!r}")
+
+
 def sensitivity_reference(w):
     """The pose the starts are drawn around: the truth where the dataset has it, else the refined pose."""
     if has_ground_truth(w.ds):

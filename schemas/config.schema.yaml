@@ -181,6 +181,7 @@ properties:
       seed: {type: integer, minimum: 0, default: 0, description: "the choice of the queries, and with each query and cell the directions of its starts"}
       success_position_m: {type: number, exclusiveMinimum: 0, default: 0.25, description: a start succeeds when it ends closer than this to the reference pose ...}
       success_rotation_deg: {type: number, exclusiveMinimum: 0, default: 1.0, description: ... and within this rotation}
+      cells_per_job: {type: integer, minimum: 1, default: 1, description: "cells of one query per job: 1, one job per cell (rule sensitivity_cell), which a cluster spreads; more, rule sensitivity_batch runs them with the mesh, the networks and the query's features loaded once (the records are the same)"}
   evaluate:
     type: object
     description: "scoring localization results against the reference poses (docs/evaluate.md): rule evaluate, the DCRE points, the Table-1 twin"

@@ -407,6 +407,24 @@ def test_tiny_preset_end_to_end(checkout):
     cells = pd.read_parquet(res / "sensitivity.parquet")
     assert len(cells) == 4 and set(cells["cell"]) == {"r0_p0", "r0_p2", "r10_p0", "r10_p2"}
     assert (res / "figures" / "sensitivity.png").stat().st_size > 20_000
+    # the same cells in one job (sensitivity.cells_per_job): the same records but for the times
+    first = {p.name: json.loads(p.read_text()) for p in (res / "sensitivity").rglob("*.json")}
+    shutil.rmtree(res / "sensitivity")
+    sens.write_text(sens.read_text().replace("positions_m: [0, 2]", "positions_m: [0, 2], cells_per_job: 4"))
+    r3b = snakemake(checkout, "sensitivity", "--configfile", str(sens), shadow=True)
+    assert r3b.returncode == 0, r3b.stdout[-3000:] + r3b.stderr[-3000:]
+    ran = sorted(_rules_run(r3b.stdout + r3b.stderr))
+    assert ran == sorted(["sensitivity", "sensitivity_table", "sensitivity_batch", *["sensitivity_cell"] * 4]), ran
+
+    def timeless(rec):
+        return {
+            k: [{a: b for a, b in t.items() if a != "seconds"} for t in v] if k == "trials" else v
+            for k, v in rec.items()
+            if k != "seconds"
+        }
+
+    again = {p.name: json.loads(p.read_text()) for p in (res / "sensitivity").rglob("*.json")}
+    assert {k: timeless(v) for k, v in again.items()} == {k: timeless(v) for k, v in first.items()}
     # the evaluation end to end: the Table-1 twin of the default target, a user's submission (the SIFT
     # baseline's poses as a file) scored by rule evaluate, and the same by the command
     t1 = json.loads((res / "evaluation" / "table1.json").read_text())

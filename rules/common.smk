@@ -236,12 +236,21 @@ def batch_queries(w):
     return b[w.batch]
 
 
-def query_batch(w):
-    """The folder of the batch that refines query ``w.query`` (rule refine_batch)."""
+def _batch_of(w, folder):
     for b, qs in query_batches(w.ds).items():
         if w.query in qs:
-            return f"results/{w.ds}/refine_batches/{b}"
+            return f"results/{w.ds}/{folder}/{b}"
     raise WorkflowError(f"dataset '{w.ds}' has no query {from_wildcard(w.query)!r}")
+
+
+def query_batch(w):
+    """The folder of the batch that refines query ``w.query`` (rule refine_batch)."""
+    return _batch_of(w, "refine_batches")
+
+
+def compare_query_batch(w):
+    """The folder of the batch that refines query ``w.query`` with the comparison features (rule compare_batch)."""
+    return _batch_of(w, "compare/refine_batches")
 
 
 def texture_on():
@@ -281,13 +290,12 @@ def batch_inputs(w):
     }
 
 
-def batch_runtime():
-    """A batch's ``runtime``: that of one query's job times its queries."""
+def batch_runtime(rule="refine_query"):
+    """A batch's ``runtime``: that of one query's job of ``rule`` times its queries."""
     from refpose.resources import estimate
 
     return (
-        lambda wildcards, attempt: len(batch_queries(wildcards))
-        * estimate("refine_query", job_scale("refine_query", wildcards), attempt)["runtime"]
+        lambda wildcards, attempt: len(batch_queries(wildcards)) * estimate(rule, job_scale(rule, wildcards), attempt)["runtime"]
     )
 
 
@@ -632,8 +640,10 @@ def all_targets(ds, exclude=()):
         t += rule_outputs("mesh_tiles", ds=ds)
     if texture_on():
         t += rule_outputs("mesh_texture", ds=ds)
-    if SCALE.group_size > 1:  # the batches' folders (rule refine_batch)
+    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, compare_batch)
         t += [f for b in query_batches(ds) for f in rule_outputs("refine_batch", ds=ds, batch=b)]
+        if compare_features():
+            t += [f for b in query_batches(ds) for f in rule_outputs("compare_batch", ds=ds, batch=b)]
     if invsfm_on():
         t += [f for name in INVSFM_RULES for f in rule_outputs(name, ds=ds)]
     if compare_features():

@@ -3,39 +3,97 @@
 # one job per query from its final inliers, then the table.
 
 
-rule refine_compare:
-    """The query refined once more, with uncertainty.compare_features (no fallback): the same job as
-    refine_query, its settings aside."""
-    input:
-        unpack(query_image),
-        unpack(refine_mesh),
-        unpack(invsfm_inputs),
-        initial="results/{ds}/initial/{query}.json",
-    output:
-        json="results/{ds}/compare/refine/{query}.json",
-        inliers="results/{ds}/compare/refine/{query}_inliers.parquet",
-        figure="results/{ds}/compare/figures/{query}.jpg",
-    log:
-        "logs/{ds}/compare/{query}.log",
-    benchmark:
-        "benchmarks/{ds}/compare/{query}.tsv"
-    wildcard_constraints:
-        query="[^/]+",
-    shadow:
-        SHADOW
-    conda:
-        "../envs/refpose.yaml"
-    threads: 1
-    resources:
-        mem_mb=mem_mb("refine_compare"),
-        runtime=runtime("refine_compare"),
-    params:
-        image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
-        refine=lambda w: compare_refine_settings(),
-        tiles=tile_settings(),
-        invsfm=lambda w: invsfm_settings(),
-    script:
-        "../scripts/refine_query.py"
+if SCALE.group_size > 1:
+
+    rule compare_batch:
+        """refine_batch's batch refined once more, with uncertainty.compare_features (no fallback); rule
+        refine_compare copies each query's outputs out (refine.group_size, docs/scaling.md)."""
+        input:
+            unpack(batch_inputs),
+            unpack(refine_mesh),
+            unpack(invsfm_inputs),
+        output:
+            batch=directory("results/{ds}/compare/refine_batches/{batch}"),
+        log:
+            "logs/{ds}/compare_batches/{batch}.log",
+        benchmark:
+            "benchmarks/{ds}/compare_batches/{batch}.tsv"
+        wildcard_constraints:
+            batch="b[0-9]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        resources:
+            mem_mb=mem_mb("refine_compare"),
+            runtime=batch_runtime("refine_compare"),
+        params:
+            queries=batch_queries,
+            images=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)],
+            refine=lambda w: compare_refine_settings(),
+            tiles=tile_settings(),
+            invsfm=lambda w: invsfm_settings(),
+        script:
+            "../scripts/refine_batch.py"
+
+    rule refine_compare:
+        input:
+            batch=compare_query_batch,
+        output:
+            json="results/{ds}/compare/refine/{query}.json",
+            inliers="results/{ds}/compare/refine/{query}_inliers.parquet",
+            figure="results/{ds}/compare/figures/{query}.jpg",
+        log:
+            "logs/{ds}/compare/{query}.log",
+        benchmark:
+            "benchmarks/{ds}/compare_copy/{query}.tsv"
+        wildcard_constraints:
+            query="[^/]+",
+        localrule: True
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        script:
+            "../scripts/refine_unbatch.py"
+
+else:
+
+    rule refine_compare:
+        """The query refined once more, with uncertainty.compare_features (no fallback): the same job as
+        refine_query, its settings aside."""
+        input:
+            unpack(query_image),
+            unpack(refine_mesh),
+            unpack(invsfm_inputs),
+            initial="results/{ds}/initial/{query}.json",
+        output:
+            json="results/{ds}/compare/refine/{query}.json",
+            inliers="results/{ds}/compare/refine/{query}_inliers.parquet",
+            figure="results/{ds}/compare/figures/{query}.jpg",
+        log:
+            "logs/{ds}/compare/{query}.log",
+        benchmark:
+            "benchmarks/{ds}/compare/{query}.tsv"
+        wildcard_constraints:
+            query="[^/]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        resources:
+            mem_mb=mem_mb("refine_compare"),
+            runtime=runtime("refine_compare"),
+        params:
+            image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
+            refine=lambda w: compare_refine_settings(),
+            tiles=tile_settings(),
+            invsfm=lambda w: invsfm_settings(),
+        script:
+            "../scripts/refine_query.py"
 
 
 rule compare_poses:

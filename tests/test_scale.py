@@ -166,6 +166,7 @@ def test_dry_run_plans_batch_jobs_with_group_size(tmp_path):
             counts[parts[0]] = int(parts[1])
     assert counts.get("refine_batch") == 5, counts  # 24 queries, 5 a batch
     assert counts.get("refine_query") == 24, counts  # the copies to the per-query files
+    assert counts.get("compare_batch") == 5 and counts.get("refine_compare") == 24, counts  # the comparison alike
     assert counts.get("mesh_tiles") == 1, counts
     assert counts.get("refined_poses") == 1 and counts.get("uncertainty_query") == 24, counts
     json.dumps(counts)

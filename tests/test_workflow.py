@@ -118,13 +118,14 @@ def test_dry_run_lists_jobs(checkout):
 
 def test_dry_run_with_the_invsfm_view_and_batches(checkout, tmp_path):
     """refine.views [mesh, invsfm] adds rule invsfm_train, whose weights every refinement job reads; with
-    refine.group_size 4 the 24 queries are refined by 6 batch jobs, each query's outputs then copied."""
+    refine.group_size 4 the 24 queries are refined by 6 batch jobs, each query's outputs then copied (and
+    the same for the comparison refinement of the uncertainty)."""
     extra = tmp_path / "views.yaml"
     extra.write_text("refine:\n  views: [mesh, invsfm]\n  group_size: 4\n")
     r = snakemake(checkout, "-n", "--configfile", "config.yaml", str(extra))
     assert r.returncode == 0, r.stdout + r.stderr
     ran = _rules_run(r.stdout + r.stderr)
-    assert ran.count("invsfm_train") == 1 and ran.count("refine_batch") == 6, ran
+    assert ran.count("invsfm_train") == 1 and ran.count("refine_batch") == ran.count("compare_batch") == 6, ran
     assert ran.count("refine_query") == ran.count("refine_compare") == 24, ran
     assert "results/synthtown/invsfm/weights.pt" in r.stdout
 

@@ -59,13 +59,13 @@ def _grid(camera, stride: int) -> np.ndarray:
 
 
 SATURATED = 250  # a photo's pixel with a channel at or above this is clipped: no colour for a texture
-
-
 MIN_SAMPLE_PIXELS = 2  # pixels (at the visibility stride) a face needs in a view to sample its colour there
 DARK = 8  # pixels darker than this say nothing about the exposure
 
 
 def _face_means(samples: list, view: int, prim: np.ndarray, rgb: np.ndarray, n_faces: int) -> None:
+    """Append (view, faces, mean colour) for the faces ``view`` sees at MIN_SAMPLE_PIXELS or more of its
+    pixels ``rgb`` (their faces ``prim``), dark ones left out."""
     n = np.bincount(prim, minlength=n_faces)
     faces = np.flatnonzero(n >= MIN_SAMPLE_PIXELS)
     if not len(faces):
@@ -93,7 +93,7 @@ def exposure_gains(samples: list, n_views: int, iterations: int = 4, outlier: fl
     view = np.concatenate([np.full(len(f), v, np.int64) for v, f, _ in samples])
     face = np.concatenate([f for _, f, _ in samples])
     logc = np.log(np.concatenate([m for _, _, m in samples]).astype(np.float64))
-    uf, fi = np.unique(face, return_inverse=True)
+    _, fi = np.unique(face, return_inverse=True)
     shared = np.bincount(fi)[fi] >= 2  # only faces two views see compare exposures
     view, logc = view[shared], logc[shared]
     _, fi = np.unique(fi[shared], return_inverse=True)

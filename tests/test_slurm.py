@@ -30,7 +30,7 @@ reproducible: true
 """
 TARGET = f"results/{DS}/refined_poses.txt"
 # the jobs of that target, one SLURM job each
-JOBS = {"sfm_base": 1, "sfm_extend": 1, "initial_pose": 3, "mvs_depth": 1, "mvs_fuse": 1, "mvs_mesh": 1}
+JOBS = {"sfm_base": 1, "sfm_extend": 1, "initial_pose": 3, "mvs_depth": 1, "mvs_fuse": 1, "mvs_mesh": 1, "mesh_texture": 1}
 JOBS |= {"refine_query": 3, "refined_poses": 1}
 
 

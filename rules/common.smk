@@ -270,7 +270,7 @@ def render_mesh(w):
 
 def refine_mesh(w):
     """What a refinement job renders: the mesh (:func:`render_mesh`), or with refine.tiles its tiles'
-    folder (rule mesh_tiles; tiles are cut from the vertex-coloured mesh.ply)."""
+    folder (rule mesh_tiles cuts that mesh, textured with mvs.texture)."""
     if SCALE.tiles:
         return {"tiles": f"results/{w.ds}/mesh/tiles"}
     return render_mesh(w)

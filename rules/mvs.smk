@@ -118,9 +118,10 @@ rule mesh_texture:
 
 rule mesh_tiles:
     """The mesh cut into tiles on a grid (refpose.render.tiles; refine.tiles): the tiles' PLY files and
-    index.json (each tile's cell, bounds, file, face and vertex counts)."""
+    index.json (each tile's cell, bounds, file, face and vertex counts); with mvs.texture the textured
+    mesh's tiles and its atlas."""
     input:
-        mesh="results/{ds}/mesh/mesh.ply",
+        unpack(render_mesh),
     output:
         tiles=directory("results/{ds}/mesh/tiles"),
     log:

@@ -266,12 +266,32 @@ def test_frustum_keeps_the_boxes_in_view():
     assert boxes_in_view(ahead, *frustum_planes(cam, moved)).tolist() == [True, False]
 
 
+@pytest.fixture(scope="module")
+def textured_block_mesh(block_mesh, tmp_path_factory):
+    """The block mesh with a texture (refpose.mvs.texture's files): each face a random patch of a random
+    atlas, so that any face drawn from another's texels shows."""
+    from refpose.mvs.texture import write_textured_mesh
+    from refpose.render import load_mesh
+
+    V, F, C = load_mesh(block_mesh)
+    rng = np.random.default_rng(1)
+    atlas = rng.integers(0, 256, (256, 512, 3), dtype=np.uint8)
+    corner = rng.uniform(0.05, 0.9, (len(F), 1, 2))
+    uv = (corner + np.array([[0, 0], [0.04, 0], [0, 0.04]])[None]).astype(np.float32)
+    folder = tmp_path_factory.mktemp("textured_blocks")
+    write_textured_mesh(folder / "textured.ply", folder / "texture.png", V, F, C, uv, atlas)
+    return folder / "textured.ply"
+
+
+@pytest.mark.parametrize("textured", [False, True], ids=["vertex_colours", "texture"])
 @pytest.mark.parametrize("backend", ["raycast", "pyrender"])
-def test_rendering_from_tiles_equals_the_whole_mesh(block_mesh, tmp_path, backend):
+def test_rendering_from_tiles_equals_the_whole_mesh(block_mesh, textured_block_mesh, tmp_path, backend, textured):
     from refpose.render import make_renderer
     from refpose.render.tiles import cut_tiles
 
+    block_mesh = textured_block_mesh if textured else block_mesh
     index = cut_tiles(block_mesh, tmp_path / "tiles", 10.0)
+    assert (index["texture"] is not None) == textured
     cam = make_camera("SIMPLE_RADIAL", 320, 240, [220, 160, 120, 0.03])
     whole = make_renderer(backend, block_mesh)
     tiled = make_renderer(backend, tmp_path / "tiles", tiles={"margin_m": 1.0, "margin_deg": 2.0, "far_m": None})

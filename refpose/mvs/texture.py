@@ -369,6 +369,14 @@ def write_textured_mesh(ply_path, texture_path, V, F, C, uv, atlas) -> None:
     if texture_path.parent.resolve() != ply_path.parent.resolve():
         raise ValueError(f"the texture {texture_path} must sit beside the mesh {ply_path}")
     io.write_image(texture_path, atlas)
+    write_textured_ply(ply_path, texture_path.name, V, F, C, uv)
+
+
+def write_textured_ply(ply_path, texture_name: str, V, F, C, uv) -> None:
+    """The PLY half of :func:`write_textured_mesh`: the mesh naming the atlas ``texture_name`` beside it
+    (the tiles of a textured mesh share one atlas: refpose.render.tiles)."""
+    from .. import io
+
     v = np.empty(len(V), _VERTEX)
     for k, c in enumerate("xyz"):
         v[c] = V[:, k]
@@ -376,7 +384,7 @@ def write_textured_mesh(ply_path, texture_path, V, F, C, uv, atlas) -> None:
     v["red"], v["green"], v["blue"] = rgb[:, 0], rgb[:, 1], rgb[:, 2]
     f = np.empty(len(F), _FACE)
     f["n"], f["v"], f["m"], f["uv"] = 3, F, 6, np.asarray(uv, np.float32).reshape(-1, 6)
-    head = "\n".join(_HEADER).format(texture=texture_path.name, vertices=len(V), faces=len(F)) + "\n"
+    head = "\n".join(_HEADER).format(texture=texture_name, vertices=len(V), faces=len(F)) + "\n"
     io.write_bytes(ply_path, head.encode("ascii") + v.tobytes() + f.tobytes())
 
 
@@ -399,8 +407,23 @@ def read_textured_mesh(path):
     of a mesh that :func:`write_textured_mesh` wrote. InputError naming the file when the header is not
     that layout, the file is truncated, a face names a missing vertex, or the texture file is missing,
     not beside the mesh, or unreadable."""
+    V, F, C, uv, name = read_textured_ply(path)
+    return V, F, C, uv, read_atlas(Path(path), name)
+
+
+def read_atlas(ply_path: Path, name: str) -> np.ndarray:
+    """The atlas ``name`` beside the textured PLY ``ply_path`` (InputError naming the PLY)."""
     from .. import io
 
+    try:
+        return io.read_image(ply_path.parent / name)
+    except InputError as e:  # named with the mesh: the jobs report the mesh's problem
+        raise InputError(f"its texture {ply_path.parent / name}: {e.problem}", ply_path) from None
+
+
+def read_textured_ply(path):
+    """(V, F, C, uv, the atlas's file name) of a PLY that :func:`write_textured_ply` wrote, the atlas not
+    read (InputError as :func:`read_textured_mesh`)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("textured mesh not found", path)
@@ -440,12 +463,8 @@ def read_textured_mesh(path):
         raise InputError(f"{len(bad)} of {n_f} faces name a vertex that does not exist (first: face {bad[0]})", path)
     if Path(name).name != name:
         raise InputError(f"its texture {name!r} is not a file name beside the mesh", path)
-    try:
-        atlas = io.read_image(path.parent / name)
-    except InputError as e:  # named with the mesh: the jobs report the mesh's problem
-        raise InputError(f"its texture {path.parent / name}: {e.problem}", path) from None
     C = np.stack([v["red"], v["green"], v["blue"]], 1) / 255.0
-    return V, F, C, f["uv"].reshape(-1, 3, 2).copy(), atlas
+    return V, F, C, f["uv"].reshape(-1, 3, 2).copy(), name
 
 
 def texture_mesh(mesh_path, model_path, images_dir, out_ply, out_png, conf: TextureConf = TextureConf()) -> dict:

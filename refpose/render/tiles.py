@@ -4,7 +4,9 @@ that loads only the tiles a view reaches (refine.tiles; docs/scaling.md).
 Cutting: the grid runs over the two axes along which the mesh extends most (a town's ground: x and y
 of synthtown), cells ``tile_size_m`` on a side. Each face goes whole to the cell of its centroid: no
 face is clipped, split or repeated, so the tiles together hold exactly the mesh's faces, each with its
-own copy of the vertices it uses (same coordinates and colours). A tile's ``bounds`` in the index are
+own copy of the vertices it uses (same coordinates and colours). A textured mesh (rule mesh_texture)
+gives textured tiles: each keeps its faces' texture coordinates into the one atlas, ``texture.png``
+beside them, which the renderer reads once. A tile's ``bounds`` in the index are
 the box of its faces' vertices — the faces may reach beyond their cell — so a view that sees any part
 of a face sees that face's tile's box.
 
@@ -28,6 +30,7 @@ import numpy as np
 from ..errors import InputError
 
 INDEX = "index.json"
+TEXTURE = "texture.png"  # a textured mesh's atlas, which its tiles share (index "texture")
 VERSION = 1
 
 
@@ -51,11 +54,12 @@ def cut_tiles(mesh_path, out_dir, tile_size_m: float) -> dict:
     import open3d as o3d
 
     from .. import io
-    from . import load_mesh
+    from ..mvs.texture import write_textured_ply
+    from . import load_render_mesh
 
     if not tile_size_m > 0:
         raise ValueError(f"tile_size_m must be positive, got {tile_size_m}")
-    V, F, C = load_mesh(mesh_path)
+    V, F, C, texture = load_render_mesh(mesh_path)
     axes = grid_axes(V)
     cen = V[F].mean(1)[:, axes]
     origin = np.floor(cen.min(0) / tile_size_m) * tile_size_m
@@ -65,17 +69,22 @@ def cut_tiles(mesh_path, out_dir, tile_size_m: float) -> dict:
     keys, starts = np.unique(key[order], return_index=True)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if texture is not None:  # one atlas for all the tiles, beside them
+        io.write_image(out_dir / TEXTURE, texture[1])
     tiles = []
     for k, (s, e) in enumerate(zip(starts, list(starts[1:]) + [len(order)])):
         faces = order[s:e]
         ij = cell[faces[0]].tolist()
         used, local = np.unique(F[faces], return_inverse=True)
-        m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V[used]), o3d.utility.Vector3iVector(local.reshape(-1, 3)))
-        m.vertex_colors = o3d.utility.Vector3dVector(C[used])
         name = f"tile_{ij[0]:04d}_{ij[1]:04d}.ply"
-        with io.atomic_path(out_dir / name) as tmp:  # tmp ends in .ply: Open3D's format
-            if not o3d.io.write_triangle_mesh(str(tmp), m, write_ascii=False, compressed=False):
-                raise OSError(f"could not write {out_dir / name}")
+        if texture is not None:  # its faces' texture coordinates, into the shared atlas
+            write_textured_ply(out_dir / name, TEXTURE, V[used], local.reshape(-1, 3), C[used], texture[0][faces])
+        else:
+            m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V[used]), o3d.utility.Vector3iVector(local.reshape(-1, 3)))
+            m.vertex_colors = o3d.utility.Vector3dVector(C[used])
+            with io.atomic_path(out_dir / name) as tmp:  # tmp ends in .ply: Open3D's format
+                if not o3d.io.write_triangle_mesh(str(tmp), m, write_ascii=False, compressed=False):
+                    raise OSError(f"could not write {out_dir / name}")
         tiles.append(
             {
                 "file": name,
@@ -93,6 +102,7 @@ def cut_tiles(mesh_path, out_dir, tile_size_m: float) -> dict:
         "origin": origin.tolist(),
         "faces": int(len(F)),
         "vertices": int(len(V)),
+        "texture": TEXTURE if texture is not None else None,
         "tiles": tiles,
     }
     io.write_json(out_dir / INDEX, index)
@@ -119,6 +129,8 @@ def read_index(path) -> tuple[Path, dict]:
             raise InputError(f"tile {i}: 'file' must be a .ply file name in the index's folder, got {f!r}", index_path)
         if b is None or b.shape != (2, 3) or not np.isfinite(b).all():
             raise InputError(f"tile {i} ({f}): 'bounds' must be [[x, y, z], [x, y, z]]", index_path)
+    if index.get("texture") not in (None, TEXTURE):
+        raise InputError(f"'texture' must be {TEXTURE!r} or null, got {index.get('texture')!r}", index_path)
     return index_path.parent, index
 
 
@@ -177,6 +189,7 @@ class TiledRenderer:
         self.loaded: frozenset[int] = frozenset()
         self.reloads = 0
         self.faces = 0  # of the tiles loaded
+        self.atlas = None  # a textured mesh's atlas, read once (index "texture")
 
     def tiles_for(self, camera, pose, margin: bool = True) -> frozenset[int]:
         """The tiles the view of ``camera`` at ``pose`` meets (``margin``: with the settings' margins)."""
@@ -187,23 +200,32 @@ class TiledRenderer:
 
     def _load(self, tiles: frozenset[int]) -> None:
         from .. import io
+        from ..mvs.texture import read_atlas, read_textured_ply
 
+        textured = self.index.get("texture") is not None
+        if textured and self.atlas is None:
+            self.atlas = read_atlas(self.folder / INDEX, self.index["texture"])
         parts = []
         for i in sorted(tiles):
             t = self.index["tiles"][i]
-            m = io.read_mesh(self.folder / t["file"])
-            V, F = np.asarray(m.vertices), np.asarray(m.triangles)
-            C = np.asarray(m.vertex_colors) if m.has_vertex_colors() else np.full((len(V), 3), 0.6)
-            parts.append((V, F, C))
+            if textured:
+                V, F, C, uv, _ = read_textured_ply(self.folder / t["file"])
+            else:
+                m = io.read_mesh(self.folder / t["file"])
+                V, F = np.asarray(m.vertices), np.asarray(m.triangles)
+                C = np.asarray(m.vertex_colors) if m.has_vertex_colors() else np.full((len(V), 3), 0.6)
+                uv = None
+            parts.append((V, F, C, uv))
         offs = np.cumsum([0] + [len(p[0]) for p in parts])[:-1]
         V = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
         F = np.concatenate([p[1] + o for p, o in zip(parts, offs)]) if parts else np.zeros((0, 3), np.int64)
         C = np.concatenate([p[2] for p in parts]) if parts else np.zeros((0, 3))
+        texture = (np.concatenate([p[3] for p in parts]), self.atlas) if textured and parts else None
         if len(F):
             if self.backend is None:
-                self.backend = self._backend_cls(V, F, C)
+                self.backend = self._backend_cls(V, F, C, texture)
             else:
-                self.backend.set_mesh(V, F, C)
+                self.backend.set_mesh(V, F, C, texture)
         self.loaded, self.faces = tiles, int(len(F))
         self.reloads += 1
 

@@ -246,9 +246,8 @@ def _vertex_colour(C, F, faces, a, b):
 def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
     """The photo's colours (k, 3) in 0..1 at the texels (barycentric a, b of the faces P (n, 3, 3)) that
     the view sees, the mask (n·t,) of those texels, and how many it sees behind another surface."""
-    import cv2
-
     from ..cameras import COLMAP_FROM_OPENCV, project
+    from ..render import sample_points
 
     X = P[:, None, 0] + a[None, :, None] * (P[:, None, 1] - P[:, None, 0]) + b[None, :, None] * (P[:, None, 2] - P[:, None, 0])
     Xc = X.reshape(-1, 3) @ pose.R.T + pose.t
@@ -269,16 +268,7 @@ def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
     gx = np.clip(np.nan_to_num(uv[:, 0] // st).astype(np.int64), 0, depth.shape[1] - 1)
     gy = np.clip(np.nan_to_num(uv[:, 1] // st).astype(np.int64), 0, depth.shape[0] - 1)
     seen = inside & (z <= depth[gy, gx] * (1 + conf.texture_occlusion_tolerance) + 1e-3)
-    m = (uv[seen] - COLMAP_FROM_OPENCV).astype(np.float32)
-    rgb = np.zeros((len(m), 3))
-    if len(m):
-        rows = int(math.ceil(len(m) / 4096))
-        pad = np.full((rows * 4096, 2), -1, np.float32)
-        pad[: len(m)] = m
-        out = cv2.remap(
-            img, pad[:, 0].reshape(rows, 4096), pad[:, 1].reshape(rows, 4096), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
-        )
-        rgb = out.reshape(-1, 3)[: len(m)] / 255.0
+    rgb = sample_points(img, uv[seen] - COLMAP_FROM_OPENCV) / 255.0
     return rgb, seen, int((inside & ~seen).sum())
 
 

@@ -56,25 +56,30 @@ def load_render_mesh(path):
     return (*load_mesh(path), None)
 
 
+def sample_points(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Bilinear values (N, channels) of the (H, W, channels) image ``img`` at the positions ``xy``
+    (N, 2; OpenCV's convention: integer = pixel centre), the border repeated outside it."""
+    import cv2
+
+    out = np.zeros((len(xy), img.shape[2]), img.dtype)
+    for s in range(0, len(xy), 1 << 20):  # cv2.remap's maps stay below its size limit
+        e = min(len(xy), s + (1 << 20))
+        n = e - s
+        rows = -(-n // 1024)
+        m = np.zeros((rows * 1024, 2), np.float32)
+        m[:n] = xy[s:e]
+        r = cv2.remap(
+            img, m[:, 0].reshape(rows, 1024), m[:, 1].reshape(rows, 1024), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        out[s:e] = r.reshape(rows * 1024, -1)[:n]
+    return out
+
+
 def sample_texture(atlas: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear colours (N, 3) uint8 of ``atlas`` at texture coordinates ``uv`` (N, 2; u right, v up,
     0..1), clamped at the atlas's border: what OpenGL's GL_LINEAR sampling with clamping returns."""
-    import cv2
-
     h, w = atlas.shape[:2]
-    x = (uv[:, 0] * w - 0.5).astype(np.float32)
-    y = ((1 - uv[:, 1]) * h - 0.5).astype(np.float32)
-    out = np.zeros((len(uv), 3), np.uint8)
-    for s in range(0, len(uv), 1 << 20):  # cv2.remap's maps stay below its size limit
-        e = min(len(uv), s + (1 << 20))
-        n = e - s
-        rows = -(-n // 1024)
-        mx = np.zeros(rows * 1024, np.float32)
-        my = np.zeros(rows * 1024, np.float32)
-        mx[:n], my[:n] = x[s:e], y[s:e]
-        r = cv2.remap(atlas, mx.reshape(rows, 1024), my.reshape(rows, 1024), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        out[s:e] = r.reshape(-1, 3)[:n]
-    return out
+    return sample_points(atlas, np.stack([uv[:, 0] * w - 0.5, (1 - uv[:, 1]) * h - 0.5], 1))
 
 
 class RaycastRenderer:

@@ -8,14 +8,13 @@ from pathlib import Path
 
 from refpose import io
 from refpose.mvs.conf import step_confs
-from refpose.mvs.texture import texture_mesh, texture_sheet
+from refpose.mvs.texture import texture_mesh
 from refpose.smk import rule_log
 
 with rule_log(snakemake):
     inp, out = snakemake.input, snakemake.output
     (conf,) = step_confs("texture", snakemake.params.conf)
-    report = texture_mesh(inp.mesh, Path(inp.extended), Path(snakemake.params.images), out.mesh, out.texture, conf)
-    io.write_image(
-        out.figure, texture_sheet(inp.mesh, out.mesh, Path(inp.extended), Path(snakemake.params.images), report), quality=90
+    report = texture_mesh(
+        inp.mesh, Path(inp.extended), Path(snakemake.params.images), out.mesh, out.texture, conf, figure_path=out.figure
     )
     io.write_json(out.report, report)

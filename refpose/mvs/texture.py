@@ -385,7 +385,11 @@ def texture_name(path) -> str | None:
     end = head.find(b"end_header")
     if not head.startswith(b"ply") or end < 0:
         return None
-    for line in head[:end].decode("ascii", "replace").splitlines():
+    return _texture_comment(head[:end].decode("ascii", "replace").splitlines())
+
+
+def _texture_comment(header_lines) -> str | None:
+    for line in header_lines:
         p = line.split(maxsplit=2)
         if len(p) == 3 and p[0] == "comment" and p[1] == TEXTURE_COMMENT:
             return p[2].strip()
@@ -422,7 +426,7 @@ def read_textured_ply(path):
     if not data.startswith(b"ply") or end < 0:
         raise InputError("not a PLY file (no 'ply ... end_header' header)", path)
     lines = data[:end].decode("ascii", "replace").splitlines() + ["end_header"]
-    name = texture_name(path)
+    name = _texture_comment(lines)
     try:
         n_v = int(lines[3].split()[2])
         n_f = int(lines[10].split()[2])
@@ -457,9 +461,12 @@ def read_textured_ply(path):
     return V, F, C, f["uv"].reshape(-1, 3, 2).copy(), name
 
 
-def texture_mesh(mesh_path, model_path, images_dir, out_ply, out_png, conf: TextureConf = TextureConf()) -> dict:
+def texture_mesh(
+    mesh_path, model_path, images_dir, out_ply, out_png, conf: TextureConf = TextureConf(), figure_path=None
+) -> dict:
     """Rule mesh_texture: bake ``mesh_path``'s texture from the registered images of the COLMAP model
-    ``model_path`` (photos under ``images_dir``) into ``out_ply`` and ``out_png``; returns the report."""
+    ``model_path`` (photos under ``images_dir``) into ``out_ply`` and ``out_png``; with ``figure_path``
+    also the report's figure (:func:`texture_sheet`). Returns the bake's report."""
     import pycolmap
 
     from .. import io
@@ -483,24 +490,20 @@ def texture_mesh(mesh_path, model_path, images_dir, out_ply, out_png, conf: Text
 
     atlas, uv, report = bake(V, F, C, views, load, conf)
     write_textured_mesh(out_ply, out_png, V, F, C, uv, atlas)
+    if figure_path is not None:
+        io.write_image(figure_path, texture_sheet(V, F, C, uv, atlas, views, load, report))
     return report
 
 
-def texture_sheet(mesh_path, textured_path, model_path, images_dir, report: dict) -> np.ndarray:
+def texture_sheet(V, F, C, uv, atlas, views, load_image, report: dict) -> np.ndarray:
     """The report's figure (refpose.figures.texture_figure): the view that colours the most faces, its
     photo beside the mesh ray cast at its pose with vertex colours and with the texture."""
-    import pycolmap
-
-    from .. import io
     from ..figures import texture_figure
-    from ..poses import image_pose
-    from ..render import make_renderer
+    from ..render import RaycastRenderer
 
     per_view = report["faces_per_view"]
     name = max(sorted(per_view), key=per_view.get)
-    rec = pycolmap.Reconstruction(str(model_path))
-    im = next(i for i in rec.images.values() if i.name == name)
-    camera, pose = rec.cameras[im.camera_id], image_pose(im)
-    plain = make_renderer("raycast", mesh_path).render(camera, pose)[0]
-    textured = make_renderer("raycast", textured_path).render(camera, pose)[0]
-    return texture_figure(io.read_image(Path(images_dir) / name), plain, textured, name)
+    _, camera, pose = next(v for v in views if v[0] == name)
+    plain = RaycastRenderer(V, F, C).render(camera, pose)[0]
+    textured = RaycastRenderer(V, F, C, texture=(uv, atlas)).render(camera, pose)[0]
+    return texture_figure(load_image(name), plain, textured, name)

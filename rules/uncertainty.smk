@@ -5,37 +5,20 @@
 
 if SCALE.group_size > 1:
 
-    rule compare_batch:
-        """refine_batch's batch refined once more, with uncertainty.compare_features (no fallback); rule
-        refine_compare copies each query's outputs out (refine.group_size, docs/scaling.md)."""
-        input:
-            unpack(batch_inputs),
-            unpack(refine_mesh),
-            unpack(invsfm_inputs),
+    # refine_batch's batch refined once more, with uncertainty.compare_features (no fallback); rule
+    # refine_compare copies each query's outputs out (refine.group_size, docs/scaling.md)
+    use rule refine_batch as compare_batch with:
         output:
             batch=directory("results/{ds}/compare/refine_batches/{batch}"),
         log:
             "logs/{ds}/compare_batches/{batch}.log",
         benchmark:
             "benchmarks/{ds}/compare_batches/{batch}.tsv"
-        wildcard_constraints:
-            batch="b[0-9]+",
-        shadow:
-            SHADOW
-        conda:
-            "../envs/refpose.yaml"
-        threads: 1
         resources:
             mem_mb=mem_mb("refine_compare"),
             runtime=batch_runtime("refine_compare"),
         params:
-            queries=batch_queries,
-            images=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)],
             refine=lambda w: compare_refine_settings(),
-            tiles=tile_settings(),
-            invsfm=lambda w: invsfm_settings(),
-        script:
-            "../scripts/refine_batch.py"
 
     rule refine_compare:
         input:

@@ -67,6 +67,8 @@ mvs:
 sensitivity:
   trials: 10     # random directions per cell of the grid (rotations_deg x positions_m; the paper used 50)
   queries: 4
+  stop_position_m: 0.05   # a start stops once an iteration moves it less than this and ...
+  stop_rotation_deg: 0.2  # ... turns it less than this (null: refine.stop_*, as refine_query); success is 0.25 m / 1 deg
   cells_per_job: 1   # 1: a job per query and cell (for a cluster); 25: a job per query, the mesh loaded once
 
 # Initial poses of the night queries: from initial_poses.txt ("given") or from the registered pose of

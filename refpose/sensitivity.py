@@ -1,7 +1,7 @@
 """How far off an initial pose may be for the refinement to still find the reference pose (the paper's
 Fig. 14): a grid of rotation × position errors around the reference pose (the true pose on a dataset with
-ground truth), ``trials`` random directions per cell, each start refined exactly as rule refine_query
-refines (refpose.refine.Refiner), success = ending within ``success_position_m`` and
+ground truth), ``trials`` random directions per cell, each start refined as rule refine_query refines
+(refpose.refine.Refiner; its own stop, ``stop_position_m`` / ``stop_rotation_deg``), success = ending within ``success_position_m`` and
 ``success_rotation_deg`` of the reference, after iteration 1 and after the last.
 
 One job per query and cell (rules/sensitivity.smk), so that a cluster spreads them; the draws are seeded
@@ -33,6 +33,11 @@ class SensitivityConf(Section):
     seed: int = 0
     success_position_m: float = 0.25  # a start succeeds when it ends this close to the reference ...
     success_rotation_deg: float = 1.0  # ... and within this rotation
+    # a start's refinement stops once an iteration moves the camera less than this and turns it less than
+    # stop_rotation_deg (None: refine.stop_position_m / stop_rotation_deg, as refine_query): a fifth of the success thresholds; a
+    # converged start goes on moving by the loop's noise, 1-2 cm, which decides no success (docs/uncertainty.md)
+    stop_position_m: float | None = 0.05
+    stop_rotation_deg: float | None = 0.2
     # cells of one query per job: 1, one job per cell (rule sensitivity_cell); more, rule sensitivity_batch
     # runs them with the mesh, the networks and the query's features loaded once (results unchanged)
     cells_per_job: int = 1
@@ -117,6 +122,15 @@ def cell_settings(conf: dict) -> dict:
     return {k: v for k, v in conf.items() if k not in JOB_KEYS}
 
 
+def start_conf(refine, conf: SensitivityConf):
+    """The refinement settings ``refine`` (refpose.refine.RefineConf) of a start: with the grid's own stop
+    where ``conf`` sets one."""
+    import dataclasses
+
+    stop = {k: getattr(conf, k) for k in ("stop_position_m", "stop_rotation_deg") if getattr(conf, k) is not None}
+    return dataclasses.replace(refine, **stop)
+
+
 def run_cell(refiner, image, camera, reference: Pose, query: str, cell: str, conf: SensitivityConf, real=None) -> dict:
     """All starts of one cell for one query, refined with ``refiner`` (its conf: the refinement's);
     the image's features are extracted once (``real``: already extracted, by a job that runs several
@@ -166,7 +180,7 @@ def query_cells(inputs, params, cell_names: list[str], threads: int = 1) -> dict
     from .refine.job import make_refiner
 
     conf = SensitivityConf.from_conf(params.conf)
-    rconf = RefineConf.from_conf({**params.refine, "fallback_features": None, "num_threads": threads})
+    rconf = start_conf(RefineConf.from_conf({**params.refine, "fallback_features": None, "num_threads": threads}), conf)
     init = io.read_json(inputs.initial)
     name = init["query"]
     reference, why = None, None

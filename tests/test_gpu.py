@@ -47,6 +47,29 @@ def test_features_run_on_the_cpu_without_cuda(monkeypatch, name):
     assert np.median(np.abs(f0.keypoints[m[:, 0], 0] - f1.keypoints[m[:, 1], 0] - 8)) < 1.0
 
 
+def test_xfeat_on_the_cpu_in_channels_last_order_finds_the_same_keypoints(monkeypatch):
+    """On the CPU XFeat runs with its weights in channels-last order (faster convolutions): the same
+    keypoints as in the default order, in the order of their scores, which float rounding may swap."""
+    import torch
+    from skimage import data as skdata
+
+    from refpose import features
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    ex, _ = features.make("xfeat")
+    conv = next(m for m in ex.net.modules() if isinstance(m, torch.nn.Conv2d) and m.in_channels > 1 and m.kernel_size[0] > 1)
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+    img = skdata.astronaut()[:384, :512]
+    fast = ex(img)
+    ex.net.to(memory_format=torch.contiguous_format)
+    assert not conv.weight.is_contiguous(memory_format=torch.channels_last)
+    plain = ex(img)
+    a, b = np.lexsort(fast.keypoints.T), np.lexsort(plain.keypoints.T)
+    assert len(fast) == len(plain) > 100
+    assert np.array_equal(fast.keypoints[a], plain.keypoints[b])
+    assert np.allclose(fast.descriptors[a], plain.descriptors[b], atol=1e-4)
+
+
 @pytest.mark.skipif(
     not _has_cuda(), reason="no CUDA GPU (torch.cuda.is_available() is False): the GPU branch runs only where CUDA exists"
 )

@@ -57,3 +57,64 @@ def test_indexed_primitives_keep_indices_beyond_float32_precision():
     prim = indexed_primitive(V, F, np.full((4, 3), 0.5))
     assert prim.indices.dtype == np.uint32 and np.array_equal(prim.indices, F)
     assert int(np.float32(2**24 + 1)) != 2**24 + 1  # what pyrender's own float32 storage would have lost
+
+
+def test_face_chunks_partition_the_faces_into_compact_groups():
+    from refpose.render import face_chunks
+
+    rng = np.random.default_rng(0)
+    x = rng.uniform(0, 100, 5000)  # faces along a 100 m strip, 1 m wide
+    V = np.stack([np.repeat(x, 3) + np.tile([0, 0.1, 0], 5000), np.tile([0, 0, 0.1], 5000), rng.uniform(0, 1, 15000)], 1)
+    F = np.arange(15000).reshape(-1, 3)
+    chunks = face_chunks(V, F, 700)
+    together = np.concatenate(chunks)
+    assert np.array_equal(np.sort(together), np.arange(5000))  # every face once
+    assert all(0 < len(c) <= 700 for c in chunks) and len(chunks) == 8  # halved three times: 625 each
+    assert all(np.array_equal(c, np.sort(c)) for c in chunks)  # face order kept within a chunk
+    # split along the strip: the chunks' stretches of it do not overlap
+    spans = sorted((x[c].min(), x[c].max()) for c in chunks)
+    assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:]))
+    assert [len(c) for c in face_chunks(V, F, 5000)] == [5000]
+
+
+def test_culled_chunks_render_what_the_whole_mesh_renders(monkeypatch):
+    """The pyrender renderer draws only the chunks in view: the same colour and depth as drawing every
+    face in one chunk, with vertex colours and with a texture on two thirds of the faces. The surface
+    is a height field, no two faces overlapping (where faces coincide, the one drawn first shows: the
+    order of drawing would matter, as it does for one chunk)."""
+    import refpose.render as rr
+    from refpose.cameras import make_camera
+    from refpose.poses import Pose
+
+    rng = np.random.default_rng(1)
+    n = 120  # a 60 m x 60 m terrain, 0.5 m cells
+    x, y = np.meshgrid(np.linspace(-30, 30, n), np.linspace(-30, 30, n))
+    V = np.stack([x.ravel(), y.ravel(), rng.uniform(0, 0.3, n * n)], 1)
+    k = (np.arange(n - 1)[:, None] * n + np.arange(n - 1)[None]).ravel()
+    F = np.concatenate([np.stack([k, k + 1, k + n], 1), np.stack([k + 1, k + n + 1, k + n], 1)])
+    C = rng.uniform(0, 1, (len(V), 3))
+    uv = rng.uniform(0.1, 0.9, (len(F), 3, 2)).astype(np.float32)
+    uv[::3] = np.nan  # these faces in vertex colours
+    atlas = rng.integers(0, 256, (64, 64, 3), dtype=np.uint8)
+    camera = make_camera("SIMPLE_RADIAL", 320, 240, [250.0, 160, 120, 0.01])
+    poses = [
+        Pose.look_at([cx, cy, 2.0], [tx, ty, 0.0])
+        for cx, cy, tx, ty in [(-20, -20, 0, 0), (0, 0, 10, 3), (25, -5, 20, 10), (0, 0, 0.1, 0)]
+    ]
+
+    def renders(texture, chunk_faces):
+        monkeypatch.setattr(rr, "CHUNK_FACES", chunk_faces)
+        r = rr.PyrenderRenderer(V, F, C, texture)  # one at a time: closing one EGL context ends the display
+        try:
+            out = [(*r.render(camera, pose), r.drawn) for pose in poses]
+        finally:
+            r.close()
+        return len(r.nodes), out
+
+    for texture in (None, (uv, atlas)):
+        (n_whole, whole), (n_chunks, chunked) = renders(texture, len(F)), renders(texture, len(F) // 16 + 1)
+        assert n_whole == 1 and n_chunks == 16  # halved four times
+        for k, ((rgb_a, da, _), (rgb_b, db, _)) in enumerate(zip(whole, chunked)):
+            assert np.isfinite(da).mean() > 0.3, k
+            assert np.array_equal(rgb_a, rgb_b) and np.array_equal(da, db, equal_nan=True), k
+        assert min(c[2] for c in chunked) < 8, [c[2] for c in chunked]  # most chunks were outside some views

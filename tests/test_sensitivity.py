@@ -94,3 +94,18 @@ def test_heatmaps_are_drawn(tmp_path):
     recs = [S.run_cell(FakeRefiner(), None, None, REF, "q/a.jpg", c, conf) for c in S.cells(conf)]
     S.heatmaps(S.summary(recs, conf), tmp_path / "s.png", "test")
     assert (tmp_path / "s.png").stat().st_size > 10_000
+
+
+def test_a_start_stops_on_the_grids_threshold_or_on_refines():
+    from refpose.refine import RefineConf
+
+    refine = RefineConf(stop_position_m=0.002, stop_rotation_deg=0.02, num_iterations=5)
+    grid = S.SensitivityConf()
+    assert (grid.stop_position_m, grid.stop_rotation_deg) == (0.05, 0.2)  # a fifth of the success thresholds
+    assert grid.stop_position_m == grid.success_position_m / 5 and grid.stop_rotation_deg == grid.success_rotation_deg / 5
+    own = S.start_conf(refine, grid)
+    assert (own.stop_position_m, own.stop_rotation_deg, own.num_iterations) == (0.05, 0.2, 5)
+    assert S.start_conf(refine, S.SensitivityConf(stop_position_m=None, stop_rotation_deg=None)) == refine
+    assert S.start_conf(refine, S.SensitivityConf.from_conf({"stop_rotation_deg": None})).stop_rotation_deg == 0.02
+    # the job's params: a new threshold re-runs the cells, a new cells_per_job does not
+    assert "stop_position_m" in S.cell_settings({"stop_position_m": 0.05, "cells_per_job": 25})

@@ -128,6 +128,32 @@ class RaycastRenderer:
         return rgb.reshape(h, w, 3), depth
 
 
+CHUNK_FACES = 1 << 16  # faces per chunk the pyrender renderer culls as one (measured in docs/scaling.md)
+
+
+def face_chunks(V, F, max_faces: int) -> list[np.ndarray]:
+    """The face indices of ``F`` in compact groups of at most ``max_faces``: the faces split at the median
+    of their centroids along the longest side of their extent, again and again; each group in face
+    order."""
+    F = np.asarray(F)
+    if len(F) <= max_faces:
+        return [np.arange(len(F))]
+    # three times the centroids (only their order counts), one contiguous array per axis: fast to reduce
+    axes = [x[F[:, 0]] + x[F[:, 1]] + x[F[:, 2]] for x in np.asarray(V, np.float32).T]
+    out, todo = [], [np.arange(len(F))]
+    while todo:
+        idx = todo.pop()
+        if len(idx) <= max_faces:
+            out.append(np.sort(idx))
+            continue
+        c = [x[idx] for x in axes]
+        axis = int(np.argmax([x.max() - x.min() for x in c]))
+        half = len(idx) // 2
+        order = np.argpartition(c[axis], half)
+        todo += [idx[order[half:]], idx[order[:half]]]
+    return out
+
+
 def indexed_primitive(V, F, C):
     """A pyrender primitive of the vertex-coloured triangles ``F`` over ``V``, indexed. pyrender's
     ``indices`` setter stores float32, exact only below 2^24 vertices; the indices are kept as uint32
@@ -151,7 +177,8 @@ class PyrenderRenderer:
         import pyrender
 
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
-        self.mesh_node = None
+        self.nodes, self.bounds = [], np.zeros((0, 2, 3))
+        self.drawn = 0  # chunks drawn by the last render (the others were outside its view)
         self.set_mesh(V, F, C, texture)
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
@@ -163,14 +190,20 @@ class PyrenderRenderer:
         in view; pyrender frees the buffers of a mesh that left the scene at the next render). With
         ``texture`` (uv (M, 3, 2), atlas): the atlas, sampled bilinearly without mipmaps (the atlas's
         coarser levels would mix neighbouring faces' texels), instead of the vertex colours on the faces
-        whose coordinates are finite (NaN: the vertex colours)."""
+        whose coordinates are finite (NaN: the vertex colours).
+
+        The faces are drawn in compact chunks of at most CHUNK_FACES (:func:`face_chunks`), each with its
+        bounding box; a render draws only the chunks whose box meets its view. On Mesa's llvmpipe the
+        vertices are processed on one core, for every face drawn, in view or not: a street-level view of
+        the town sees a fraction of it. The chunks outside the view draw no pixel, so the images are the
+        same."""
         import pyrender
 
         F = np.asarray(F)
+        V = np.asarray(V, np.float32)  # what pyrender uploads
+        Vt = np.ascontiguousarray(V.T)  # one contiguous array per axis: the chunks' boxes, fast
         tex = np.zeros(len(F), bool) if texture is None else np.isfinite(np.asarray(texture[0])).all((1, 2))
-        prims = []
-        if not tex.all():  # the vertex-coloured faces: indexed, each vertex drawn once (no normals: FLAT)
-            prims.append(indexed_primitive(V, F[~tex], C))
+        material = None
         if tex.any():
             from OpenGL.GL import GL_CLAMP_TO_EDGE, GL_LINEAR
 
@@ -178,14 +211,34 @@ class PyrenderRenderer:
             sampler = pyrender.Sampler(magFilter=GL_LINEAR, minFilter=GL_LINEAR, wrapS=GL_CLAMP_TO_EDGE, wrapT=GL_CLAMP_TO_EDGE)
             tx = pyrender.Texture(source=np.ascontiguousarray(atlas), source_channels="RGB", sampler=sampler)
             material = pyrender.MetallicRoughnessMaterial(baseColorTexture=tx, metallicFactor=0.0, roughnessFactor=1.0)
-            # each face its own corners: texture coordinates are per face corner
-            P = np.asarray(V, np.float32)[F[tex]].reshape(-1, 3)
-            uvt = np.asarray(uv, np.float32)[tex].reshape(-1, 2)
-            prims.append(pyrender.Primitive(positions=P, texcoord_0=uvt, material=material))
-        mesh = pyrender.Mesh(prims)
-        if self.mesh_node is not None:
-            self.scene.remove_node(self.mesh_node)
-        self.mesh_node = self.scene.add(mesh)
+        for node in self.nodes:
+            self.scene.remove_node(node)
+        self.nodes, bounds = [], []
+        for chunk in face_chunks(V, F, CHUNK_FACES) if len(F) else []:
+            prims = []
+            plain = chunk[~tex[chunk]]
+            if len(plain):  # the vertex-coloured faces: indexed, each vertex drawn once (no normals: FLAT)
+                used, local = np.unique(F[plain], return_inverse=True)
+                prims.append(indexed_primitive(V[used], local.reshape(-1, 3), np.asarray(C)[used]))
+            textured = chunk[tex[chunk]]
+            if len(textured):  # each face its own corners: texture coordinates are per face corner
+                P = V[F[textured]].reshape(-1, 3)
+                uvt = np.asarray(uv, np.float32)[textured].reshape(-1, 2)
+                prims.append(pyrender.Primitive(positions=P, texcoord_0=uvt, material=material))
+            corners = F[chunk].ravel()
+            bounds.append([[x[corners].min() for x in Vt], [x[corners].max() for x in Vt]])
+            self.nodes.append(self.scene.add(pyrender.Mesh(prims)))
+        self.bounds = np.asarray(bounds, float).reshape(-1, 2, 3)
+
+    def _cull(self, camera, pose: Pose) -> None:
+        """Draw only the chunks whose box meets the view of ``camera`` at ``pose`` (near to far plane)."""
+        from .tiles import boxes_in_view, frustum_planes
+
+        normals, offsets = frustum_planes(camera, pose, far=ZFAR)
+        seen = boxes_in_view(self.bounds, normals, offsets)
+        for node, s in zip(self.nodes, seen):
+            node.mesh.is_visible = bool(s)
+        self.drawn = int(seen.sum())
 
     @contextlib.contextmanager
     def _samples(self):
@@ -206,6 +259,7 @@ class PyrenderRenderer:
 
         K, w, h, mx, my, _ = pinhole_for(camera)
         cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
+        self._cull(camera, pose)
         node = self.scene.add(cam, pose=gl_camera_pose(pose))
         try:
             self.renderer.viewport_width, self.renderer.viewport_height = w, h

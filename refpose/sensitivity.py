@@ -1,8 +1,9 @@
 """How far off an initial pose may be for the refinement to still find the reference pose (the paper's
 Fig. 14): a grid of rotation × position errors around the reference pose (the true pose on a dataset with
 ground truth), ``trials`` random directions per cell, each start refined as rule refine_query refines
-(refpose.refine.Refiner; its own stop, ``stop_position_m`` / ``stop_rotation_deg``), success = ending within ``success_position_m`` and
-``success_rotation_deg`` of the reference, after iteration 1 and after the last.
+(refpose.refine.Refiner) but with the grid's own stop (``stop_position_m`` / ``stop_rotation_deg``),
+success = ending within ``success_position_m`` and ``success_rotation_deg`` of the reference, after
+iteration 1 and after the last.
 
 One job per query and cell (rules/sensitivity.smk), so that a cluster spreads them; the draws are seeded
 by the query, the cell and ``seed``: a job gives the same starts every time."""
@@ -33,9 +34,10 @@ class SensitivityConf(Section):
     seed: int = 0
     success_position_m: float = 0.25  # a start succeeds when it ends this close to the reference ...
     success_rotation_deg: float = 1.0  # ... and within this rotation
-    # a start's refinement stops once an iteration moves the camera less than this and turns it less than
-    # stop_rotation_deg (None: refine.stop_position_m / stop_rotation_deg, as refine_query): a fifth of the success thresholds; a
-    # converged start goes on moving by the loop's noise, 1-2 cm, which decides no success (docs/uncertainty.md)
+    # a start's refinement stops once an iteration moves the camera less than this and turns it less
+    # than stop_rotation_deg (None: refine's stop_position_m / stop_rotation_deg, as refine_query): a
+    # fifth of the success thresholds; a converged start goes on moving by the loop's noise, 1-2 cm,
+    # which decides no success (docs/uncertainty.md)
     stop_position_m: float | None = 0.05
     stop_rotation_deg: float | None = 0.2
     # cells of one query per job: 1, one job per cell (rule sensitivity_cell); more, rule sensitivity_batch

@@ -128,7 +128,7 @@ class RaycastRenderer:
         return rgb.reshape(h, w, 3), depth
 
 
-CHUNK_FACES = 1 << 16  # faces per chunk the pyrender renderer culls as one (measured in docs/scaling.md)
+CHUNK_FACES = 1 << 16  # faces per chunk the pyrender renderer culls as one (measured in docs/refine.md)
 
 
 def face_chunks(V, F, max_faces: int) -> list[np.ndarray]:

@@ -133,24 +133,27 @@ CHUNK_FACES = 1 << 16  # faces per chunk the pyrender renderer culls as one (mea
 
 def face_chunks(V, F, max_faces: int) -> list[np.ndarray]:
     """The face indices of ``F`` in compact groups of at most ``max_faces``: the faces split at the median
-    of their centroids along the longest side of their extent, again and again; each group in face
-    order."""
+    of their centroids along the longest side of their box (the centroids' box, cut at each median), again
+    and again; each group in face order."""
     F = np.asarray(F)
     if len(F) <= max_faces:
         return [np.arange(len(F))]
-    # three times the centroids (only their order counts), one contiguous array per axis: fast to reduce
+    # three times the centroids (only their order counts), one contiguous array per axis
     axes = [x[F[:, 0]] + x[F[:, 1]] + x[F[:, 2]] for x in np.asarray(V, np.float32).T]
-    out, todo = [], [np.arange(len(F))]
+    box = np.array([[x.min() for x in axes], [x.max() for x in axes]], np.float64)
+    out, todo = [], [(np.arange(len(F)), box)]
     while todo:
-        idx = todo.pop()
+        idx, box = todo.pop()
         if len(idx) <= max_faces:
             out.append(np.sort(idx))
             continue
-        c = [x[idx] for x in axes]
-        axis = int(np.argmax([x.max() - x.min() for x in c]))
+        axis = int(np.argmax(box[1] - box[0]))
+        values = axes[axis][idx]
         half = len(idx) // 2
-        order = np.argpartition(c[axis], half)
-        todo += [idx[order[half:]], idx[order[:half]]]
+        order = np.argpartition(values, half)
+        low, high = box.copy(), box.copy()
+        low[1, axis] = high[0, axis] = values[order[half]]
+        todo += [(idx[order[half:]], high), (idx[order[:half]], low)]
     return out
 
 
@@ -214,12 +217,18 @@ class PyrenderRenderer:
         for node in self.nodes:
             self.scene.remove_node(node)
         self.nodes, bounds = [], []
+        slot = np.full(len(V), -1, np.int64)  # vertex -> its index in the chunk at hand (-1 between chunks)
         for chunk in face_chunks(V, F, CHUNK_FACES) if len(F) else []:
             prims = []
             plain = chunk[~tex[chunk]]
             if len(plain):  # the vertex-coloured faces: indexed, each vertex drawn once (no normals: FLAT)
-                used, local = np.unique(F[plain], return_inverse=True)
-                prims.append(indexed_primitive(V[used], local.reshape(-1, 3), np.asarray(C)[used]))
+                ids = F[plain].ravel()
+                at = np.arange(len(ids))
+                slot[ids] = at  # one of each vertex's corners wins: the vertices, each once
+                used = ids[slot[ids] == at]
+                slot[used] = np.arange(len(used))
+                prims.append(indexed_primitive(V[used], slot[ids].reshape(-1, 3), np.asarray(C)[used]))
+                slot[used] = -1
             textured = chunk[tex[chunk]]
             if len(textured):  # each face its own corners: texture coordinates are per face corner
                 P = V[F[textured]].reshape(-1, 3)

@@ -75,6 +75,7 @@ def test_face_chunks_partition_the_faces_into_compact_groups():
     spans = sorted((x[c].min(), x[c].max()) for c in chunks)
     assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:]))
     assert [len(c) for c in face_chunks(V, F, 5000)] == [5000]
+    assert face_chunks(V, F[:0], 700) == []  # no face, no chunk
 
 
 def test_culled_chunks_render_what_the_whole_mesh_renders(monkeypatch):

@@ -134,10 +134,10 @@ CHUNK_FACES = 1 << 16  # faces per chunk the pyrender renderer culls as one (mea
 def face_chunks(V, F, max_faces: int) -> list[np.ndarray]:
     """The face indices of ``F`` in compact groups of at most ``max_faces``: the faces split at the median
     of their centroids along the longest side of their box (the centroids' box, cut at each median), again
-    and again; each group in face order."""
+    and again; each group in face order (none for no face)."""
     F = np.asarray(F)
     if len(F) <= max_faces:
-        return [np.arange(len(F))]
+        return [np.arange(len(F))] if len(F) else []
     # three times the centroids (only their order counts), one contiguous array per axis
     axes = [x[F[:, 0]] + x[F[:, 1]] + x[F[:, 2]] for x in np.asarray(V, np.float32).T]
     box = np.array([[x.min() for x in axes], [x.max() for x in axes]], np.float64)
@@ -155,6 +155,13 @@ def face_chunks(V, F, max_faces: int) -> list[np.ndarray]:
         low[1, axis] = high[0, axis] = values[order[half]]
         todo += [(idx[order[half:]], high), (idx[order[:half]], low)]
     return out
+
+
+def own_vertices(F) -> tuple[np.ndarray, np.ndarray]:
+    """(the vertices the faces ``F`` use, sorted; ``F`` (M, 3) in indices into those): a part of a mesh
+    as a mesh of its own (a tile, a chunk)."""
+    used, local = np.unique(np.asarray(F), return_inverse=True)
+    return used, local.reshape(-1, 3)
 
 
 def indexed_primitive(V, F, C):
@@ -217,18 +224,12 @@ class PyrenderRenderer:
         for node in self.nodes:
             self.scene.remove_node(node)
         self.nodes, bounds = [], []
-        slot = np.full(len(V), -1, np.int64)  # vertex -> its index in the chunk at hand (-1 between chunks)
-        for chunk in face_chunks(V, F, CHUNK_FACES) if len(F) else []:
+        for chunk in face_chunks(V, F, CHUNK_FACES):
             prims = []
             plain = chunk[~tex[chunk]]
             if len(plain):  # the vertex-coloured faces: indexed, each vertex drawn once (no normals: FLAT)
-                ids = F[plain].ravel()
-                at = np.arange(len(ids))
-                slot[ids] = at  # one of each vertex's corners wins: the vertices, each once
-                used = ids[slot[ids] == at]
-                slot[used] = np.arange(len(used))
-                prims.append(indexed_primitive(V[used], slot[ids].reshape(-1, 3), np.asarray(C)[used]))
-                slot[used] = -1
+                used, local = own_vertices(F[plain])
+                prims.append(indexed_primitive(V[used], local, np.asarray(C)[used]))
             textured = chunk[tex[chunk]]
             if len(textured):  # each face its own corners: texture coordinates are per face corner
                 P = V[F[textured]].reshape(-1, 3)

@@ -92,7 +92,7 @@ def cut_tiles(mesh_path, out_dir, tile_size_m: float, lod_voxel_m: float | None 
     each tile also gets up to that many coarser levels (:func:`coarse_levels`, in the index as ``lods``)."""
     from .. import io
     from ..mvs.texture import write_textured_ply
-    from . import load_render_mesh
+    from . import load_render_mesh, own_vertices
 
     if not tile_size_m > 0:
         raise ValueError(f"tile_size_m must be positive, got {tile_size_m}")
@@ -127,9 +127,8 @@ def cut_tiles(mesh_path, out_dir, tile_size_m: float, lod_voxel_m: float | None 
     for k, (s, e) in enumerate(zip(starts, list(starts[1:]) + [len(order)])):
         faces = order[s:e]
         ij = cell[faces[0]].tolist()
-        used, local = np.unique(F[faces], return_inverse=True)
+        used, Ft = own_vertices(F[faces])
         name = f"tile_{ij[0]:04d}_{ij[1]:04d}.ply"
-        Ft = local.reshape(-1, 3)
         if texture is not None:  # its faces' texture coordinates, into the shared atlas
             write_textured_ply(out_dir / name, TEXTURE, V[used], Ft, C[used], texture[0][faces])
         else:
@@ -139,9 +138,9 @@ def cut_tiles(mesh_path, out_dir, tile_size_m: float, lod_voxel_m: float | None 
             mine = per_tile[k]
             if not len(mine) or len(mine) >= LOD_MIN_REDUCTION * finer:  # kept only where it saves faces
                 continue
-            lused, llocal = np.unique(mine, return_inverse=True)
+            lused, llocal = own_vertices(mine)
             lname = f"{name[:-4]}.lod{len(lods) + 1}.ply"
-            io.write_mesh(out_dir / lname, Vl[lused], llocal.reshape(-1, 3), Cl[lused])
+            io.write_mesh(out_dir / lname, Vl[lused], llocal, Cl[lused])
             lods.append({"file": lname, "voxel_m": float(v), "faces": int(len(mine)), "vertices": int(len(lused))})
             lo, hi, finer = np.minimum(lo, Vl[lused].min(0)), np.maximum(hi, Vl[lused].max(0)), len(mine)
         tiles.append(

@@ -55,6 +55,7 @@ mvs:
   voxel: 0.03            # metres
   poisson_depth: 11
   trim_distance: 0.10    # metres
+  outlier_neighbours: 0  # 8: drop fused points with no 8 others within outlier_radius_m (0.12 m) before Poisson: accuracy p90 0.19 -> 0.09 m, completeness 0.86 -> 0.81 (docs/mvs.md)
   max_faces: 2000000
   texture: true          # render a texture baked from the best-facing day views (rule mesh_texture), not the vertex colours
   texel_m: 0.015         # metres per texel on the surface

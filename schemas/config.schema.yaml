@@ -69,9 +69,6 @@ properties:
       max_rel_depth: {type: number, exclusiveMinimum: 0, default: 0.01, description: relative depth difference within which a view confirms a depth (COLMAP's default)}
       max_grazing_gain: {type: number, minimum: 1, default: 1.0, description: "fusion tolerances (max_rel_depth, max_reproj_px) grow by 1/cos of the incidence on the confirming view's surface, up to this factor (1: COLMAP's fixed tolerances)"}
       grazing_max_normal_deg: {type: number, minimum: 0, maximum: 180, default: 15.0, description: "the grazing gain applies only where the confirming view's surface normal (from its depth map) is within this angle of the point's"}
-      fill_holes_px: {type: integer, minimum: 0, default: 0, description: "fusion fills holes of the depth maps up to this many pixels wide where a plane explains them (the row and the column interpolation of the inverse depth agree; 0: off)"}
-      fill_max_rel_diff: {type: number, exclusiveMinimum: 0, default: 0.01, description: "a hole's pixel is filled where its row and column interpolations agree within this relative difference"}
-      fill_min_consistent: {type: integer, minimum: 1, default: 2, description: "views (stereo or filled depths) that must confirm a filled depth"}
       free_space_margin: {type: number, minimum: 0, default: 0.02, description: "a view whose depth at a point's projection is this much (relative) behind the point sees through it (a free-space violation)"}
       max_violations_ratio: {type: number, minimum: 0, default: 1.0, description: "a fused point is dropped when more views than this times its confirming views see through it"}
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}
@@ -81,7 +78,7 @@ properties:
       density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}
       trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}
       outlier_neighbours: {type: integer, minimum: 0, default: 0, description: "before Poisson, fused points whose outlier_neighbours-th nearest other point is farther than outlier_radius_m are dropped (isolated depths; 0: off)"}
-      outlier_radius_m: {type: number, exclusiveMinimum: 0, default: 0.08, description: metres; see outlier_neighbours}
+      outlier_radius_m: {type: number, exclusiveMinimum: 0, default: 0.12, description: metres; see outlier_neighbours}
       trim_to_all_points: {type: boolean, default: true, description: "trim_distance counts from every fused point, the isolated ones that outlier_neighbours drops included"}
       max_faces: {type: integer, minimum: 1000, default: 2000000}
       texture: {type: boolean, default: true, description: "bake a texture for the mesh from the best-facing day view of each face (rule mesh_texture, refpose.mvs.texture) and render it in the refinement; false: the vertex colours"}

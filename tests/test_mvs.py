@@ -690,61 +690,33 @@ def test_run_mesh_refuses_to_publish_a_mesh_without_faces(tmp_path):
     assert not out.exists()
 
 
-def test_planar_fill_recovers_a_plane_and_leaves_edges_and_borders_empty(plane_scene):
-    """fill_planar_holes against the exact ray-plane depth: holes inside the slanted plane come back
-    within float rounding; a hole between two surfaces at different depths, and one that reaches the
-    image border, stay empty."""
-    views, _, depths = plane_scene
-    true = depths["ref"].astype(np.float64)
-    D = true.copy()
-    D[100:140, 60:110] = np.nan  # inside the plane: bracketed on all four sides
-    D[:30, 200:260] = np.nan  # touches the top border: no column bracket
-    filled, mask = fu.fill_planar_holes(D, max_span_px=64)
-    assert mask[100:140, 60:110].all()
-    rel = np.abs(filled[100:140, 60:110] - true[100:140, 60:110]) / true[100:140, 60:110]
-    assert rel.max() < 1e-6
-    assert not mask[:30, 200:260].any() and not mask[~np.isnan(D)].any()
-    # a step: the right half 30 % deeper, a hole across the edge; its rows bracket two surfaces and its
-    # columns one: the two interpolations disagree, and nothing is filled near the edge
-    step = true.copy()
-    step[:, 160:] *= 1.3
-    step[80:160, 130:190] = np.nan
-    f2, m2 = fu.fill_planar_holes(step, max_span_px=64)
-    assert not m2[80:160, 140:180].any()
-    # wider than the span: not filled
-    wide = true.copy()
-    wide[100:140, 20:300] = np.nan
-    assert not fu.fill_planar_holes(wide, max_span_px=64)[1].any()
+def test_isolated_points_are_dropped_before_poisson_and_the_surface_stays():
+    """drop_isolated against a brute-force count: on a square of points 3 cm apart (the fused cloud's
+    voxel grid) with floaters 0.3-1 m above it, exactly the points whose 8th nearest other point is
+    farther than the radius go: every floater, no point of the square. The cleaned cloud's mesh keeps
+    the square covered and has nothing above it."""
+    import open3d as o3d
 
+    from refpose.mvs.mesh import MeshConf, drop_isolated, poisson_mesh
 
-def test_fusion_keeps_confirmed_fills_and_the_same_stereo_points(plane_scene):
-    """With fills, a hole that the views share on the plane comes back as points on the plane once other
-    views confirm them; the stereo depths give the same points as without fills."""
-    views, imgs, depths = plane_scene
-    vs = views[:4]
-    for v in vs:
-        v.sources = [o.name for o in vs if o is not v]
-    holed = {}
-    for v in vs:  # the same patch of the plane missing from every view: a weak wall
-        D = depths[v.name].astype(np.float64).copy()
-        c = v.center
-        n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
-        u, w = np.meshgrid(np.arange(v.width) + 0.5, np.arange(v.height) + 0.5)
-        rays = np.stack([u, w, np.ones_like(u)], -1) @ np.linalg.inv(v.K).T @ v.R
-        X = c + ((8.0 - n @ c) / (rays @ n))[..., None] * rays  # the plane n·X = 8 on each pixel's ray
-        patch = (np.abs(X[..., 0]) < 0.6) & (np.abs(X[..., 1]) < 0.4)
-        D[patch] = np.nan
-        holed[v.name] = (D, patch)
-    rgb = np.repeat((imgs["ref"][..., None] * 255).astype(np.uint8), 3, axis=2)
-    others = {v.name: (v, holed[v.name][0]) for v in vs}
-    conf = fu.FusionConf(min_consistent=2, fill_holes_px=64)
-    plain = fu.fuse_view(vs[0], holed["ref"][0], rgb, others, fu.FusionConf(min_consistent=2))
-    filled = {name: fu.fill_planar_holes(D, 64) for name, (D, _) in holed.items()}
-    pts, _, nrm = fu.fuse_view(vs[0], holed["ref"][0], rgb, others, conf, filled=filled)
-    n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
-    assert holed["ref"][1].sum() > 1000
-    extra = len(pts) - len(plain[0])
-    assert extra > 0.9 * holed["ref"][1].sum()  # the hole's pixels, confirmed by the other views' fills
-    assert np.abs(pts @ n - 8.0).max() < 0.02
-    # fills only add points: every point of the stereo depths is there, unchanged
-    assert {tuple(r) for r in plain[0]} <= {tuple(r) for r in pts}
+    rng = np.random.default_rng(1)
+    g = np.arange(0, 2, 0.03)
+    square = np.c_[np.stack(np.meshgrid(g, g), -1).reshape(-1, 2), np.zeros(len(g) ** 2)]
+    floaters = np.c_[rng.uniform(0.2, 1.8, (40, 2)), rng.uniform(0.3, 1.0, 40)]
+    P = np.r_[square, floaters]
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P))
+    pcd.normals = o3d.utility.Vector3dVector(np.tile([0, 0, 1.0], (len(P), 1)))
+    pcd.colors = o3d.utility.Vector3dVector(np.full((len(P), 3), 0.5))
+    D = np.linalg.norm(P[:, None] - P[None], axis=-1)
+    eighth = np.sort(D, axis=1)[:, 8]  # column 0 is the point itself
+    kept, dropped = drop_isolated(pcd, 8, 0.12)
+    assert dropped == int((eighth > 0.12).sum()) == len(floaters)
+    np.testing.assert_array_equal(np.asarray(kept.points), P[eighth <= 0.12])
+    conf = MeshConf(poisson_depth=7, trim_distance=0.05, outlier_neighbours=8, outlier_radius_m=0.12)
+    clean, stats = poisson_mesh(pcd, conf)
+    assert stats["isolated_points"] == len(floaters)
+    V = np.asarray(clean.vertices)
+    assert np.abs(V[:, 2]).max() < 0.05  # nothing wrapped around the floaters
+    from scipy.spatial import cKDTree
+
+    assert np.percentile(cKDTree(V).query(square)[0], 99) < 0.03  # the square is still there

@@ -76,11 +76,6 @@ class FusionConf(Section):
     max_violations_ratio: float = 1.0  # drop points seen through by more views than this × the confirming ones
     max_grazing_gain: float = 1.0  # tolerances × 1/cos(incidence on the source's surface), at most this (1: COLMAP's fixed ones)
     grazing_max_normal_deg: float = 15.0  # ... only where the confirming view's surface normal is within this of the point's
-    fill_holes_px: int = (
-        0  # fill holes up to this wide where a plane explains them (refpose.mvs.fusion.fill_planar_holes; 0: off)
-    )
-    fill_max_rel_diff: float = 0.01  # ... where the row and the column interpolation agree within this (relative)
-    fill_min_consistent: int = 2  # views that must confirm a filled depth (filled or stereo depths)
 
 
 @dataclass(frozen=True)
@@ -89,7 +84,7 @@ class MeshConf(Section):
 
     poisson_depth: int = 11
     outlier_neighbours: int = 0  # drop fused points whose outlier_neighbours-th nearest other point is ... (0: off)
-    outlier_radius_m: float = 0.08  # ... farther than this (metres): isolated depths, mostly wrong
+    outlier_radius_m: float = 0.12  # ... farther than this (metres): isolated depths, mostly wrong
     trim_to_all_points: bool = True  # trim_distance counts from every fused point, the isolated ones included
     density_quantile: float = 0.02  # drop vertices whose Poisson density is in this lowest quantile
     trim_distance: float = 0.10  # metres: drop vertices farther than this from every fused point

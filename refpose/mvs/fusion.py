@@ -45,42 +45,6 @@ def sample_depth(D: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return near, bil
 
 
-def _row_fill(inv: np.ndarray, max_span: int) -> np.ndarray:
-    """Each missing pixel's value interpolated linearly along its row between the nearest valid pixels to
-    its left and right, where both exist at most ``max_span`` pixels apart; NaN elsewhere (and at valid pixels)."""
-    H, W = inv.shape
-    valid = np.isfinite(inv)
-    col = np.broadcast_to(np.arange(W), (H, W))
-    left = np.maximum.accumulate(np.where(valid, col, -1), axis=1)
-    right = np.minimum.accumulate(np.where(valid, col, W)[:, ::-1], axis=1)[:, ::-1]
-    ok = ~valid & (left >= 0) & (right < W) & (right - left <= max_span)
-    rows = np.arange(H)[:, None]
-    a, b = inv[rows, np.clip(left, 0, W - 1)], inv[rows, np.clip(right, 0, W - 1)]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        w = (col - left) / (right - left)
-    return np.where(ok, a + (b - a) * w, np.nan)
-
-
-def fill_planar_holes(depth: np.ndarray, max_span_px: int, max_rel_diff: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """(depth map with holes filled, mask of the filled pixels) where a plane explains a hole: the inverse
-    depth of a plane is affine in the image coordinates, so along a row (or a column) it is the linear
-    interpolation of the valid pixels that bracket the hole. A missing pixel is filled where the interpolation
-    along its row and the one along its column both exist (brackets at most ``max_span_px`` apart) and agree
-    within ``max_rel_diff``: a weakly textured wall between its windows and edges, a plain stretch of road.
-    Across a depth edge, or where the hole reaches the border (the sky above the roofs), the two disagree or
-    one is missing, and the pixel stays empty. The fusion's multi-view test then has to confirm each fill."""
-    valid = np.isfinite(depth) & (depth > 0)
-    with np.errstate(divide="ignore"):
-        inv = np.where(valid, 1.0 / np.where(valid, depth, 1.0), np.nan)
-    h = _row_fill(inv, max_span_px)
-    v = _row_fill(inv.T, max_span_px).T
-    with np.errstate(invalid="ignore"):
-        agree = np.isfinite(h) & np.isfinite(v) & (np.abs(h - v) <= max_rel_diff * np.minimum(h, v)) & (h > 0) & (v > 0)
-    out = depth.copy()
-    out[agree] = 2.0 / (h[agree] + v[agree])
-    return out, agree
-
-
 def normals_from_depth(v: View, depth: np.ndarray) -> np.ndarray:
     """World-frame normals (H, W, 3) from differences of the depth map's 3D points, oriented towards
     the camera (NaN on the border and where a neighbour is missing)."""
@@ -108,9 +72,6 @@ def fuse_view(
     others: dict[str, tuple[View, np.ndarray]],
     conf: FusionConf,
     normals: dict[str, np.ndarray] | None = None,
-    filled: dict[str, tuple[np.ndarray, np.ndarray]] | None = None,
-    pixels: np.ndarray | None = None,
-    return_kept: bool = False,
 ):
     """Points of ``v``'s depth map that ``conf.min_consistent`` of its source views confirm (depth and
     reprojection agree), each averaged with its confirmations: (points (N, 3), colours (N, 3) in 0..1,
@@ -121,30 +82,13 @@ def fuse_view(
     applies only where the confirming view's own map has a surface normal within
     ``conf.grazing_max_normal_deg`` of the point's there (COLMAP's fusion compares normals too): a wrong
     depth has a noisy normal, often a grazing one, and two views rarely agree on it. ``normals``
-    ({name: H×W×3 world normals}) are the views' normal maps when the caller has them (else computed).
-
-    ``filled`` ({name: (depth map with fills, mask of the filled pixels)}, :func:`fill_planar_holes`):
-    ``v``'s fills become points too, and each needs ``conf.fill_min_consistent`` confirmations, from the
-    other views' stereo or filled depths (the maps of ``filled``), and only their stereo depths see
-    through it. The stereo depths (``depth``, ``others``) are confirmed by stereo depths alone, as without
-    fills, so they give the same points either way. ``pixels`` (H×W mask): fuse only these pixels of
-    ``v``; ``return_kept``: also return the mask of the pixels that became points."""
+    ({name: H×W×3 world normals}) are the views' normal maps when the caller has them (else computed)."""
     normals = {} if normals is None else normals
-    filled = {} if filled is None else filled
-    if v.name in filled:
-        depth_all, fill_mask = filled[v.name]
-    else:
-        depth_all, fill_mask = depth, None
-    if pixels is not None:
-        depth_all = np.where(pixels, depth_all, np.nan)
-    uv, Xc = backproject(v, depth_all, conf.stride)
-    kept = np.zeros(depth.shape, bool)
+    uv, Xc = backproject(v, depth, conf.stride)
     if len(uv) == 0:
-        empty = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
-        return (*empty, kept) if return_kept else empty
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
     Xw = to_world(Xc, v.R, v.t)
     px = (uv - COLMAP_FROM_OPENCV).astype(int)
-    mine = fill_mask[px[:, 1], px[:, 0]] if fill_mask is not None else np.zeros(len(Xw), bool)
     gain = conf.max_grazing_gain > 1
     if v.name in normals:
         normal = normals[v.name][px[:, 1], px[:, 0]].astype(np.float64)
@@ -153,8 +97,6 @@ def fuse_view(
         if gain:  # other views' points will need it as a confirming view's normal map
             normals[v.name] = nmap.astype(np.float32)
         normal = nmap[px[:, 1], px[:, 0]]
-    if mine.any():  # a filled depth's normal from the filled map (the stereo map has none there)
-        normal[mine] = normals_from_depth(v, depth_all)[px[mine, 1], px[mine, 0]]
     count = np.zeros(len(Xw), int)
     violations = np.zeros(len(Xw), int)
     acc = Xw.copy()
@@ -179,45 +121,26 @@ def fuse_view(
             g = np.where(agree, g, 1.0)
             tol_d, tol_px = tol_d * g, tol_px * g
         pix = pinhole_rays(s.K, np.nan_to_num(p))
-
-        def confirm(D):
-            """(confirmed, the confirming world points) by the map ``D`` of view ``s``."""
-            ok = np.zeros(len(Xw), bool)
-            conf_X = np.zeros_like(Xw)
-            nearest, interpolated = sample_depth(D, p)
-            for ds in (nearest, interpolated):  # a view confirms with either its nearest or its interpolated depth
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    rel = np.abs(z - ds) / ds
-                # back-project the source's depth at that (sub-pixel) position and reproject into v
-                Xs_w = to_world(pix * np.nan_to_num(ds)[:, None], s.R, s.t)
-                back, _ = _project(v, Xs_w)
-                err = np.linalg.norm(back - uv, axis=1)
-                new = ~ok & np.isfinite(ds) & (z > 0) & (rel < tol_d) & (err < tol_px)
-                conf_X[new] = Xs_w[new]
-                ok |= new
-            return ok, conf_X, nearest
-
-        ok, conf_X, nearest = confirm(Ds)
-        if mine.any():  # the fills: confirmed by the source's map with its fills, seen through by its stereo depths
-            F, F_mask = filled.get(name, (Ds, None))
-            ok_f, conf_f, near_f = confirm(F)
-            if F_mask is not None:
-                h, w = F.shape
-                q = np.round(np.nan_to_num(p, nan=-1.0, posinf=-1.0, neginf=-1.0) - COLMAP_FROM_OPENCV).astype(int)
-                near_f[F_mask[np.clip(q[:, 1], 0, h - 1), np.clip(q[:, 0], 0, w - 1)]] = np.nan
-            ok, conf_X = np.where(mine, ok_f, ok), np.where(mine[:, None], conf_f, conf_X)
-            nearest = np.where(mine, near_f, nearest)
+        ok = np.zeros(len(Xw), bool)
+        conf_X = np.zeros_like(Xw)
+        nearest, interpolated = sample_depth(Ds, p)
+        for ds in (nearest, interpolated):  # a view confirms with either its nearest or its interpolated depth
+            with np.errstate(invalid="ignore", divide="ignore"):
+                rel = np.abs(z - ds) / ds
+            # back-project the source's depth at that (sub-pixel) position and reproject into v
+            Xs_w = to_world(pix * np.nan_to_num(ds)[:, None], s.R, s.t)
+            back, _ = _project(v, Xs_w)
+            err = np.linalg.norm(back - uv, axis=1)
+            new = ~ok & np.isfinite(ds) & (z > 0) & (rel < tol_d) & (err < tol_px)
+            conf_X[new] = Xs_w[new]
+            ok |= new
         count += ok
         acc[ok] += conf_X[ok]
         # free-space violation: that view sees a surface well behind the point, so it sees through it
         with np.errstate(invalid="ignore"):
             violations += ~ok & (z > 0) & (nearest > z * (1 + conf.free_space_margin))
-    need = np.where(mine, conf.fill_min_consistent, conf.min_consistent)
-    keep = (count >= need) & (violations <= conf.max_violations_ratio * count)
+    keep = (count >= conf.min_consistent) & (violations <= conf.max_violations_ratio * count)
     pts = acc[keep] / (count[keep] + 1)[:, None]
     px = px[keep]
     cols = rgb[px[:, 1], px[:, 0]].astype(np.float64) / 255.0
-    if return_kept:
-        kept[px[:, 1], px[:, 0]] = True
-        return pts, cols, normal[keep], kept
     return pts, cols, normal[keep]

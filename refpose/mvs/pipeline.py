@@ -254,25 +254,15 @@ _FUSING = (
 
 
 def _fuse_job(name: str):
-    views, others, read_rgb, fconf, normals, filled = _FUSING
-    if filled is None:  # the stereo depths; with fills to come, also which pixels became points
-        return fu.fuse_view(
-            views[name], others[name][1], read_rgb(name), others, fconf, normals, return_kept=fconf.fill_holes_px > 0
-        )
-    if name not in filled:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
-    D, mask = filled[name]
-    return fu.fuse_view(views[name], D, read_rgb(name), others, fconf, normals, filled, pixels=mask)
+    views, others, read_rgb, fconf, normals = _FUSING
+    return fu.fuse_view(views[name], others[name][1], read_rgb(name), others, fconf, normals)
 
 
 def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf, threads: int = 1):
     """(voxel-filtered Open3D cloud, consistent points before the voxel filter, points per view) of the
     depth maps ``depth`` ({name: H×W}), ``threads`` views at once (in forked worker processes: the same
     cloud for any number, but for the float32 rounding of the normal maps that other views' fusion cached);
-    RefposeError when no depth is confirmed. With ``fconf.fill_holes_px`` a second pass fills the holes of
-    each view's confirmed depths that a plane explains (:func:`refpose.mvs.fusion.fill_planar_holes`: where
-    stereo found no depth, or one the other views did not confirm) and adds the fills that other views
-    confirm (``fill_min_consistent``)."""
+    RefposeError when no depth is confirmed."""
     import open3d as o3d
 
     global _FUSING
@@ -281,36 +271,15 @@ def fuse_all(views: dict, depth: dict, read_rgb, fconf: fu.FusionConf, threads: 
     # the views' normal maps, computed once (in each worker) when the grazing gain needs them (float32: 2.4 MB per 512 × 384 view)
     normals = {}
     per_view = {}
-    kept = {}
     names = sorted(depth)
-
-    def collect(results, what):
-        for i, (name, r) in enumerate(zip(names, results), 1):
-            p, c, n = r[:3]
-            if len(r) == 4:
-                kept[name] = r[3]
+    _FUSING = (views, others, read_rgb, fconf, normals)
+    try:
+        for i, (name, (p, c, n)) in enumerate(zip(names, _map(_fuse_job, names, threads)), 1):
             ok = np.isfinite(n).all(axis=1)
             pts.append(p[ok]), cols.append(c[ok]), nrms.append(n[ok])
-            per_view[name] = per_view.get(name, 0) + int(ok.sum())
-            if i % 10 == 0 or i == len(names):
-                log.info(f"{what} {i}/{len(names)} views, {sum(len(x) for x in pts)} consistent points")
-
-    _FUSING = (views, others, read_rgb, fconf, normals, None)
-    try:
-        collect(_map(_fuse_job, names, threads), "fused")
-        if fconf.fill_holes_px > 0:  # holes of the confirmed depths that a plane explains, then their confirmation
-            filled = {}
-            for n in names:
-                confirmed = np.where(kept[n], depth[n], np.nan)
-                filled[n] = fu.fill_planar_holes(confirmed, fconf.fill_holes_px, fconf.fill_max_rel_diff)
-            log.info(
-                f"filled {sum(int(m.sum()) for _, m in filled.values())} pixels of {len(filled)} maps' confirmed depths "
-                f"(holes up to {fconf.fill_holes_px} px that a plane explains); confirming them"
-            )
-            before = sum(len(x) for x in pts)
-            _FUSING = (views, others, read_rgb, fconf, normals, filled)
-            collect(_map(_fuse_job, names, threads), "fills of")
-            log.info(f"{sum(len(x) for x in pts) - before} filled depths confirmed")
+            per_view[name] = int(ok.sum())
+            if i % 10 == 0 or i == len(depth):
+                log.info(f"fused {i}/{len(depth)} views, {sum(len(x) for x in pts)} consistent points")
     finally:
         _FUSING = None
     P = np.concatenate(pts) if pts else np.zeros((0, 3))

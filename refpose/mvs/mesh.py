@@ -29,7 +29,8 @@ def poisson_mesh(pcd, conf: MeshConf = MeshConf(), threads: int = 1):
     pts = np.asarray(pcd.points)
     tree = cKDTree(pts)
     V = np.asarray(mesh.vertices)
-    dist, nn = (tree if len(every) == len(pts) or not conf.trim_to_all_points else cKDTree(every)).query(V, k=1, workers=threads)
+    trim_tree = cKDTree(every) if conf.trim_to_all_points and len(every) != len(pts) else tree
+    dist, _ = trim_tree.query(V, k=1, workers=threads)
     drop = (dens < np.quantile(dens, conf.density_quantile)) | (dist > conf.trim_distance)
     mesh.remove_vertices_by_mask(drop)
     mesh.remove_unreferenced_vertices()
@@ -49,8 +50,8 @@ def drop_isolated(pcd, k: int, radius: float, threads: int = 1):
     """(the cloud without its isolated points, how many were dropped): a point is isolated where its
     ``k``-th nearest other point is farther than ``radius``. On the fused cloud's voxel grid a surface
     gives every point dozens of neighbours within 10 cm; a wrong depth that one view confirmed by chance
-    floats alone, and Poisson would wrap a surface around it (on synthtown 56 % of the points so dropped
-    are more than 10 cm off the true surface, against 4 % of those kept)."""
+    floats alone, and Poisson would wrap a surface around it (on synthtown, 8 within 0.12 m: 72 % of the
+    points so dropped are more than 10 cm off the true surface, against 7 % of those kept)."""
     from scipy.spatial import cKDTree
 
     P = np.asarray(pcd.points)

@@ -42,6 +42,48 @@ def _subschema(schema: dict, path) -> dict:
     return s
 
 
+def _schema_types(schema: dict) -> set[str]:
+    t = schema.get("type", [])
+    types = {t} if isinstance(t, str) else set(t)
+    for alt in schema.get("anyOf", []) + schema.get("oneOf", []):
+        types |= _schema_types(alt)
+    return types
+
+
+_IS_TYPE = {
+    "integer": lambda x: isinstance(x, int) and not isinstance(x, bool),
+    "number": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool),
+    "boolean": lambda x: isinstance(x, bool),
+    "null": lambda x: x is None,
+    "array": lambda x: isinstance(x, list),
+    "object": lambda x: isinstance(x, dict),
+}
+
+
+def typed_cli_values(value, schema: dict):
+    """``value`` with the strings that Snakemake's ``--config`` leaves inside a mapping or a list read as
+    YAML, where the schema wants a number, a boolean or null there and the string reads as one.
+    ``--config 'sfm={max_num_features: 8192}'`` reaches the workflow as ``{"max_num_features": "8192"}``
+    (Snakemake reads such a value with YAML's base loader, which keeps every scalar a string), which the
+    schema would refuse. A top-level value (``--config reproducible=true``) is typed by Snakemake already."""
+    if isinstance(value, dict):
+        return {k: typed_cli_values(v, _subschema(schema, [k])) for k, v in value.items()}
+    if isinstance(value, list):
+        items = schema.get("items")
+        return [typed_cli_values(v, items if isinstance(items, dict) else {}) for v in value]
+    if not isinstance(value, str):
+        return value
+    types = _schema_types(schema)
+    wanted = [t for t in types if t in _IS_TYPE and not (t == "null" and value not in ("null", "~"))]
+    if not wanted or ("string" in types and "null" not in wanted):
+        return value
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError:
+        return value
+    return parsed if any(_IS_TYPE[t](parsed) for t in wanted) else value
+
+
 def explain_errors(config: dict, schema: dict) -> list[str]:
     """Human-readable problems of ``config`` against ``schema`` (empty when valid)."""
     import jsonschema

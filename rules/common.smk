@@ -10,7 +10,7 @@ sys.path.insert(0, str(Path(workflow.basedir)))  # the refpose package, also wit
 from snakemake.exceptions import WorkflowError
 from snakemake.utils import validate
 
-from refpose.config import check_config
+from refpose.config import check_config, load_schema, typed_cli_values
 from refpose.dataset import BASE_MODEL, IMAGES, LIST_FILES
 from refpose.errors import ConfigError, RefposeError
 from refpose.evaluate.conf import EvaluateConf
@@ -20,6 +20,7 @@ from refpose.plan import plan_dataset, plan_names
 from refpose.uncertainty import check_settings as check_uncertainty_settings
 
 _SCHEMA = Path(workflow.basedir) / "schemas" / "config.schema.yaml"
+config.update(typed_cli_values(dict(config), load_schema(_SCHEMA)))  # --config 'sfm={max_num_features: 8192}'
 try:
     check_config(config, _SCHEMA)  # messages that name the key and suggest a spelling
 except ConfigError as e:

@@ -191,3 +191,31 @@ def test_nan_and_infinite_numbers_are_named(config):
         check_config(config, SCHEMA)
     assert "refine.ransac_max_error_px: nan is not a finite number" in str(e.value)
     assert "mvs.voxel: inf is not a finite number" in str(e.value)
+
+
+def test_nested_command_line_values_are_typed_by_the_schema(config, tmp_path):
+    """Snakemake's own parser of --config keeps every scalar inside a mapping a string; the workflow reads
+    them as YAML where the schema wants a number, a boolean or null, and leaves the rest as they are."""
+    from snakemake.cli import parse_config
+
+    from refpose.config import check_config, load_schema, typed_cli_values
+
+    schema = load_schema(SCHEMA)
+    cli = parse_config(
+        [
+            "sfm={max_num_features: 8192, refine_intrinsics: true}",
+            "refine={features: xfeat, tile_far_m: null, views: [mesh], min_effective_inliers: 12}",
+            "baselines={learned_features: null}",
+        ]
+    )
+    assert cli["sfm"]["max_num_features"] == "8192"  # what Snakemake gives
+    typed = typed_cli_values(cli, schema)
+    assert typed["sfm"] == {"max_num_features": 8192, "refine_intrinsics": True}
+    assert typed["refine"] == {"features": "xfeat", "tile_far_m": None, "views": ["mesh"], "min_effective_inliers": 12}
+    assert typed["baselines"] == {"learned_features": None}
+    merged = {**config, **{k: {**config.get(k, {}), **v} for k, v in typed.items()}}
+    check_config(merged, SCHEMA)
+    # a value that is no number stays a string, and the check names it
+    bad = typed_cli_values(parse_config(["sfm={max_num_features: lots}"]), schema)
+    with pytest.raises(ConfigError, match=r"sfm\.max_num_features: 'lots' is not of type 'integer'"):
+        check_config({**config, "sfm": {**config["sfm"], **bad["sfm"]}}, SCHEMA)

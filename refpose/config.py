@@ -74,8 +74,12 @@ def typed_cli_values(value, schema: dict):
     if not isinstance(value, str):
         return value
     types = _schema_types(schema)
-    wanted = [t for t in types if t in _IS_TYPE and not (t == "null" and value not in ("null", "~"))]
-    if not wanted or ("string" in types and "null" not in wanted):
+    is_null = value in ("null", "~")
+    if "string" in types:  # a string is valid there: only YAML's null means something else
+        wanted = ["null"] if "null" in types and is_null else []
+    else:
+        wanted = [t for t in types if t in _IS_TYPE and (t != "null" or is_null)]
+    if not wanted:
         return value
     try:
         parsed = yaml.safe_load(value)

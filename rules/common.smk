@@ -20,7 +20,7 @@ from refpose.plan import plan_dataset, plan_names
 from refpose.uncertainty import check_settings as check_uncertainty_settings
 
 _SCHEMA = Path(workflow.basedir) / "schemas" / "config.schema.yaml"
-config.update(typed_cli_values(dict(config), load_schema(_SCHEMA)))  # --config 'sfm={max_num_features: 8192}'
+config.update(typed_cli_values(config, load_schema(_SCHEMA)))  # --config 'sfm={max_num_features: 8192}'
 try:
     check_config(config, _SCHEMA)  # messages that name the key and suggest a spelling
 except ConfigError as e:

@@ -193,7 +193,7 @@ def test_nan_and_infinite_numbers_are_named(config):
     assert "mvs.voxel: inf is not a finite number" in str(e.value)
 
 
-def test_nested_command_line_values_are_typed_by_the_schema(config, tmp_path):
+def test_nested_command_line_values_are_typed_by_the_schema(config):
     """Snakemake's own parser of --config keeps every scalar inside a mapping a string; the workflow reads
     them as YAML where the schema wants a number, a boolean or null, and leaves the rest as they are."""
     from snakemake.cli import parse_config

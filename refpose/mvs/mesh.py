@@ -18,18 +18,19 @@ def poisson_mesh(pcd, conf: MeshConf = MeshConf(), threads: int = 1):
     from scipy.spatial import cKDTree
 
     stats = {}
-    every = np.asarray(pcd.points)
+    every = None  # the tree of every fused point, where isolated ones are dropped
     if conf.outlier_neighbours > 0:
-        pcd, stats["isolated_points"] = drop_isolated(pcd, conf.outlier_neighbours, conf.outlier_radius_m, threads)
+        every = cKDTree(np.asarray(pcd.points))
+        pcd, stats["isolated_points"] = drop_isolated(pcd, conf.outlier_neighbours, conf.outlier_radius_m, threads, every)
     mesh, dens = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
         pcd, depth=conf.poisson_depth, linear_fit=False, n_threads=threads
     )
     dens = np.asarray(dens)
     stats.update(poisson_vertices=len(mesh.vertices), poisson_faces=len(mesh.triangles))
     pts = np.asarray(pcd.points)
-    tree = cKDTree(pts)
+    tree = cKDTree(pts)  # the points Poisson saw: they colour the mesh
+    trim_tree = every if every is not None and conf.trim_to_all_points else tree
     V = np.asarray(mesh.vertices)
-    trim_tree = cKDTree(every) if conf.trim_to_all_points and len(every) != len(pts) else tree
     dist, _ = trim_tree.query(V, k=1, workers=threads)
     drop = (dens < np.quantile(dens, conf.density_quantile)) | (dist > conf.trim_distance)
     mesh.remove_vertices_by_mask(drop)
@@ -46,18 +47,20 @@ def poisson_mesh(pcd, conf: MeshConf = MeshConf(), threads: int = 1):
     return mesh, stats
 
 
-def drop_isolated(pcd, k: int, radius: float, threads: int = 1):
+def drop_isolated(pcd, k: int, radius: float, threads: int = 1, tree=None):
     """(the cloud without its isolated points, how many were dropped): a point is isolated where its
     ``k``-th nearest other point is farther than ``radius``. On the fused cloud's voxel grid a surface
     gives every point dozens of neighbours within 10 cm; a wrong depth that one view confirmed by chance
     floats alone, and Poisson would wrap a surface around it (on synthtown, 8 within 0.12 m: 72 % of the
-    points so dropped are more than 10 cm off the true surface, against 7 % of those kept)."""
+    points so dropped are more than 10 cm off the true surface, against 7 % of those kept). ``tree``: a
+    scipy cKDTree of the cloud's points, where the caller has one."""
     from scipy.spatial import cKDTree
 
     P = np.asarray(pcd.points)
     if len(P) <= k:
         raise RefposeError(f"the fused cloud has {len(P)} points: too few for mvs.outlier_neighbours={k}")
-    dist, _ = cKDTree(P).query(P, k=[k + 1], workers=threads)  # the point itself is its nearest
+    tree = cKDTree(P) if tree is None else tree
+    dist, _ = tree.query(P, k=[k + 1], workers=threads)  # the point itself is its nearest
     keep = np.flatnonzero(dist[:, 0] <= radius)
     if len(keep) == 0:
         raise RefposeError(f"every fused point is isolated (mvs.outlier_neighbours={k}, mvs.outlier_radius_m={radius})")

@@ -251,7 +251,7 @@ def test_tiles_hold_every_face_once_unchanged(block_mesh, tmp_path):
 
 
 def test_frustum_keeps_the_boxes_in_view():
-    from refpose.render.tiles import boxes_in_view, frustum_planes
+    from refpose.render.gl import boxes_in_view, frustum_planes
 
     cam = make_camera("PINHOLE", 200, 100, [100, 100, 100, 50])  # 90 deg wide, 53 deg high
     pose = Pose.identity()  # at the origin, looking along +z, x right, y down

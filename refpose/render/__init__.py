@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from ..cameras import homogeneous, sample_inverse_depth  # noqa: E402
 from ..errors import InputError  # noqa: E402
 from ..poses import Pose, directions_to_world  # noqa: E402
-from .gl import ZFAR, ZNEAR, gl_camera_pose, pinhole_for  # noqa: E402
+from .gl import ZFAR, ZNEAR, boxes_in_view, frustum_planes, gl_camera_pose, pinhole_for  # noqa: E402
 
 
 def load_mesh(path):
@@ -242,7 +242,6 @@ class PyrenderRenderer:
 
     def _cull(self, camera, pose: Pose) -> None:
         """Draw only the chunks whose box meets the view of ``camera`` at ``pose`` (near to far plane)."""
-        from .tiles import boxes_in_view, frustum_planes
 
         normals, offsets = frustum_planes(camera, pose, far=ZFAR)
         seen = boxes_in_view(self.bounds, normals, offsets)

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .gl import boxes_in_view, frustum_planes
 
 INDEX = "index.json"
 LOD_MIN_REDUCTION = 0.7  # a coarser level is kept only with fewer than this fraction of the finer level's faces
@@ -207,43 +208,6 @@ def read_index(path) -> tuple[Path, dict]:
     if index.get("texture") not in (None, TEXTURE):
         raise InputError(f"'texture' must be {TEXTURE!r} or null, got {index.get('texture')!r}", index_path)
     return index_path.parent, index
-
-
-def frustum_planes(camera, pose, margin_deg: float = 0.0, far: float = math.inf) -> tuple[np.ndarray, np.ndarray]:
-    """(normals (k, 3), offsets (k,)) of the world-frame half-spaces n·x + d >= 0 whose intersection is
-    the view of the renderer's pinhole image of ``camera`` (refpose.render.gl.pinhole_for, one pixel more
-    on every side) at ``pose``, each side turned ``margin_deg`` outwards, from the camera centre to
-    ``far`` (inf: no far plane)."""
-    from .gl import pinhole_for
-
-    K, w, h = pinhole_for(camera)[:3]
-    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
-    lim = math.radians(89.0)
-
-    def side(t, sign):  # tan of a side's angle from the axis, turned outwards by the margin
-        a = math.atan(t) + sign * math.radians(margin_deg)
-        return math.tan(min(max(a, -lim), lim))
-
-    tl, tr = side((-1 - cx) / fx, -1), side((w + 1 - cx) / fx, 1)
-    tt, tb = side((-1 - cy) / fy, -1), side((h + 1 - cy) / fy, 1)
-    n = [[1, 0, -tl], [-1, 0, tr], [0, 1, -tt], [0, -1, tb], [0, 0, 1]]  # x/z > tl, x/z < tr, ..., z > 0
-    d = [0.0] * 5
-    if math.isfinite(far):
-        n.append([0, 0, -1])
-        d.append(far)
-    n_cam, d_cam = np.asarray(n, float), np.asarray(d)
-    # n_c · (R x + t) + d = (Rᵀ n_c) · x + (n_c · t + d)
-    return n_cam @ pose.R, n_cam @ pose.t + d_cam
-
-
-def boxes_in_view(bounds: np.ndarray, normals: np.ndarray, offsets: np.ndarray, grow: float = 0.0) -> np.ndarray:
-    """Which boxes ``bounds`` (k, 2, 3), each grown by ``grow`` on every side, are not wholly outside one
-    of the half-spaces: every box that meets their intersection is kept (some near its edges that do not,
-    too: a superset)."""
-    lo, hi = bounds[:, 0] - grow, bounds[:, 1] + grow
-    # the corner of each box farthest along each normal
-    far_corner = np.where(normals[None] > 0, hi[:, None], lo[:, None])  # (k, planes, 3)
-    return ((far_corner * normals[None]).sum(-1) + offsets[None] >= 0).all(1)
 
 
 class TiledRenderer:

@@ -70,7 +70,7 @@ sensitivity:
   queries: 4
   stop_position_m: 0.05   # a start stops once an iteration moves it less than this and ...
   stop_rotation_deg: 0.2  # ... turns it less than this (null: refine.stop_*, as refine_query); success is 0.25 m / 1 deg
-  cells_per_job: 1   # 1: a job per query and cell (for a cluster); 25: a job per query, the mesh loaded once
+  cells_per_job: 25  # 25: a job per query, the mesh and networks loaded once; 1: a job per query and cell (profiles/slurm, for a cluster)
 
 # Initial poses of the night queries: from initial_poses.txt ("given") or from the registered pose of
 # the day photo taken beside the query (day_night_pairs.txt); `prefer` decides when a query has both.

@@ -40,9 +40,10 @@ class SensitivityConf(Section):
     # which decides no success (docs/uncertainty.md)
     stop_position_m: float | None = 0.05
     stop_rotation_deg: float | None = 0.2
-    # cells of one query per job: 1, one job per cell (rule sensitivity_cell); more, rule sensitivity_batch
-    # runs them with the mesh, the networks and the query's features loaded once (results unchanged)
-    cells_per_job: int = 1
+    # cells of one query per job: 1, one job per cell (rule sensitivity_cell), for a cluster to spread
+    # (profiles/slurm sets it); more, rule sensitivity_batch runs them with the mesh, the networks and the
+    # query's features loaded once (results unchanged): 25, a job per query, on one machine
+    cells_per_job: int = 25
 
 
 def cell_name(rotation_deg: float, position_m: float) -> str:

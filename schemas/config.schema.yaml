@@ -190,7 +190,7 @@ properties:
       success_rotation_deg: {type: number, exclusiveMinimum: 0, default: 1.0, description: ... and within this rotation}
       stop_position_m: {type: [number, "null"], exclusiveMinimum: 0, default: 0.05, description: "a start's refinement stops once an iteration moves the camera less than this ... (null: refine.stop_position_m, as rule refine_query)"}
       stop_rotation_deg: {type: [number, "null"], exclusiveMinimum: 0, default: 0.2, description: "... and turns it less than this (null: refine.stop_rotation_deg)"}
-      cells_per_job: {type: integer, minimum: 1, default: 1, description: "cells of one query per job: 1, one job per cell (rule sensitivity_cell), which a cluster spreads; more, rule sensitivity_batch runs them with the mesh, the networks and the query's features loaded once (the records are the same)"}
+      cells_per_job: {type: integer, minimum: 1, default: 25, description: "cells of one query per job: 1, one job per cell (rule sensitivity_cell), which a cluster spreads (profiles/slurm); more, as the default 25 (a job per query on one machine), rule sensitivity_batch runs them with the mesh, the networks and the query's features loaded once (the records are the same)"}
   evaluate:
     type: object
     description: "scoring localization results against the reference poses (docs/evaluate.md): rule evaluate, the DCRE points, the Table-1 twin"

@@ -120,6 +120,7 @@ def test_profiles_parse_and_agree():
     assert slurm["executor"] == gpu["executor"] == "slurm" and "executor" not in local
     assert slurm["default-resources"] == DEFAULT  # the rules without a measured estimate
     assert slurm["slurm-status-command"] == "squeue"  # no accounting storage needed (README)
+    assert slurm["config"] == ["sensitivity={cells_per_job: 1}"]  # the grid spread over the cluster
     # the GPU profile is the CPU one plus the GPU request of the depth maps
     assert {k: v for k, v in gpu.items() if k != "set-resources"} == slurm
     assert gpu["set-resources"] == {"mvs_depth": {"gpu": 1}}

@@ -395,10 +395,11 @@ def test_tiny_preset_end_to_end(checkout):
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr
-    # the sensitivity target (not in the default one), on a 2 x 2 grid, one start per cell, one query
+    # the sensitivity target (not in the default one), on a 2 x 2 grid, one start per cell, one query, a
+    # job per cell (as profiles/slurm sets)
     sens = checkout / "sensitivity.yaml"
     sens.write_text(
-        "dataset: synthtown_tiny\nsensitivity: {trials: 1, queries: 1, rotations_deg: [0, 10], positions_m: [0, 2]}\n"
+        "dataset: synthtown_tiny\nsensitivity: {trials: 1, queries: 1, rotations_deg: [0, 10], positions_m: [0, 2], cells_per_job: 1}\n"
     )
     r3 = snakemake(checkout, "sensitivity", "--configfile", str(sens), shadow=True)
     assert r3.returncode == 0, r3.stdout[-3000:] + r3.stderr[-3000:]
@@ -408,10 +409,11 @@ def test_tiny_preset_end_to_end(checkout):
     cells = pd.read_parquet(res / "sensitivity.parquet")
     assert len(cells) == 4 and set(cells["cell"]) == {"r0_p0", "r0_p2", "r10_p0", "r10_p2"}
     assert (res / "figures" / "sensitivity.png").stat().st_size > 20_000
-    # the same cells in one job (sensitivity.cells_per_job): the same records but for the times
+    # the same cells in one job (sensitivity.cells_per_job, as the default 25 runs them): the same records
+    # but for the times
     first = {p.name: json.loads(p.read_text()) for p in (res / "sensitivity").rglob("*.json")}
     shutil.rmtree(res / "sensitivity")
-    sens.write_text(sens.read_text().replace("positions_m: [0, 2]", "positions_m: [0, 2], cells_per_job: 4"))
+    sens.write_text(sens.read_text().replace("cells_per_job: 1", "cells_per_job: 25"))
     r3b = snakemake(checkout, "sensitivity", "--configfile", str(sens), shadow=True)
     assert r3b.returncode == 0, r3b.stdout[-3000:] + r3b.stderr[-3000:]
     ran = sorted(_rules_run(r3b.stdout + r3b.stderr))

@@ -10,6 +10,11 @@ retries: 1
 latency-wait: 60               # seconds to wait for a job's outputs to appear on the shared file system
 rerun-incomplete: true
 printshellcmds: true
+# the sensitivity grid as one job per query and cell, for the cluster to spread (config.yaml's 25 runs a
+# query's grid in one job, as suits one machine). A --config on the command line replaces this list:
+# repeat it there.
+config:
+  - "sensitivity={cells_per_job: 1}"
 # rules without a measured estimate (refpose.resources.DEFAULT; tests/test_slurm.py checks they agree)
 # and your cluster's account and partition (a --default-resources on the command line replaces this list)
 default-resources:

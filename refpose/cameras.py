@@ -235,35 +235,52 @@ def sample_inverse_depth(depth: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray,
     finite; the block's depths (4, N) float64, top-left, top-right, bottom-left, bottom-right, for
     the caller's own test of a depth edge; inside (N,) bool: the block needs no clamping, i.e. the
     position lies between the centres of the map's border pixels, the last ones excluded)."""
-    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    z, block, inside = np.empty(len(xy)), np.empty((4, len(xy))), np.empty(len(xy), bool)
-    flat = depth.ravel()
-    for s in range(0, len(xy), _CHUNK):  # in chunks that stay in the cache: about 2× faster on a whole image
-        c = slice(s, s + _CHUNK)
-        z[c], inside[c] = _sample_chunk(flat, depth.shape, xy[c, 0], xy[c, 1], block[:, c])
-    return z, block, inside
+    return InverseDepthSampler(depth.shape, xy)(depth)
 
 
-_CHUNK = 1 << 14
+_CHUNK = 1 << 14  # positions at a time: arrays that stay in the cache, about 2× faster on a whole image
 
 
-def _sample_chunk(flat, shape, x, y, block):
-    """:func:`sample_inverse_depth` of the positions (x, y), filling ``block``: (z, inside)."""
-    H, W = shape
-    finite = np.isfinite(x) & np.isfinite(y)
-    if not finite.all():
-        x, y = np.where(finite, x, 0.0), np.where(finite, y, 0.0)
-    x0, y0 = np.floor(x), np.floor(y)
-    inside = finite & (x0 >= 0) & (y0 >= 0) & (x0 < W - 1) & (y0 < H - 1)
-    np.clip(x0, 0, W - 2, out=x0)
-    np.clip(y0, 0, H - 2, out=y0)
-    fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
-    gx, gy = 1 - fx, 1 - fy
-    i = (y0 * W + x0).astype(np.intp)  # flat index of the block's top-left pixel
-    for k, off in enumerate((0, 1, W, W + 1)):
-        block[k] = np.take(flat, i + off)
-    with np.errstate(invalid="ignore"):
-        valid = finite & (block[0] > 0) & (block[1] > 0) & (block[2] > 0) & (block[3] > 0)
-    inv = 1.0 / np.where(valid, block, 1.0)
-    w = gx * gy * inv[0] + fx * gy * inv[1] + gx * fy * inv[2] + fx * fy * inv[3]
-    return np.where(valid, 1.0 / w, np.nan), inside
+class InverseDepthSampler:
+    """:func:`sample_inverse_depth` at fixed positions ``xy`` on depth maps of one ``shape``: each
+    position's block and bilinear weights are found once, so that a renderer, which samples every
+    rendering of a camera at the same positions, only gathers and weighs (the same values, bit for bit).
+    Holds about 40 bytes a position."""
+
+    def __init__(self, shape: tuple[int, int], xy: np.ndarray):
+        H, W = shape
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        self.shape, self.n, self.parts = (H, W), len(xy), []
+        for s in range(0, len(xy), _CHUNK):
+            x, y = xy[s : s + _CHUNK, 0], xy[s : s + _CHUNK, 1]
+            finite = np.isfinite(x) & np.isfinite(y)
+            if not finite.all():
+                x, y = np.where(finite, x, 0.0), np.where(finite, y, 0.0)
+            x0, y0 = np.floor(x), np.floor(y)
+            inside = finite & (x0 >= 0) & (y0 >= 0) & (x0 < W - 1) & (y0 < H - 1)
+            np.clip(x0, 0, W - 2, out=x0)
+            np.clip(y0, 0, H - 2, out=y0)
+            fx, fy = np.clip(x - x0, 0, 1), np.clip(y - y0, 0, 1)
+            gx, gy = 1 - fx, 1 - fy
+            i = (y0 * W + x0).astype(np.intp)  # flat index of the block's top-left pixel
+            weights = np.stack([gx * gy, fx * gy, gx * fy, fx * fy])  # of the block's four pixels
+            self.parts.append((slice(s, s + _CHUNK), i, weights, None if finite.all() else finite, inside))
+
+    def __call__(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(z, block, inside) of ``depth`` as :func:`sample_inverse_depth` gives them."""
+        if depth.shape != self.shape:
+            raise ValueError(f"a depth map of shape {depth.shape}; this sampler is for {self.shape}")
+        flat, W = depth.ravel(), self.shape[1]
+        z, block, inside = np.empty(self.n), np.empty((4, self.n)), np.empty(self.n, bool)
+        for c, i, w, finite, ins in self.parts:
+            b = block[:, c]
+            for k, off in enumerate((0, 1, W, W + 1)):
+                b[k] = np.take(flat, i + off)
+            with np.errstate(invalid="ignore"):
+                valid = (b[0] > 0) & (b[1] > 0) & (b[2] > 0) & (b[3] > 0)
+            if finite is not None:
+                valid &= finite
+            inv = 1.0 / np.where(valid, b, 1.0)
+            z[c] = np.where(valid, 1.0 / (w[0] * inv[0] + w[1] * inv[1] + w[2] * inv[2] + w[3] * inv[3]), np.nan)
+            inside[c] = ins
+        return z, block, inside

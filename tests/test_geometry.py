@@ -114,6 +114,30 @@ def test_inverse_depth_sampling_blocks_borders_and_holes():
     assert np.isnan(z0[0]) and z0[1] == 6.0
 
 
+def test_inverse_depth_sampler_reused_on_other_maps():
+    """A sampler built once (the renderer keeps one per camera) gives each new map what a fresh sampling
+    of it gives, and the analytic depths of two different planes; a map of another size is refused."""
+    from refpose.cameras import _CHUNK, InverseDepthSampler
+
+    K = np.array([[200.0, 0, 80], [0, 200.0, 60], [0, 0, 1]])
+    xy = np.random.default_rng(4).uniform([-2, -2], [161, 121], (_CHUNK + 500, 2))  # two chunks, some outside
+    xy[7] = np.nan
+    sampler = InverseDepthSampler((120, 160), xy)
+    uv = xy + COLMAP_FROM_OPENCV
+    r = np.c_[(uv - K[:2, 2]) / np.diag(K)[:2], np.ones(len(uv))]
+    for n, d in (([0.5, -0.3, 1.0], 7.0), ([-0.2, 0.4, 1.0], 3.0)):
+        n = np.asarray(n) / np.linalg.norm(n)
+        depth = _plane_depth(K, n, d, 160, 120)
+        z, block, inside = sampler(depth)
+        fresh = sample_inverse_depth(depth, xy)
+        for a, b in zip((z, block, inside), fresh):
+            assert np.array_equal(a, b, equal_nan=True)
+        assert np.isnan(z[7]) and not inside[7]
+        np.testing.assert_allclose(z[inside], (d / (r @ n))[inside], rtol=1e-12)
+    with pytest.raises(ValueError, match="this sampler is for"):
+        sampler(np.ones((121, 160)))
+
+
 # --- visibility -----------------------------------------------------------------------------------
 
 

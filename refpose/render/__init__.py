@@ -25,10 +25,10 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ..cameras import homogeneous, sample_inverse_depth  # noqa: E402
+from ..cameras import InverseDepthSampler, homogeneous  # noqa: E402
 from ..errors import InputError  # noqa: E402
 from ..poses import Pose, directions_to_world  # noqa: E402
-from .gl import ZFAR, ZNEAR, boxes_in_view, frustum_planes, gl_camera_pose, pinhole_for  # noqa: E402
+from .gl import ZFAR, ZNEAR, boxes_in_view, camera_key, frustum_planes, gl_camera_pose, pinhole_for  # noqa: E402
 
 
 def load_mesh(path):
@@ -194,6 +194,7 @@ class PyrenderRenderer:
         self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
         self.samples = int(samples)
         self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
+        self._sampler = None  # (camera key, InverseDepthSampler of its pinhole image's depth)
 
     def set_mesh(self, V, F, C, texture=None):
         """Render this mesh from now on, in the same OpenGL context (refpose.render.tiles swaps the tiles
@@ -280,12 +281,20 @@ class PyrenderRenderer:
         # with multisampling pyrender reads depth from one sample, not the pixel centre (DEPTH_SAMPLE_OFFSET):
         # sample it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block
         # around the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
-        dx, dy = self.depth_offset
-        z, block, inside = sample_inverse_depth(depth, np.stack([(mx - dx).ravel(), (my - dy).ravel()], 1))
+        z, block, inside = self._depth_sampler(camera, depth.shape, mx, my)(depth)
         with np.errstate(invalid="ignore", divide="ignore"):
             inv = 1.0 / block  # |second difference| of inverse depth over the block: 0 on a plane
             planar = inside & (np.abs(inv[0] + inv[3] - inv[1] - inv[2]) <= 1e-3 * inv[0])
         return rgb, np.where(planar, z, np.nan).astype(np.float32).reshape(camera.height, camera.width)
+
+    def _depth_sampler(self, camera, shape, mx, my) -> InverseDepthSampler:
+        """The sampler of the pinhole depth at the camera's pixels (where it was taken: ``depth_offset``),
+        kept for the next rendering of the same camera."""
+        key = (camera_key(camera), shape)
+        if self._sampler is None or self._sampler[0] != key:
+            dx, dy = self.depth_offset
+            self._sampler = (key, InverseDepthSampler(shape, np.stack([(mx - dx).ravel(), (my - dy).ravel()], 1)))
+        return self._sampler[1]
 
     def close(self):
         self.renderer.delete()

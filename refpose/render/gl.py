@@ -47,7 +47,7 @@ def pinhole_for(camera):
     (with distortion) plus a 2-pixel margin: (K, width, height, map_x, map_y, rays), where the maps
     give each distorted pixel's position in the pinhole image (for ``cv2.remap``) and ``rays`` the
     normalised coordinates (x/z, y/z) of every distorted pixel centre. Cached per camera."""
-    key = (camera.model.name, camera.width, camera.height, tuple(np.asarray(camera.params).tolist()))
+    key = camera_key(camera)
     hit = _PINHOLE_CACHE.get(key)
     if hit is not None:
         return hit
@@ -67,6 +67,11 @@ def pinhole_for(camera):
 
 
 _PINHOLE_CACHE: dict = {}
+
+
+def camera_key(camera) -> tuple:
+    """What makes two pycolmap cameras render alike (model, size, parameters): a cache key."""
+    return (camera.model.name, camera.width, camera.height, tuple(np.asarray(camera.params).tolist()))
 
 
 def frustum_planes(camera, pose, margin_deg: float = 0.0, far: float = math.inf) -> tuple[np.ndarray, np.ndarray]:

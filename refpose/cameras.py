@@ -268,19 +268,32 @@ class InverseDepthSampler:
 
     def __call__(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(z, block, inside) of ``depth`` as :func:`sample_inverse_depth` gives them."""
+        return self._sample(depth, inverse=False)
+
+    def inverse(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(z, the inverse depths of each position's block (4, N), NaN for a pixel without depth, inside):
+        for a caller that tests the block in inverse depth (a renderer's planarity test), without dividing
+        again."""
+        return self._sample(depth, inverse=True)
+
+    def _sample(self, depth: np.ndarray, inverse: bool):
         if depth.shape != self.shape:
             raise ValueError(f"a depth map of shape {depth.shape}; this sampler is for {self.shape}")
         flat, W = depth.ravel(), self.shape[1]
+        with np.errstate(divide="ignore", invalid="ignore"):  # each pixel's inverse depth, once
+            inv = np.where(flat > 0, 1.0 / flat.astype(np.float64), np.nan)
         z, block, inside = np.empty(self.n), np.empty((4, self.n)), np.empty(self.n, bool)
         for c, i, w, finite, ins in self.parts:
-            b = block[:, c]
+            b, q = block[:, c], np.empty((4, len(i)))
             for k, off in enumerate((0, 1, W, W + 1)):
-                b[k] = np.take(flat, i + off)
-            with np.errstate(invalid="ignore"):
-                valid = (b[0] > 0) & (b[1] > 0) & (b[2] > 0) & (b[3] > 0)
-            if finite is not None:
-                valid &= finite
-            inv = 1.0 / np.where(valid, b, 1.0)
-            z[c] = np.where(valid, 1.0 / (w[0] * inv[0] + w[1] * inv[1] + w[2] * inv[2] + w[3] * inv[3]), np.nan)
+                np.take(inv, i + off, out=q[k])
+                if not inverse:
+                    b[k] = np.take(flat, i + off)
+            if inverse:
+                b[:] = q
+            # a block pixel without depth is NaN in q, so is its position's depth (even at weight 0)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                zc = 1.0 / (w[0] * q[0] + w[1] * q[1] + w[2] * q[2] + w[3] * q[3])
+            z[c] = zc if finite is None else np.where(finite, zc, np.nan)
             inside[c] = ins
         return z, block, inside

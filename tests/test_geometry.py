@@ -136,6 +136,14 @@ def test_inverse_depth_sampler_reused_on_other_maps():
         np.testing.assert_allclose(z[inside], (d / (r @ n))[inside], rtol=1e-12)
     with pytest.raises(ValueError, match="this sampler is for"):
         sampler(np.ones((121, 160)))
+    # the inverse depths of the blocks (what the renderer's planarity test uses): NaN where a pixel has none
+    depth = _plane_depth(K, np.array([0.0, 0.0, 1.0]), 5.0, 160, 120)
+    depth[50:60, 70:90] = np.nan
+    z, block, inside = sampler(depth)
+    zi, inv, inside_i = sampler.inverse(depth)
+    assert np.array_equal(z, zi, equal_nan=True) and np.array_equal(inside, inside_i)
+    has = np.isfinite(block)
+    assert not has.all() and np.array_equal(inv[has], 1.0 / block[has]) and np.isnan(inv[~has]).all()
 
 
 # --- visibility -----------------------------------------------------------------------------------

@@ -281,9 +281,8 @@ class PyrenderRenderer:
         # with multisampling pyrender reads depth from one sample, not the pixel centre (DEPTH_SAMPLE_OFFSET):
         # sample it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block
         # around the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
-        z, block, inside = self._depth_sampler(camera, depth.shape, mx, my)(depth)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            inv = 1.0 / block  # |second difference| of inverse depth over the block: 0 on a plane
+        z, inv, inside = self._depth_sampler(camera, depth.shape, mx, my).inverse(depth)
+        with np.errstate(invalid="ignore"):  # |second difference| of inverse depth over the block: 0 on a plane
             planar = inside & (np.abs(inv[0] + inv[3] - inv[1] - inv[2]) <= 1e-3 * inv[0])
         return rgb, np.where(planar, z, np.nan).astype(np.float32).reshape(camera.height, camera.width)
 

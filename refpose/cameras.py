@@ -284,13 +284,12 @@ class InverseDepthSampler:
             inv = np.where(flat > 0, 1.0 / flat.astype(np.float64), np.nan)
         z, block, inside = np.empty(self.n), np.empty((4, self.n)), np.empty(self.n, bool)
         for c, i, w, finite, ins in self.parts:
-            b, q = block[:, c], np.empty((4, len(i)))
+            b = block[:, c]
+            q = b if inverse else np.empty((4, len(i)))  # the block's inverse depths
             for k, off in enumerate((0, 1, W, W + 1)):
                 np.take(inv, i + off, out=q[k])
                 if not inverse:
                     b[k] = np.take(flat, i + off)
-            if inverse:
-                b[:] = q
             # a block pixel without depth is NaN in q, so is its position's depth (even at weight 0)
             with np.errstate(divide="ignore", invalid="ignore"):
                 zc = 1.0 / (w[0] * q[0] + w[1] * q[1] + w[2] * q[2] + w[3] * q[3])

@@ -243,7 +243,6 @@ class PyrenderRenderer:
 
     def _cull(self, camera, pose: Pose) -> None:
         """Draw only the chunks whose box meets the view of ``camera`` at ``pose`` (near to far plane)."""
-
         normals, offsets = frustum_planes(camera, pose, far=ZFAR)
         seen = boxes_in_view(self.bounds, normals, offsets)
         for node, s in zip(self.nodes, seen):

@@ -287,9 +287,10 @@ class InverseDepthSampler:
             b = block[:, c]
             q = b if inverse else np.empty((4, len(i)))  # the block's inverse depths
             for k, off in enumerate((0, 1, W, W + 1)):
-                np.take(inv, i + off, out=q[k])
+                at = i + off  # the flat index of the block's k-th pixel
+                np.take(inv, at, out=q[k])
                 if not inverse:
-                    b[k] = np.take(flat, i + off)
+                    b[k] = np.take(flat, at)
             # a block pixel without depth is NaN in q, so is its position's depth (even at weight 0)
             with np.errstate(divide="ignore", invalid="ignore"):
                 zc = 1.0 / (w[0] * q[0] + w[1] * q[1] + w[2] * q[2] + w[3] * q[3])

@@ -190,11 +190,20 @@ def bench(a: argparse.Namespace) -> int:
             index = cut_tiles(rep, tiles_dir, a.tile_size_m, a.lod_voxel_m, a.lod_levels)
             log.info(f"x{s}: {index['faces']:,d} faces cut into {len(index['tiles'])} tiles in {time.perf_counter() - t:.1f} s")
         index = json.loads((tiles_dir / "index.json").read_text())
-        variants = [("whole mesh", None), ("tiles", ScaleConf(tiles=True).tile_settings())]
+        # "tiles": those in the view (frustum culling alone); "occlusion": of those, the ones not hidden
+        variants = [
+            ("whole mesh", None),
+            ("tiles", ScaleConf(tiles=True, tile_occlusion=False).tile_settings()),
+            ("tiles, occlusion", ScaleConf(tiles=True).tile_settings()),
+        ]
         if a.far_m:
-            variants.append((f"tiles, far {a.far_m:g} m", ScaleConf(tiles=True, tile_far_m=a.far_m).tile_settings()))
+            far = ScaleConf(tiles=True, tile_far_m=a.far_m, tile_occlusion=False)
+            variants.append((f"tiles, far {a.far_m:g} m", far.tile_settings()))
         for px in a.lod_px:
-            variants.append((f"tiles, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px).tile_settings()))
+            variants.append(
+                (f"tiles, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px, tile_occlusion=False).tile_settings())
+            )
+            variants.append((f"tiles, occlusion, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px).tile_settings()))
         for label, tiles in variants:
             case = {
                 "scale": s,

@@ -27,6 +27,7 @@ class ScaleConf:
     tile_lod_px: float | None = (
         None  # a tile loads at the coarsest level whose voxel projects to at most this many pixels (None: full detail)
     )
+    tile_occlusion: bool = True  # pyrender: tiles hidden behind the loaded ones' surface are not loaded (exact)
 
     @classmethod
     def from_conf(cls, conf: dict | None) -> "ScaleConf":
@@ -46,6 +47,7 @@ class ScaleConf:
             "margin_deg": self.tile_margin_deg,
             "far_m": self.tile_far_m,
             "lod_px": self.tile_lod_px,
+            "occlusion": self.tile_occlusion,
         }
 
 

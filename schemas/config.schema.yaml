@@ -117,6 +117,7 @@ properties:
       tile_lod_voxel_m: {type: number, exclusiveMinimum: 0, default: 0.1, description: "rule mesh_tiles cuts each tile at coarser levels too, its vertices pooled on voxels of this size, then 2x, 4x, ... (docs/scaling.md)"}
       tile_lod_levels: {type: integer, minimum: 0, maximum: 8, default: 4, description: "how many coarser levels rule mesh_tiles cuts per tile (0: none; cut only with tile_lod_px set)"}
       tile_lod_px: {type: [number, "null"], exclusiveMinimum: 0, default: null, description: "a tile loads at the coarsest level whose voxel projects to at most this many pixels at the tile's nearest point (null: every tile at full detail, the rendering equals the whole mesh's)"}
+      tile_occlusion: {type: boolean, default: true, description: "renderer pyrender: a tile of the view hidden behind the surface of the tiles loaded is not loaded (occlusion culling against the rendered depth; the rendering stays the whole mesh's, docs/scaling.md)"}
       views:
         type: array
         items: {type: string, enum: [mesh, invsfm]}

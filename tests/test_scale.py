@@ -42,7 +42,7 @@ def test_scale_keys_are_not_refinement_settings():
     assert (s.group_size, s.tiles, s.tile_size_m) == (4, True, 10.0)
     assert ScaleConf().tile_settings() is None
     assert ScaleConf().lod_levels() == 0 and ScaleConf(tile_lod_px=2.0).lod_levels() == 4  # cut only when used
-    assert s.tile_settings() == {"margin_m": 5.0, "margin_deg": 10.0, "far_m": None, "lod_px": None}
+    assert s.tile_settings() == {"margin_m": 5.0, "margin_deg": 10.0, "far_m": None, "lod_px": None, "occlusion": True}
 
 
 # --- a batch job's outputs equal the single jobs' -----------------------------------------------------
@@ -295,6 +295,109 @@ def textured_block_mesh(block_mesh, tmp_path_factory):
     return folder / "textured.ply"
 
 
+def test_boxes_hidden_behind_a_surface_draw_no_pixel():
+    from refpose.render.gl import boxes_hidden
+
+    K = np.array([[100.0, 0, 100], [0, 100.0, 50], [0, 0, 1]])  # 200 x 100 pinhole
+    pose = Pose.identity()  # looking along +z
+    depth = np.full((100, 200), 10.0, np.float32)  # a wall 10 m ahead ...
+    depth[40:60, 150:170] = 0  # ... with a hole in it (no surface)
+    boxes = np.array(
+        [
+            [[-1, -1, 12], [1, 1, 14]],  # behind the wall
+            [[-1, -1, 9], [1, 1, 11]],  # through the wall
+            [[-1, -1, 10.001], [1, 1, 11]],  # behind it by less than the depth buffer's precision
+            [[6.0, -0.5, 20], [7.0, 0.5, 21]],  # behind the wall, seen through the hole (u 130-135 at 20 m: 130..135)
+            [[-1, -1, -5], [1, 1, -3]],  # behind the camera
+            [[50, -1, 12], [52, 1, 14]],  # behind the wall's plane, but outside the image
+            [[-1, -1, 0.1], [1, 1, 30]],  # reaching behind the near plane
+        ],
+        float,
+    )
+    boxes[3] = [[11.0, -0.5, 20], [12.5, 0.5, 21]]  # u = 100 + 100 x / z: 152..162 at 20 m, inside the hole
+    assert boxes_hidden(boxes, K, pose, depth).tolist() == [True, False, False, False, False, False, False]
+    # moved: the planes follow the pose (the wall's depth belongs to this camera, the box to the world)
+    moved = Pose.look_at([0.0, 0.0, 0.0], [10.0, 0.0, 0.0], up=(0, -1, 0))  # looking along +x
+    assert boxes_hidden(
+        np.array([[[12, -1, -1], [14, 1, 1]], [[-14, -1, -1], [-12, 1, 1]]], float), K, moved, depth
+    ).tolist() == [
+        True,
+        False,
+    ]
+
+    # independently: points inside each box judged hidden, projected, lie behind the surface at their pixel
+    rng = np.random.default_rng(0)
+    rough = (8 + 4 * rng.random((100, 200))).astype(np.float32)
+    rough[10:30, 20:50] = np.nan  # holes
+    rough[70:75, 120:190] = 0
+    lo = rng.uniform([-12, -6, 5], [12, 6, 40], (400, 3))
+    boxes = np.stack([lo, lo + rng.uniform(0.1, 3, (400, 3))], 1)
+    hidden = boxes_hidden(boxes, K, pose, rough)
+    assert 20 < hidden.sum() < 380  # both kinds occur
+    for (a, b), h in zip(boxes, hidden):
+        pts = rng.uniform(a, b, (3000, 3))
+        pts = np.concatenate([pts, np.stack(np.meshgrid(*zip(a, b), indexing="ij"), -1).reshape(-1, 3)])  # and the corners
+        uv = pts[:, :2] / pts[:, 2:] * 100 + [100, 50]
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] < 200) & (uv[:, 1] >= 0) & (uv[:, 1] < 100)
+        if not h:
+            continue
+        px = np.floor(uv[inside]).astype(int)
+        surface = rough[px[:, 1], px[:, 0]]
+        assert np.isfinite(surface).all() and (pts[inside, 2] > surface).all()
+
+
+@pytest.fixture(scope="module")
+def walled_mesh(block_mesh, tmp_path_factory):
+    """The block mesh with a 20 m high wall across it at y = -20 (from x = -30 to 30): a view from
+    y = -28 towards +y sees the wall, and nothing of what stands behind it."""
+    import trimesh
+
+    from refpose.render import load_mesh
+
+    V, F, C = load_mesh(block_mesh)
+    wall = trimesh.creation.box(extents=[60, 0.4, 20]).subdivide().subdivide()
+    wall.apply_translation([0, -20, 10])
+    Vw, Fw = np.asarray(wall.vertices), np.asarray(wall.faces)
+    path = tmp_path_factory.mktemp("walled") / "mesh.ply"
+    io.write_mesh(
+        path, np.concatenate([V, Vw]), np.concatenate([F, Fw + len(V)]), np.concatenate([C, np.full((len(Vw), 3), 0.5)])
+    )
+    return path
+
+
+def test_tiles_hidden_behind_the_loaded_ones_are_not_loaded_and_the_rendering_is_the_same(walled_mesh, tmp_path):
+    from refpose.render import make_renderer
+    from refpose.render.tiles import cut_tiles
+
+    index = cut_tiles(walled_mesh, tmp_path / "tiles", 10.0)
+    cam = make_camera("SIMPLE_RADIAL", 320, 240, [220, 160, 120, 0.03])
+    whole = make_renderer("pyrender", walled_mesh)
+    settings = {"margin_m": 1.0, "margin_deg": 2.0, "far_m": None}
+    plain = make_renderer("pyrender", tmp_path / "tiles", tiles={**settings, "occlusion": False})
+    culled = make_renderer("pyrender", tmp_path / "tiles", tiles=settings)
+    poses = [
+        Pose.look_at([0.0, -28.0, 1.7], [3.0, 0.0, 1.5], up=(0, 0, 1)),  # at the wall: what is behind it is hidden
+        Pose.look_at([0.3, -27.5, 1.6], [3.5, 0.0, 1.4], up=(0, 0, 1)),  # a small step: nothing to load
+        Pose.look_at([0.0, -29.0, 40.0], [0.0, 10.0, 0.0], up=(0, 0, 1)),  # above the wall, looking over it
+    ]
+    faces, reloads = [], []
+    for pose in poses:
+        rgb_w, d_w = whole.render(cam, pose)
+        for tiled in (plain, culled):
+            rgb_t, d_t = tiled.render(cam, pose)
+            assert np.array_equal(rgb_w, rgb_t)
+            assert np.array_equal(np.isnan(d_w), np.isnan(d_t)) and np.array_equal(d_w[np.isfinite(d_w)], d_t[np.isfinite(d_t)])
+        faces.append((plain.faces, culled.faces))
+        reloads.append(culled.reloads)
+        # every tile loaded reaches in front of the wall's back, or the view passes over the wall
+        ymin = np.array([index["tiles"][i]["bounds"][0][1] for i in culled.loaded])
+        if pose.center[2] < 20:
+            assert (ymin < -19.8).all(), ymin
+    assert faces[0][1] < 0.5 * faces[0][0]  # the wall hides most of the view's faces
+    assert faces[2][1] > faces[0][1]  # over the wall: more to see
+    assert reloads[1] == reloads[0] and reloads[2] > reloads[1]  # the small step loads nothing
+
+
 @pytest.mark.parametrize("textured", [False, True], ids=["vertex_colours", "texture"])
 @pytest.mark.parametrize("backend", ["raycast", "pyrender"])
 def test_rendering_from_tiles_equals_the_whole_mesh(block_mesh, textured_block_mesh, tmp_path, backend, textured):
@@ -306,7 +409,10 @@ def test_rendering_from_tiles_equals_the_whole_mesh(block_mesh, textured_block_m
     assert (index["texture"] is not None) == textured
     cam = make_camera("SIMPLE_RADIAL", 320, 240, [220, 160, 120, 0.03])
     whole = make_renderer(backend, block_mesh)
-    tiled = make_renderer(backend, tmp_path / "tiles", tiles={"margin_m": 1.0, "margin_deg": 2.0, "far_m": None})
+    # without occlusion culling (with it, the next test): loaded once for the view with its margins
+    tiled = make_renderer(
+        backend, tmp_path / "tiles", tiles={"margin_m": 1.0, "margin_deg": 2.0, "far_m": None, "occlusion": False}
+    )
     poses = [
         Pose.look_at([0.0, -28.0, 1.7], [3.0, 0.0, 1.5], up=(0, 0, 1)),
         Pose.look_at([0.3, -27.5, 1.6], [3.5, 0.0, 1.4], up=(0, 0, 1)),  # a small step: the tiles loaded serve

@@ -195,6 +195,7 @@ class PyrenderRenderer:
         self.samples = int(samples)
         self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
         self._sampler = None  # (camera key, InverseDepthSampler of its pinhole image's depth)
+        self.pinhole = None  # (K, z-depth) of the last rendering's pinhole image (refpose.render.tiles' occlusion test)
 
     def set_mesh(self, V, F, C, texture=None):
         """Render this mesh from now on, in the same OpenGL context (refpose.render.tiles swaps the tiles
@@ -280,6 +281,7 @@ class PyrenderRenderer:
         # with multisampling pyrender reads depth from one sample, not the pixel centre (DEPTH_SAMPLE_OFFSET):
         # sample it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block
         # around the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
+        self.pinhole = (K, depth)  # the last rendering's pinhole z-depth (0: none), for occlusion culling
         z, inv, inside = self._depth_sampler(camera, depth.shape, mx, my).inverse(depth)
         with np.errstate(invalid="ignore"):  # |second difference| of inverse depth over the block: 0 on a plane
             planar = inside & (np.abs(inv[0] + inv[3] - inv[1] - inv[2]) <= 1e-3 * inv[0])

@@ -107,3 +107,43 @@ def boxes_in_view(bounds: np.ndarray, normals: np.ndarray, offsets: np.ndarray, 
     # the corner of each box farthest along each normal
     far_corner = np.where(normals[None] > 0, hi[:, None], lo[:, None])  # (k, planes, 3)
     return ((far_corner * normals[None]).sum(-1) + offsets[None] >= 0).all(1)
+
+
+HIDDEN_REL, HIDDEN_ABS_M = 1e-3, 0.01  # a box is hidden only this far behind the surface (depth-buffer precision)
+
+
+def boxes_hidden(bounds: np.ndarray, K: np.ndarray, pose, depth: np.ndarray, block: int = 16) -> np.ndarray:
+    """Which boxes ``bounds`` (k, 2, 3) draw no pixel into the rendering whose z-depth is ``depth`` (h, w;
+    the pinhole image of ``K`` at ``pose``; 0, NaN or inf: no surface): boxes wholly in front of the
+    camera (every corner beyond the near plane) whose projection meets the image, and whose nearest point
+    lies behind the surface at every pixel their projection may cover (the corners' bounding rectangle,
+    one pixel wider on every side), by HIDDEN_REL of the depth plus HIDDEN_ABS_M. Any face inside such a
+    box fails the depth test wherever it lands, against this surface or a nearer one (the surface of more
+    faces), so leaving it out changes no pixel: occlusion culling against a depth buffer (the
+    hierarchical z-buffer's test, on ``block``-pixel maxima). Boxes outside the image are not hidden."""
+    h, w = depth.shape
+    d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf).astype(np.float64)
+    gh, gw = -(-h // block), -(-w // block)
+    pad = np.full((gh * block, gw * block), np.inf)
+    pad[:h, :w] = d
+    far = pad.reshape(gh, block, gw, block).max((1, 3))  # each block's farthest surface
+    lo, hi = bounds[:, 0], bounds[:, 1]
+    corners = np.stack([np.where(np.array(m, bool), hi, lo) for m in np.ndindex(2, 2, 2)], 1)  # (k, 8, 3)
+    cam = corners @ pose.R.T + pose.t
+    z = cam[..., 2]
+    hidden = np.zeros(len(bounds), bool)
+    front = (z > ZNEAR).all(1)
+    if not front.any():
+        return hidden
+    uv = (cam[front] @ K.T)[..., :2] / z[front][..., None]
+    u0, v0 = np.floor(uv.min(1).T - 1)
+    u1, v1 = np.ceil(uv.max(1).T + 1)
+    u0, v0 = np.maximum(u0, 0).astype(np.int64), np.maximum(v0, 0).astype(np.int64)
+    u1, v1 = np.minimum(u1, w - 1).astype(np.int64), np.minimum(v1, h - 1).astype(np.int64)
+    zmin = z[front].min(1)
+    out = np.zeros(len(zmin), bool)
+    for i in np.flatnonzero((u0 <= u1) & (v0 <= v1)):
+        behind = far[v0[i] // block : v1[i] // block + 1, u0[i] // block : u1[i] // block + 1].max()
+        out[i] = zmin[i] > behind * (1 + HIDDEN_REL) + HIDDEN_ABS_M
+    hidden[front] = out
+    return hidden

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .gl import boxes_in_view, frustum_planes
+from .gl import boxes_hidden, boxes_in_view, frustum_planes
 
 INDEX = "index.json"
 LOD_MIN_REDUCTION = 0.7  # a coarser level is kept only with fewer than this fraction of the finer level's faces
@@ -55,6 +55,7 @@ class TileSettings:
     margin_deg: float = 10.0
     far_m: float | None = None  # None: the renderer's far plane (pyrender's ZFAR; the ray caster has none)
     lod_px: float | None = None  # the coarsest level whose voxel projects to at most this many pixels (None: full detail)
+    occlusion: bool = True  # pyrender: load only the tiles not hidden behind the surface of those loaded (exact)
 
 
 def grid_axes(V: np.ndarray) -> tuple[int, int]:
@@ -291,15 +292,55 @@ class TiledRenderer:
         self.reloads += 1
 
     def render(self, camera, pose):
+        # occlusion culling needs the pinhole depth (pyrender) of every pixel, single-sampled (a
+        # multisampled depth is one sample's); the tiles' renderer is created single-sampled
+        if self.settings.occlusion and self.name == "pyrender" and (self.backend is None or not self.backend.samples):
+            return self._render_visible(camera, pose)
         needed = self.tiles_for(camera, pose, margin=False)
         if self.reloads == 0 or not self._ok(needed):
             self._load(self.tiles_for(camera, pose))
         if self.faces == 0:  # no tile in view: nothing rendered
-            return np.zeros((camera.height, camera.width, 3), np.uint8), np.full(
-                (camera.height, camera.width), np.nan, np.float32
-            )
+            return _nothing(camera)
         return self.backend.render(camera, pose)
+
+    def _render_visible(self, camera, pose):
+        """The rendering, with only the tiles of the view that are not hidden behind the loaded ones'
+        surface loaded (:func:`refpose.render.gl.boxes_hidden`). Draw what is loaded; if a tile of the view
+        that is not loaded (or too coarse) is not hidden behind that surface, load it and those within twice
+        its distance plus a tile (front to back: the nearer tiles hide the farther ones), drop the loaded
+        tiles that are hidden or outside the view with its margins, draw again, and repeat until every tile
+        of the view is loaded or hidden. A hidden tile draws no pixel, and the surface only comes nearer as
+        tiles are added, so the image equals the whole mesh's. A tile is at a level no coarser than the
+        view asks for (the margin's level when it is loaded)."""
+        needed = self.tiles_for(camera, pose, margin=False)
+        if not needed:
+            return _nothing(camera)
+        out = self.backend.render(camera, pose) if self.faces and any(i in self.loaded for i in needed) else None
+        wide = None
+        for _ in range(len(self.bounds) + 1):  # each round loads a tile: at most every tile once
+            missing = np.array([i for i, lv in needed.items() if self.loaded.get(i, lv + 1) > lv], np.int64)
+            if len(missing) and out is not None:
+                missing = missing[~boxes_hidden(self.bounds[missing], self.backend.pinhole[0], pose, self.backend.pinhole[1])]
+            if not len(missing):
+                return out if out is not None else _nothing(camera)
+            wide = wide if wide is not None else self.tiles_for(camera, pose)
+            lo, hi = self.bounds[missing, 0], self.bounds[missing, 1]
+            dist = np.linalg.norm(np.maximum(np.maximum(lo - pose.center, pose.center - hi), 0.0), axis=1)
+            take = missing[dist <= 2 * dist.min() + self.index.get("tile_size_m", 0.0)]
+            keep = np.array([i for i in self.loaded if i in wide], np.int64)
+            if len(keep) and out is not None:
+                keep = keep[~boxes_hidden(self.bounds[keep], self.backend.pinhole[0], pose, self.backend.pinhole[1])]
+            tiles = {int(i): self.loaded[int(i)] for i in keep}
+            tiles.update({int(i): min(wide.get(int(i), needed[int(i)]), needed[int(i)]) for i in take})
+            self._load(tiles)
+            out = self.backend.render(camera, pose)
+        raise RuntimeError("tile loading did not settle")  # pragma: no cover - each round adds a tile
 
     def close(self):
         if self.backend is not None and hasattr(self.backend, "close"):
             self.backend.close()
+
+
+def _nothing(camera):
+    """The rendering of no surface: black, depth NaN."""
+    return np.zeros((camera.height, camera.width, 3), np.uint8), np.full((camera.height, camera.width), np.nan, np.float32)

@@ -119,3 +119,39 @@ def test_culled_chunks_render_what_the_whole_mesh_renders(monkeypatch):
             assert np.isfinite(da).mean() > 0.3, k
             assert np.array_equal(rgb_a, rgb_b) and np.array_equal(da, db, equal_nan=True), k
         assert min(c[2] for c in chunked) < 8, [c[2] for c in chunked]  # most chunks were outside some views
+
+
+def test_coincident_faces_show_the_part_drawn_first_in_any_process_history():
+    """Two squares at the same place, red and blue, as two parts: the one drawn first wins the depth
+    test, and which one that is follows the parts' order, not the process's allocation history
+    (pyrender iterates its mesh nodes as a set of objects, an order of their addresses)."""
+    import refpose.render as rr
+    from refpose.cameras import make_camera
+    from refpose.poses import Pose
+
+    V = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    red, blue = np.tile([1.0, 0, 0], (4, 1)), np.tile([0, 0, 1.0], (4, 1))
+    parts = {"red": (V, F, red, None), "blue": (V, F, blue, None)}
+    camera = make_camera("PINHOLE", 64, 48, [40.0, 40.0, 32, 24])
+    pose = Pose.look_at([0.0, 0.0, 3.0], [0.0, 0.0, 0.0], up=(0, 1, 0))
+    r = rr.PyrenderRenderer(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 3)))
+    try:
+        seen = {}
+        for order in (["red", "blue"], ["blue", "red"]):
+            colours = set()
+            for attempt in range(6):
+                junk = [object() for _ in range(37 * attempt)]  # other addresses for the next nodes
+                r.set_parts([], parts.get)
+                r.set_parts(order, parts.get)
+                rgb, depth = r.render(camera, pose)
+                centre = rgb[16:32, 24:40].reshape(-1, 3)
+                assert np.isfinite(depth[16:32, 24:40]).all() and (centre == centre[0]).all()
+                colours.add(tuple(centre[0]))
+                del junk
+            assert len(colours) == 1, (order, colours)  # the same every time
+            seen[order[0]] = colours.pop()
+        assert seen["red"] != seen["blue"]  # the order decides
+        assert {seen["red"], seen["blue"]} == {(255, 0, 0), (0, 0, 255)}
+    finally:
+        r.close()

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 from ..cameras import InverseDepthSampler, homogeneous  # noqa: E402
 from ..errors import InputError  # noqa: E402
 from ..poses import Pose, directions_to_world  # noqa: E402
-from .gl import ZFAR, ZNEAR, boxes_in_view, camera_key, frustum_planes, gl_camera_pose, pinhole_for  # noqa: E402
+from .gl import ZFAR, ZNEAR, boxes_in_view, camera_key, draw_in_order, frustum_planes, gl_camera_pose, pinhole_for  # noqa: E402
 
 
 def load_mesh(path):
@@ -187,28 +187,50 @@ class PyrenderRenderer:
         import pyrender
 
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
+        self.parts: dict = {}  # key -> (nodes, their chunks' boxes) (set_parts)
         self.nodes, self.bounds = [], np.zeros((0, 2, 3))
         self.drawn = 0  # chunks drawn by the last render (the others were outside its view)
+        self._material = None  # (atlas, its pyrender material): one upload for every part that shares it
         self.set_mesh(V, F, C, texture)
         self.renderer = pyrender.OffscreenRenderer(64, 64)
+        draw_in_order(self.renderer, self.nodes)  # the parts' chunks, in order (set_parts changes it in place)
         self.flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
         self.samples = int(samples)
         self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
         self._sampler = None  # (camera key, InverseDepthSampler of its pinhole image's depth)
-        self.pinhole = None  # (K, z-depth) of the last rendering's pinhole image (refpose.render.tiles' occlusion test)
+        self.pinhole = None  # (K, z-depth) of the last pinhole image drawn (refpose.render.tiles' occlusion test)
 
     def set_mesh(self, V, F, C, texture=None):
-        """Render this mesh from now on, in the same OpenGL context (refpose.render.tiles swaps the tiles
-        in view; pyrender frees the buffers of a mesh that left the scene at the next render). With
-        ``texture`` (uv (M, 3, 2), atlas): the atlas, sampled bilinearly without mipmaps (the atlas's
-        coarser levels would mix neighbouring faces' texels), instead of the vertex colours on the faces
-        whose coordinates are finite (NaN: the vertex colours).
+        """Render this mesh from now on, in the same OpenGL context (pyrender frees the buffers of a mesh
+        that left the scene at the next render): :meth:`set_parts` with this one part."""
+        self.set_parts([None], lambda _: (V, F, C, texture))
 
-        The faces are drawn in compact chunks of at most CHUNK_FACES (:func:`face_chunks`), each with its
-        bounding box; a render draws only the chunks whose box meets its view. On Mesa's llvmpipe the
+    def set_parts(self, keys, load) -> None:
+        """Render the union of the parts ``keys`` from now on (refpose.render.tiles: a tile at a level is a
+        part), drawn in that order: a part this renderer holds is kept as it is, its OpenGL buffers too; the
+        others are made from ``load(key)`` -> (V, F, C, texture); those not in ``keys`` leave the scene. With
+        ``texture`` (uv (M, 3, 2), atlas): the atlas, sampled bilinearly without mipmaps (the atlas's coarser
+        levels would mix neighbouring faces' texels), instead of the vertex colours on the faces whose
+        coordinates are finite (NaN: the vertex colours); parts given the same atlas array share one copy.
+
+        A part's faces are drawn in compact chunks of at most CHUNK_FACES (:func:`face_chunks`), each with
+        its bounding box; a render draws only the chunks whose box meets its view. On Mesa's llvmpipe the
         vertices are processed on one core, for every face drawn, in view or not: a street-level view of
         the town sees a fraction of it. The chunks outside the view draw no pixel, so the images are the
         same."""
+        keys = list(keys)
+        wanted = set(keys)
+        for key in [k for k in self.parts if k not in wanted]:
+            for node in self.parts.pop(key)[0]:
+                self.scene.remove_node(node)
+        for key in keys:
+            if key not in self.parts:
+                self.parts[key] = self._part(*load(key))
+        self.nodes[:] = [n for k in keys for n in self.parts[k][0]]
+        self.bounds = np.concatenate([self.parts[k][1] for k in keys]) if keys else np.zeros((0, 2, 3))
+
+    def _part(self, V, F, C, texture=None) -> tuple[list, np.ndarray]:
+        """(nodes, boxes (k, 2, 3)) of one part's chunks, added to the scene."""
         import pyrender
 
         F = np.asarray(F)
@@ -217,15 +239,9 @@ class PyrenderRenderer:
         tex = np.zeros(len(F), bool) if texture is None else np.isfinite(np.asarray(texture[0])).all((1, 2))
         material = None
         if tex.any():
-            from OpenGL.GL import GL_CLAMP_TO_EDGE, GL_LINEAR
-
             uv, atlas = texture
-            sampler = pyrender.Sampler(magFilter=GL_LINEAR, minFilter=GL_LINEAR, wrapS=GL_CLAMP_TO_EDGE, wrapT=GL_CLAMP_TO_EDGE)
-            tx = pyrender.Texture(source=np.ascontiguousarray(atlas), source_channels="RGB", sampler=sampler)
-            material = pyrender.MetallicRoughnessMaterial(baseColorTexture=tx, metallicFactor=0.0, roughnessFactor=1.0)
-        for node in self.nodes:
-            self.scene.remove_node(node)
-        self.nodes, bounds = [], []
+            material = self._material_of(atlas)
+        nodes, bounds = [], []
         for chunk in face_chunks(V, F, CHUNK_FACES):
             prims = []
             plain = chunk[~tex[chunk]]
@@ -239,8 +255,21 @@ class PyrenderRenderer:
                 prims.append(pyrender.Primitive(positions=P, texcoord_0=uvt, material=material))
             corners = F[chunk].ravel()
             bounds.append([[x[corners].min() for x in Vt], [x[corners].max() for x in Vt]])
-            self.nodes.append(self.scene.add(pyrender.Mesh(prims)))
-        self.bounds = np.asarray(bounds, float).reshape(-1, 2, 3)
+            nodes.append(self.scene.add(pyrender.Mesh(prims)))
+        return nodes, np.asarray(bounds, float).reshape(-1, 2, 3)
+
+    def _material_of(self, atlas):
+        """The material that draws ``atlas``: made once per atlas array."""
+        import pyrender
+
+        if self._material is None or self._material[0] is not atlas:
+            from OpenGL.GL import GL_CLAMP_TO_EDGE, GL_LINEAR
+
+            sampler = pyrender.Sampler(magFilter=GL_LINEAR, minFilter=GL_LINEAR, wrapS=GL_CLAMP_TO_EDGE, wrapT=GL_CLAMP_TO_EDGE)
+            tx = pyrender.Texture(source=np.ascontiguousarray(atlas), source_channels="RGB", sampler=sampler)
+            material = pyrender.MetallicRoughnessMaterial(baseColorTexture=tx, metallicFactor=0.0, roughnessFactor=1.0)
+            self._material = (atlas, material)
+        return self._material[1]
 
     def _cull(self, camera, pose: Pose) -> None:
         """Draw only the chunks whose box meets the view of ``camera`` at ``pose`` (near to far plane)."""
@@ -264,10 +293,14 @@ class PyrenderRenderer:
             prr.glRenderbufferStorageMultisample = orig
 
     def render(self, camera, pose: Pose):
-        import cv2
+        return self.finish(camera, *self.draw(camera, pose))
+
+    def draw(self, camera, pose: Pose):
+        """The pinhole image of ``camera`` at ``pose`` as pyrender draws it: (rgba, z-depth, 0 where no
+        surface); its depth also in ``self.pinhole`` with its K. :meth:`finish` makes the camera's image."""
         import pyrender
 
-        K, w, h, mx, my, _ = pinhole_for(camera)
+        K, w, h = pinhole_for(camera)[:3]
         cam = pyrender.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], znear=ZNEAR, zfar=ZFAR)
         self._cull(camera, pose)
         node = self.scene.add(cam, pose=gl_camera_pose(pose))
@@ -277,11 +310,18 @@ class PyrenderRenderer:
                 rgba, depth = self.renderer.render(self.scene, flags=self.flags)
         finally:
             self.scene.remove_node(node)
+        self.pinhole = (K, depth)
+        return rgba, depth
+
+    def finish(self, camera, rgba, depth):
+        """(colour, z-depth) of ``camera`` from its pinhole image drawn by :meth:`draw`."""
+        import cv2
+
+        mx, my = pinhole_for(camera)[3:5]
         rgb = cv2.remap(rgba[..., :3], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         # with multisampling pyrender reads depth from one sample, not the pixel centre (DEPTH_SAMPLE_OFFSET):
         # sample it where it was taken, bilinearly in inverse depth (exact on planes). Where the 2×2 block
         # around the sample is not one plane (a depth edge) the depth is unknown at sub-pixel level: invalid.
-        self.pinhole = (K, depth)  # the last rendering's pinhole z-depth (0: none), for occlusion culling
         z, inv, inside = self._depth_sampler(camera, depth.shape, mx, my).inverse(depth)
         with np.errstate(invalid="ignore"):  # |second difference| of inverse depth over the block: 0 on a plane
             planar = inside & (np.abs(inv[0] + inv[3] - inv[1] - inv[2]) <= 1e-3 * inv[0])

@@ -37,6 +37,18 @@ def check_egl() -> None:
         ) from e
 
 
+def draw_in_order(renderer, nodes: list) -> None:
+    """Make the pyrender ``OffscreenRenderer`` draw the mesh nodes of the list ``nodes`` (as it is at each
+    rendering: change it in place), in that order. pyrender draws its scene's mesh nodes in the order of iterating a set
+    of them (its sort by the nodes' distance keeps that order among nodes at one position): an order of
+    their memory addresses, which changes with what the process did before. Where two faces meet a pixel
+    at one depth (within the depth buffer's precision), the one drawn first wins, so an image would
+    depend on the process's history; in a fixed order it does not. The list, not its owner, is what the
+    renderer keeps: no reference cycle delays the owner's clean-up (pyrender's OffscreenRenderer ends
+    the EGL display that other renderers of the process use when it is collected)."""
+    renderer._renderer._sorted_mesh_nodes = lambda scene: list(nodes)
+
+
 def gl_camera_pose(pose) -> np.ndarray:
     """world_from_camera of the OpenGL camera (pyrender's camera node pose) at the COLMAP ``pose``."""
     return np.linalg.inv(pose.matrix) @ GL_FROM_CV

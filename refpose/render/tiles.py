@@ -230,7 +230,7 @@ class TiledRenderer:
         self.loaded: dict[int, int] = {}  # tile -> level (0: full detail)
         self.reloads = 0
         self.tile_reads = 0  # tile files read: a reload reads only the tiles (levels) it did not hold
-        self._held: dict = {}  # (tile, level) -> (V, F, C, uv) of the set loaded
+        self._held: dict = {}  # (tile, level) -> (V, F, C, texture) of the set loaded (a renderer without parts)
         self.faces = 0  # of the tiles loaded
         self.atlas = None  # a textured mesh's atlas, read once (index "texture")
 
@@ -245,50 +245,74 @@ class TiledRenderer:
         from .gl import pinhole_for
 
         K = pinhole_for(camera)[0]
-        lo, hi = self.bounds[keep, 0], self.bounds[keep, 1]
-        dist = np.linalg.norm(np.maximum(np.maximum(lo - pose.center, pose.center - hi), 0.0), axis=1)
-        dist = np.maximum(dist - (s.margin_m if margin else 0.0), 0.0)
+        dist = np.maximum(self._distance(keep, pose) - (s.margin_m if margin else 0.0), 0.0)
         # the coarsest level whose voxel projects to at most lod_px pixels: f v / d <= lod_px
         reach = dist * s.lod_px / max(K[0, 0], K[1, 1])  # the largest voxel allowed
         return {int(i): int(np.searchsorted(self.lods[i], r, side="right")) for i, r in zip(keep, reach)}
+
+    def _hidden(self, tiles: np.ndarray, pose, grow: float = 0.0) -> np.ndarray:
+        """Which of the ``tiles`` are hidden behind the surface of the last rendering (at ``pose``), their
+        boxes grown by ``grow`` on every side."""
+        K, depth = self.backend.pinhole
+        return boxes_hidden(self.bounds[tiles] + np.array([-grow, grow])[None, :, None], K, pose, depth)
+
+    def _distance(self, tiles: np.ndarray, pose) -> np.ndarray:
+        """Each tile's box's distance from the camera centre (0 inside it)."""
+        lo, hi = self.bounds[tiles, 0], self.bounds[tiles, 1]
+        return np.linalg.norm(np.maximum(np.maximum(lo - pose.center, pose.center - hi), 0.0), axis=1)
 
     def _ok(self, needed: dict[int, int]) -> bool:
         """Whether every tile of ``needed`` is loaded at its level or a finer one."""
         return all(i in self.loaded and self.loaded[i] <= lv for i, lv in needed.items())
 
-    def _load(self, tiles: dict[int, int]) -> None:
+    def _read(self, key: tuple[int, int]):
+        """(V, F, C, texture) of tile ``key[0]`` at level ``key[1]`` (0: full detail), read from its file;
+        ``texture`` (uv, the shared atlas) for a textured tile's full detail, else None."""
         from ..mvs.texture import read_atlas, read_textured_ply
         from . import load_mesh
 
-        textured = self.index.get("texture") is not None
-        if textured and self.atlas is None:
-            self.atlas = read_atlas(self.folder / INDEX, self.index["texture"])
-        parts, held = [], {}
-        for i in sorted(tiles):
-            t, level = self.index["tiles"][i], tiles[i]
-            part = self._held.get((i, level))
-            if part is None:
-                self.tile_reads += 1
-                if textured and level == 0:
-                    V, F, C, uv, _ = read_textured_ply(self.folder / t["file"])
+        i, level = key
+        t = self.index["tiles"][i]
+        self.tile_reads += 1
+        if self.index.get("texture") is not None and level == 0:
+            if self.atlas is None:
+                self.atlas = read_atlas(self.folder / INDEX, self.index["texture"])
+            V, F, C, uv, _ = read_textured_ply(self.folder / t["file"])
+            return V, F, C, (uv, self.atlas)
+        return (*load_mesh(self.folder / (t["lods"][level - 1]["file"] if level else t["file"])), None)
+
+    def _faces_of(self, i: int, level: int) -> int:
+        t = self.index["tiles"][i]
+        return int(t["lods"][level - 1]["faces"] if level else t["faces"])
+
+    def _load(self, tiles: dict[int, int]) -> None:
+        """Render the tiles ``tiles`` ({tile: level}) from now on. A renderer with parts (pyrender) keeps
+        those it holds and reads only the others; otherwise the tiles are joined into one mesh, those held
+        before not read again."""
+        keys = [(i, tiles[i]) for i in sorted(tiles)]
+        if self.backend is None and hasattr(self._backend_cls, "set_parts"):
+            self.backend = self._backend_cls(np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 3)))
+        if hasattr(self.backend, "set_parts"):
+            self.backend.set_parts(keys, self._read)
+        else:
+            held = {k: self._held.get(k) or self._read(k) for k in keys}
+            self._held = held
+            parts = [held[k] for k in keys]
+            if parts:
+                offs = np.cumsum([0] + [len(p[0]) for p in parts])[:-1]
+                V = np.concatenate([p[0] for p in parts])
+                F = np.concatenate([p[1] + o for p, o in zip(parts, offs)])
+                C = np.concatenate([p[2] for p in parts])
+                texture = None
+                if any(p[3] is not None for p in parts):  # NaN coordinates: the vertex colours (coarse levels)
+                    uv = [p[3][0] if p[3] is not None else np.full((len(p[1]), 3, 2), np.nan, np.float32) for p in parts]
+                    texture = (np.concatenate(uv), self.atlas)
+                if self.backend is None:
+                    self.backend = self._backend_cls(V, F, C, texture)
                 else:
-                    V, F, C = load_mesh(self.folder / (t["lods"][level - 1]["file"] if level else t["file"]))
-                    uv = np.full((len(F), 3, 2), np.nan, np.float32) if textured else None  # NaN: the vertex colours
-                part = (V, F, C, uv)
-            held[(i, level)] = part
-            parts.append(part)
-        self._held = held
-        offs = np.cumsum([0] + [len(p[0]) for p in parts])[:-1]
-        V = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, 3))
-        F = np.concatenate([p[1] + o for p, o in zip(parts, offs)]) if parts else np.zeros((0, 3), np.int64)
-        C = np.concatenate([p[2] for p in parts]) if parts else np.zeros((0, 3))
-        texture = (np.concatenate([p[3] for p in parts]), self.atlas) if textured and parts else None
-        if len(F):
-            if self.backend is None:
-                self.backend = self._backend_cls(V, F, C, texture)
-            else:
-                self.backend.set_mesh(V, F, C, texture)
-        self.loaded, self.faces = dict(tiles), int(len(F))
+                    self.backend.set_mesh(V, F, C, texture)
+        self.loaded = dict(tiles)
+        self.faces = sum(self._faces_of(i, lv) for i, lv in keys)
         self.reloads += 1
 
     def render(self, camera, pose):
@@ -315,25 +339,26 @@ class TiledRenderer:
         needed = self.tiles_for(camera, pose, margin=False)
         if not needed:
             return _nothing(camera)
-        out = self.backend.render(camera, pose) if self.faces and any(i in self.loaded for i in needed) else None
+        # drawn in the pinhole view only (the camera's image is made once, from the last drawing)
+        out = self.backend.draw(camera, pose) if self.faces and any(i in self.loaded for i in needed) else None
         wide = None
         for _ in range(len(self.bounds) + 1):  # each round loads a tile: at most every tile once
-            missing = np.array([i for i, lv in needed.items() if self.loaded.get(i, lv + 1) > lv], np.int64)
-            if len(missing) and out is not None:
-                missing = missing[~boxes_hidden(self.bounds[missing], self.backend.pinhole[0], pose, self.backend.pinhole[1])]
+            todo = np.array([i for i, lv in needed.items() if self.loaded.get(i, lv + 1) > lv], np.int64)
+            missing = todo if out is None or not len(todo) else todo[~self._hidden(todo, pose)]
             if not len(missing):
-                return out if out is not None else _nothing(camera)
+                return self.backend.finish(camera, *out) if out is not None else _nothing(camera)
             wide = wide if wide is not None else self.tiles_for(camera, pose)
-            lo, hi = self.bounds[missing, 0], self.bounds[missing, 1]
-            dist = np.linalg.norm(np.maximum(np.maximum(lo - pose.center, pose.center - hi), 0.0), axis=1)
-            take = missing[dist <= 2 * dist.min() + self.index.get("tile_size_m", 0.0)]
+            # with those it must load, those a camera within the margin might see: fewer reloads
+            todo = todo if out is None else todo[~self._hidden(todo, pose, self.settings.margin_m)]
+            near = self._distance(todo, pose)
+            take = todo[near <= 2 * self._distance(missing, pose).min() + self.index.get("tile_size_m", 0.0)]
             keep = np.array([i for i in self.loaded if i in wide], np.int64)
             if len(keep) and out is not None:
-                keep = keep[~boxes_hidden(self.bounds[keep], self.backend.pinhole[0], pose, self.backend.pinhole[1])]
+                keep = keep[~self._hidden(keep, pose, self.settings.margin_m)]
             tiles = {int(i): self.loaded[int(i)] for i in keep}
             tiles.update({int(i): min(wide.get(int(i), needed[int(i)]), needed[int(i)]) for i in take})
             self._load(tiles)
-            out = self.backend.render(camera, pose)
+            out = self.backend.draw(camera, pose)
         raise RuntimeError("tile loading did not settle")  # pragma: no cover - each round adds a tile
 
     def close(self):

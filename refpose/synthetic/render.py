@@ -16,7 +16,7 @@ import numpy as np
 
 from ..cameras import homogeneous, pinhole_rays, pixel_grid
 from ..poses import Pose, directions_to_world
-from ..render.gl import ZFAR, ZNEAR, gl_camera_pose, pinhole_for
+from ..render.gl import ZFAR, ZNEAR, draw_in_order, gl_camera_pose, pinhole_for
 
 
 def srgb_to_linear(x):
@@ -49,7 +49,7 @@ class TruthRenderer:
         # layer, so switching passes never re-uploads textures
         self.scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[1, 1, 1])
         self.layers = {"albedo": [], "glow": []}
-        self._nodes = []  # insertion order: pyrender draws from a set, whose order varies between runs
+        self._nodes = []  # the order of drawing (refpose.render.gl.draw_in_order)
         for part in town.parts:
             mat = town.materials[part.material]
             m = self._mesh(part, mat.albedo, mat.color, mat.repeat)
@@ -63,9 +63,9 @@ class TruthRenderer:
             self._nodes.append(self.scene.add(g))
             self.layers["glow"].append(g)
         self.renderer = pyrender.OffscreenRenderer(64, 64)
-        # Draw in a fixed order, so that depth ties (edges where walls meet the ground) resolve
-        # alike in every run: byte-identical images for a seed.
-        self.renderer._renderer._sorted_mesh_nodes = lambda scene: list(self._nodes)
+        # in a fixed order, so that depth ties (edges where walls meet the ground) resolve alike in every
+        # run: byte-identical images for a seed
+        draw_in_order(self.renderer, self._nodes)
         self._flags = pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
 
     def _mesh(self, part, image, color, repeat):

@@ -10,7 +10,9 @@ with their coarser levels of detail. Every case (replica x whole mesh or tiles, 
 with that far limit, with ``--lod-px`` also tiles at levels of detail) runs in its own process, as a refinement job would: it
 loads the mesh (or the tiles the first view reaches), then refines the first ``--queries`` queries with
 an initial pose. Reported per case: seconds to create the renderer, median seconds per query, the job's
-seconds for one query (load + one query: what a one-query job costs), peak RSS, faces loaded.
+seconds for one query (load + one query: what a one-query job costs), peak RSS, faces loaded, and the
+renderer's median seconds per query at fixed poses (each query's initial pose and REPLAY_STEPS poses
+around it, the same in every case: the refinement itself takes other paths where it sees the copies).
 
     python -m refpose.bench_scale --dataset synthtown [--faces 500000] [--queries 3] [--out benchmarks/scale_bench.json]
 """
@@ -35,6 +37,7 @@ from .scale import ScaleConf
 log = logging.getLogger("refpose.bench_scale")  # not __name__: "__main__" under python -m
 
 SCALES = (1, 4, 16)
+REPLAY_STEPS = 4  # renderings per query at fixed poses beside the initial one (0.1 m and 0.2 degrees apart, growing)
 
 
 def replicate(mesh: str, k: int, out: Path, gap_m: float = 0.0) -> str:
@@ -116,6 +119,17 @@ def run_case(case: dict) -> dict:
         if tiles:
             faces.append(refiner.renderer.faces)
             reloads.append(refiner.renderer.reloads)
+    # the renderer alone at the same poses in every case: each query's initial pose and REPLAY_STEPS poses
+    # around it, query after query (the refinement's own poses differ between cases: the copies are seen)
+    from .poses import perturb
+
+    rng = np.random.default_rng(0)
+    render = []
+    for q in names:
+        t = time.perf_counter()
+        for pose in [init[q]] + [perturb(init[q], 0.1 * k, 0.2 * k, rng) for k in range(1, REPLAY_STEPS + 1)]:
+            refiner.renderer.render(cams[q], pose)
+        render.append(time.perf_counter() - t)
     r = resource.getrusage(resource.RUSAGE_SELF)
     return {
         **{k: case[k] for k in ("scale", "label", "renderer", "features")},
@@ -126,6 +140,7 @@ def run_case(case: dict) -> dict:
         "seconds_setup": setup,
         "seconds_per_query": float(np.median(per_query)),
         "seconds_job_one_query": setup + per_query[0],
+        "seconds_render_per_query": float(np.median(render)),
         "cpu_seconds_process": r.ru_utime + r.ru_stime,
         "peak_rss_gb": _peak_rss_kb(r) / 1024**2,
         "poses": poses,
@@ -232,14 +247,15 @@ def bench(a: argparse.Namespace) -> int:
             rows.append(row)
             log.info(
                 f"x{s:<3d} {label:18s} {row['faces_loaded']:>11,d} of {row['mesh_faces']:>11,d} faces: setup {row['seconds_setup']:.1f} s, "
-                f"{row['seconds_per_query']:.1f} s/query, job of one query {row['seconds_job_one_query']:.1f} s, peak {row['peak_rss_gb']:.2f} GB"
+                f"{row['seconds_per_query']:.1f} s/query, job of one query {row['seconds_job_one_query']:.1f} s, "
+                f"rendering {row['seconds_render_per_query']:.2f} s/query, peak {row['peak_rss_gb']:.2f} GB"
             )
     # each case against the 1x whole mesh: ratios, and how far its poses are from that case's
     ref = next((r for r in rows if r["scale"] == min(a.scales) and r["label"] == "whole mesh"), None)
     for r in rows:
         if ref is None:
             break
-        for key in ("seconds_per_query", "seconds_job_one_query", "peak_rss_gb"):
+        for key in ("seconds_per_query", "seconds_job_one_query", "seconds_render_per_query", "peak_rss_gb"):
             r[f"{key}_vs_1x"] = r[key] / ref[key]
         r["max_pose_difference_to_1x"] = _max_pose_difference(r, ref)
         # an approximate case (far limit, levels of detail) against the exact tiles of its scale

@@ -153,5 +153,20 @@ def test_coincident_faces_show_the_part_drawn_first_in_any_process_history():
             seen[order[0]] = colours.pop()
         assert seen["red"] != seen["blue"]  # the order decides
         assert {seen["red"], seen["blue"]} == {(255, 0, 0), (0, 0, 255)}
+
+        # a part that fails to load leaves the renderer as it was; set_mesh replaces what is drawn
+        def load(key):
+            if key == "bad":
+                raise OSError("unreadable tile")
+            return parts[key]
+
+        r.set_parts(["red"], load)
+        with pytest.raises(OSError, match="unreadable"):
+            r.set_parts(["blue", "bad"], load)
+        assert list(r.parts) == ["red"] and tuple(r.render(camera, pose)[0][24, 32]) == (255, 0, 0)
+        r.set_mesh(V, F, blue)
+        assert tuple(r.render(camera, pose)[0][24, 32]) == (0, 0, 255) and len(r.parts) == 1
+        r.set_mesh(V, F, red)
+        assert tuple(r.render(camera, pose)[0][24, 32]) == (255, 0, 0) and len(r.parts) == 1
     finally:
         r.close()

@@ -191,6 +191,7 @@ class PyrenderRenderer:
         self.nodes, self.bounds = [], np.zeros((0, 2, 3))
         self.drawn = 0  # chunks drawn by the last render (the others were outside its view)
         self._material = None  # (atlas, its pyrender material): one upload for every part that shares it
+        self._meshes_set = 0  # set_mesh's parts: each call a new key
         self.set_mesh(V, F, C, texture)
         self.renderer = pyrender.OffscreenRenderer(64, 64)
         draw_in_order(self.renderer, self.nodes)  # the parts' chunks, in order (set_parts changes it in place)
@@ -202,8 +203,9 @@ class PyrenderRenderer:
 
     def set_mesh(self, V, F, C, texture=None):
         """Render this mesh from now on, in the same OpenGL context (pyrender frees the buffers of a mesh
-        that left the scene at the next render): :meth:`set_parts` with this one part."""
-        self.set_parts([None], lambda _: (V, F, C, texture))
+        that left the scene at the next render): :meth:`set_parts` with this one, new part."""
+        self._meshes_set += 1
+        self.set_parts([("mesh", self._meshes_set)], lambda _: (V, F, C, texture))
 
     def set_parts(self, keys, load) -> None:
         """Render the union of the parts ``keys`` from now on (refpose.render.tiles: a tile at a level is a
@@ -217,15 +219,16 @@ class PyrenderRenderer:
         its bounding box; a render draws only the chunks whose box meets its view. On Mesa's llvmpipe the
         vertices are processed on one core, for every face drawn, in view or not: a street-level view of
         the town sees a fraction of it. The chunks outside the view draw no pixel, so the images are the
-        same."""
-        keys = list(keys)
+        same. The new parts are read before the scene changes: a part that fails to load leaves the
+        renderer as it was."""
+        keys = list(dict.fromkeys(keys))  # each once
+        new = {k: load(k) for k in keys if k not in self.parts}
         wanted = set(keys)
         for key in [k for k in self.parts if k not in wanted]:
             for node in self.parts.pop(key)[0]:
                 self.scene.remove_node(node)
-        for key in keys:
-            if key not in self.parts:
-                self.parts[key] = self._part(*load(key))
+        for key, part in new.items():
+            self.parts[key] = self._part(*part)
         self.nodes[:] = [n for k in keys for n in self.parts[k][0]]
         self.bounds = np.concatenate([self.parts[k][1] for k in keys]) if keys else np.zeros((0, 2, 3))
 

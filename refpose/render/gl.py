@@ -136,7 +136,7 @@ def boxes_hidden(bounds: np.ndarray, K: np.ndarray, pose, depth: np.ndarray, blo
     h, w = depth.shape
     d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf).astype(np.float64)
     gh, gw = -(-h // block), -(-w // block)
-    pad = np.full((gh * block, gw * block), np.inf)
+    pad = np.full((gh * block, gw * block), -np.inf)  # no pixel there: nothing to be behind
     pad[:h, :w] = d
     far = pad.reshape(gh, block, gw, block).max((1, 3))  # each block's farthest surface
     lo, hi = bounds[:, 0], bounds[:, 1]

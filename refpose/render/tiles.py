@@ -332,10 +332,13 @@ class TiledRenderer:
         surface loaded (:func:`refpose.render.gl.boxes_hidden`). Draw what is loaded; if a tile of the view
         that is not loaded (or too coarse) is not hidden behind that surface, load it and those within twice
         its distance plus a tile (front to back: the nearer tiles hide the farther ones), drop the loaded
-        tiles that are hidden or outside the view with its margins, draw again, and repeat until every tile
-        of the view is loaded or hidden. A hidden tile draws no pixel, and the surface only comes nearer as
-        tiles are added, so the image equals the whole mesh's. A tile is at a level no coarser than the
-        view asks for (the margin's level when it is loaded)."""
+        tiles that are hidden (their boxes grown by the margin) or outside the view with its margins, draw
+        again, and repeat until every tile of the view is loaded or hidden. A hidden tile draws no pixel,
+        so the image is the whole mesh's (but for which of two faces that tie in depth is drawn first). A
+        tile is at a level no coarser than the view asks for (the margin's level when it is loaded).
+        Without levels of detail the surface only comes nearer as tiles are added, so a hidden tile stays
+        hidden and each round loads a tile; a finer level may lie behind its coarser one, so should the
+        rounds not settle, every tile of the view is loaded."""
         needed = self.tiles_for(camera, pose, margin=False)
         if not needed:
             return _nothing(camera)
@@ -359,7 +362,8 @@ class TiledRenderer:
             tiles.update({int(i): min(wide.get(int(i), needed[int(i)]), needed[int(i)]) for i in take})
             self._load(tiles)
             out = self.backend.draw(camera, pose)
-        raise RuntimeError("tile loading did not settle")  # pragma: no cover - each round adds a tile
+        self._load({**self.loaded, **needed})  # pragma: no cover - levels of detail only
+        return self.backend.render(camera, pose)
 
     def close(self):
         if self.backend is not None and hasattr(self.backend, "close"):

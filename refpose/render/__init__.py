@@ -199,7 +199,6 @@ class PyrenderRenderer:
         self.samples = int(samples)
         self.depth_offset = DEPTH_SAMPLE_OFFSET if self.samples == 4 else (0.0, 0.0)
         self._sampler = None  # (camera key, InverseDepthSampler of its pinhole image's depth)
-        self.pinhole = None  # (K, z-depth) of the last pinhole image drawn (refpose.render.tiles' occlusion test)
 
     def set_mesh(self, V, F, C, texture=None):
         """Render this mesh from now on, in the same OpenGL context (pyrender frees the buffers of a mesh
@@ -299,8 +298,8 @@ class PyrenderRenderer:
         return self.finish(camera, *self.draw(camera, pose))
 
     def draw(self, camera, pose: Pose):
-        """The pinhole image of ``camera`` at ``pose`` as pyrender draws it: (rgba, z-depth, 0 where no
-        surface); its depth also in ``self.pinhole`` with its K. :meth:`finish` makes the camera's image."""
+        """The pinhole image of ``camera`` at ``pose`` (refpose.render.gl.pinhole_for) as pyrender draws
+        it: (rgba, z-depth, 0 where no surface). :meth:`finish` makes the camera's image."""
         import pyrender
 
         K, w, h = pinhole_for(camera)[:3]
@@ -313,7 +312,6 @@ class PyrenderRenderer:
                 rgba, depth = self.renderer.render(self.scene, flags=self.flags)
         finally:
             self.scene.remove_node(node)
-        self.pinhole = (K, depth)
         return rgba, depth
 
     def finish(self, camera, rgba, depth):

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .gl import boxes_hidden, boxes_in_view, frustum_planes
+from .gl import boxes_hidden, boxes_in_view, frustum_planes, pinhole_for
 
 INDEX = "index.json"
 LOD_MIN_REDUCTION = 0.7  # a coarser level is kept only with fewer than this fraction of the finer level's faces
@@ -242,18 +242,16 @@ class TiledRenderer:
         keep = np.flatnonzero(boxes_in_view(self.bounds, normals, offsets, s.margin_m if margin else 0.0))
         if s.lod_px is None or not len(keep):
             return dict.fromkeys(keep.tolist(), 0)
-        from .gl import pinhole_for
-
         K = pinhole_for(camera)[0]
         dist = np.maximum(self._distance(keep, pose) - (s.margin_m if margin else 0.0), 0.0)
         # the coarsest level whose voxel projects to at most lod_px pixels: f v / d <= lod_px
         reach = dist * s.lod_px / max(K[0, 0], K[1, 1])  # the largest voxel allowed
         return {int(i): int(np.searchsorted(self.lods[i], r, side="right")) for i, r in zip(keep, reach)}
 
-    def _hidden(self, tiles: np.ndarray, pose, grow: float = 0.0) -> np.ndarray:
-        """Which of the ``tiles`` are hidden behind the surface of the last rendering (at ``pose``), their
-        boxes grown by ``grow`` on every side."""
-        K, depth = self.backend.pinhole
+    def _hidden(self, tiles: np.ndarray, camera, pose, depth, grow: float = 0.0) -> np.ndarray:
+        """Which of the ``tiles`` are hidden behind the surface ``depth`` (the pinhole image of ``camera`` at
+        ``pose`` drawn by the backend), their boxes grown by ``grow`` on every side."""
+        K = pinhole_for(camera)[0]
         return boxes_hidden(self.bounds[tiles] + np.array([-grow, grow])[None, :, None], K, pose, depth)
 
     def _distance(self, tiles: np.ndarray, pose) -> np.ndarray:
@@ -317,8 +315,8 @@ class TiledRenderer:
 
     def render(self, camera, pose):
         # occlusion culling needs the pinhole depth (pyrender) of every pixel, single-sampled (a
-        # multisampled depth is one sample's); the tiles' renderer is created single-sampled
-        if self.settings.occlusion and self.name == "pyrender" and (self.backend is None or not self.backend.samples):
+        # multisampled depth is one sample's): the tiles' renderer is created single-sampled
+        if self.settings.occlusion and self.name == "pyrender":
             return self._render_visible(camera, pose)
         needed = self.tiles_for(camera, pose, margin=False)
         if self.reloads == 0 or not self._ok(needed):
@@ -347,17 +345,17 @@ class TiledRenderer:
         wide = None
         for _ in range(len(self.bounds) + 1):  # each round loads a tile: at most every tile once
             todo = np.array([i for i, lv in needed.items() if self.loaded.get(i, lv + 1) > lv], np.int64)
-            missing = todo if out is None or not len(todo) else todo[~self._hidden(todo, pose)]
+            missing = todo if out is None or not len(todo) else todo[~self._hidden(todo, camera, pose, out[1])]
             if not len(missing):
                 return self.backend.finish(camera, *out) if out is not None else _nothing(camera)
             wide = wide if wide is not None else self.tiles_for(camera, pose)
             # with those it must load, those a camera within the margin might see: fewer reloads
-            todo = todo if out is None else todo[~self._hidden(todo, pose, self.settings.margin_m)]
+            todo = todo if out is None else todo[~self._hidden(todo, camera, pose, out[1], self.settings.margin_m)]
             near = self._distance(todo, pose)
             take = todo[near <= 2 * self._distance(missing, pose).min() + self.index.get("tile_size_m", 0.0)]
             keep = np.array([i for i in self.loaded if i in wide], np.int64)
             if len(keep) and out is not None:
-                keep = keep[~self._hidden(keep, pose, self.settings.margin_m)]
+                keep = keep[~self._hidden(keep, camera, pose, out[1], self.settings.margin_m)]
             tiles = {int(i): self.loaded[int(i)] for i in keep}
             tiles.update({int(i): min(wide.get(int(i), needed[int(i)]), needed[int(i)]) for i in take})
             self._load(tiles)

@@ -307,14 +307,13 @@ def test_boxes_hidden_behind_a_surface_draw_no_pixel():
             [[-1, -1, 12], [1, 1, 14]],  # behind the wall
             [[-1, -1, 9], [1, 1, 11]],  # through the wall
             [[-1, -1, 10.001], [1, 1, 11]],  # behind it by less than the depth buffer's precision
-            [[6.0, -0.5, 20], [7.0, 0.5, 21]],  # behind the wall, seen through the hole (u 130-135 at 20 m: 130..135)
+            [[11.0, -0.5, 20], [12.5, 0.5, 21]],  # behind the wall, seen through the hole (u = 100 + 100 x / z: 152..162)
             [[-1, -1, -5], [1, 1, -3]],  # behind the camera
             [[50, -1, 12], [52, 1, 14]],  # behind the wall's plane, but outside the image
             [[-1, -1, 0.1], [1, 1, 30]],  # reaching behind the near plane
         ],
         float,
     )
-    boxes[3] = [[11.0, -0.5, 20], [12.5, 0.5, 21]]  # u = 100 + 100 x / z: 152..162 at 20 m, inside the hole
     assert boxes_hidden(boxes, K, pose, depth).tolist() == [True, False, False, False, False, False, False]
     # moved: the planes follow the pose (the wall's depth belongs to this camera, the box to the world)
     moved = Pose.look_at([0.0, 0.0, 0.0], [10.0, 0.0, 0.0], up=(0, -1, 0))  # looking along +x

@@ -13,6 +13,10 @@ an initial pose. Reported per case: seconds to create the renderer, median secon
 seconds for one query (load + one query: what a one-query job costs), peak RSS, faces loaded, and the
 renderer's median seconds per query at fixed poses (each query's initial pose and REPLAY_STEPS poses
 around it, the same in every case: the refinement itself takes other paths where it sees the copies).
+With ``data/<dataset>/ground_truth/``, each case's accepted poses are also compared with the true ones
+(the copies are translations around the original, which stays in place): the copies are not in the real
+images, so at 4x and 16x an exact rendering shows the queries more than they saw, and an approximation
+(far limit, levels of detail) is judged by the truth rather than by the exact rendering alone.
 
     python -m refpose.bench_scale --dataset synthtown [--faces 500000] [--queries 3] [--out benchmarks/scale_bench.json]
 """
@@ -88,6 +92,20 @@ def _max_pose_difference(a: dict, b: dict) -> list[float] | None:
         if q in b["poses"]
     ]
     return [max(d[0] for d in diffs), max(d[1] for d in diffs)] if diffs else None
+
+
+def truth_errors(row: dict, truth: dict) -> dict:
+    """The accepted poses of a case against the true ones: the median and the largest position (m) and
+    rotation (degrees) errors, and how many were accepted."""
+    from .gt.common import errors
+    from .poses import Pose
+
+    est = {q: Pose.from_record(p["pose"]) for q, p in row["poses"].items() if p["status"] == "accepted"}
+    e = np.array(list(errors(est, truth, est).values())).reshape(-1, 2)
+    out = {"accepted": len(e), "of": len(row["poses"])}
+    if len(e):
+        out |= {"median": np.median(e, 0).tolist(), "max": e.max(0).tolist()}
+    return out
 
 
 def run_case(case: dict) -> dict:
@@ -179,6 +197,7 @@ def main(argv=None):
 
 
 def bench(a: argparse.Namespace) -> int:
+    from . import io
     from .bench import decimated
     from .render.tiles import cut_tiles
 
@@ -214,6 +233,8 @@ def bench(a: argparse.Namespace) -> int:
         if a.far_m:
             far = ScaleConf(tiles=True, tile_far_m=a.far_m, tile_occlusion=False)
             variants.append((f"tiles, far {a.far_m:g} m", far.tile_settings()))
+            far = ScaleConf(tiles=True, tile_far_m=a.far_m)
+            variants.append((f"tiles, occlusion, far {a.far_m:g} m", far.tile_settings()))
         for px in a.lod_px:
             variants.append(
                 (f"tiles, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px, tile_occlusion=False).tile_settings())
@@ -250,6 +271,17 @@ def bench(a: argparse.Namespace) -> int:
                 f"{row['seconds_per_query']:.1f} s/query, job of one query {row['seconds_job_one_query']:.1f} s, "
                 f"rendering {row['seconds_render_per_query']:.2f} s/query, peak {row['peak_rss_gb']:.2f} GB"
             )
+    # each case's poses against the truth, where the dataset has it: the copies are translations with the
+    # original in place, so the queries' true poses hold at every scale
+    truth_file = data / "ground_truth" / "poses.txt"
+    if truth_file.exists():
+        for r in rows:
+            r["truth_errors"] = t = truth_errors(r, io.read_poses(truth_file))
+            if t["accepted"]:
+                log.info(
+                    f"x{r['scale']:<3d} {r['label']:18s} against the truth: {t['accepted']} of {t['of']} accepted, median "
+                    f"{100 * t['median'][0]:.1f} cm / {t['median'][1]:.3f} deg, largest {100 * t['max'][0]:.1f} cm / {t['max'][1]:.3f} deg"
+                )
     # each case against the 1x whole mesh: ratios, and how far its poses are from that case's
     ref = next((r for r in rows if r["scale"] == min(a.scales) and r["label"] == "whole mesh"), None)
     for r in rows:

@@ -465,6 +465,27 @@ def test_the_scaling_benchmark_replicates_the_mesh_on_a_grid(tmp_path):
     assert {tuple(np.round(Vg[i] - V[0], 6)) for i in range(0, 16, 4)} == {(-12, -11, 0), (-12, 0, 0), (0, -11, 0), (0, 0, 0)}
 
 
+def test_the_scaling_benchmark_scores_only_accepted_poses_against_the_truth():
+    from refpose.bench_scale import truth_errors
+    from refpose.poses import Pose
+
+    truth = {q: Pose.identity() for q in "abc"}
+    c, s = np.cos(np.radians(0.3)), np.sin(np.radians(0.3))
+    turned = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])  # 0.3 degrees about z; centre stays at the origin
+    row = {
+        "poses": {
+            "a": {"status": "accepted", "pose": Pose.from_Rt(np.eye(3), [0.03, 0.0, 0.04]).to_record(center=False)},
+            "b": {"status": "accepted", "pose": Pose.from_Rt(turned, np.zeros(3)).to_record(center=False)},
+            "c": {"status": "failed", "pose": Pose.from_Rt(np.eye(3), [9.0, 0, 0]).to_record(center=False)},
+        }
+    }
+    t = truth_errors(row, truth)
+    assert t["accepted"] == 2 and t["of"] == 3  # the failed pose, 9 m off, is not scored
+    np.testing.assert_allclose(t["max"], [0.05, 0.3], atol=1e-9)  # |(0.03, 0, 0.04)| = 0.05 m
+    np.testing.assert_allclose(t["median"], [0.025, 0.15], atol=1e-9)
+    assert truth_errors({"poses": {"c": row["poses"]["c"]}}, truth) == {"accepted": 0, "of": 1}
+
+
 def test_coarser_levels_have_fewer_faces_in_the_tile_box_and_load_by_their_projected_size(block_mesh, tmp_path):
     """Levels of detail (refpose.render.tiles): each kept level has < 0.7 of the finer level's faces and
     stays in the tile's box; a tile loads at the coarsest level whose voxel projects to at most lod_px

@@ -127,12 +127,14 @@ def run_case(case: dict) -> dict:
     if tiles:  # the tiles of the first view, as a job's first rendering loads them
         refiner.renderer.render(cams[names[0]], init[names[0]])
     setup = time.perf_counter() - t0
-    per_query, poses, faces, reloads = [], {}, [], []
+    per_query, cpu_query, iterations, poses, faces, reloads = [], [], [], {}, [], []
     for q in names:
         img = io.read_image(data / "images" / q)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         res = refiner.refine(img, cams[q], init[q])
         per_query.append(time.perf_counter() - t)
+        cpu_query.append(time.process_time() - c)
+        iterations.append(len(res.iterations))
         poses[q] = {"status": res.status, "pose": res.pose.to_record(center=False)}
         if tiles:
             faces.append(refiner.renderer.faces)
@@ -142,12 +144,13 @@ def run_case(case: dict) -> dict:
     from .poses import perturb
 
     rng = np.random.default_rng(0)
-    render = []
+    render, cpu_render = [], []
     for q in names:
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         for pose in [init[q]] + [perturb(init[q], 0.1 * k, 0.2 * k, rng) for k in range(1, REPLAY_STEPS + 1)]:
             refiner.renderer.render(cams[q], pose)
         render.append(time.perf_counter() - t)
+        cpu_render.append(time.process_time() - c)
     r = resource.getrusage(resource.RUSAGE_SELF)
     return {
         **{k: case[k] for k in ("scale", "label", "renderer", "features")},
@@ -158,7 +161,13 @@ def run_case(case: dict) -> dict:
         "seconds_setup": setup,
         "seconds_per_query": float(np.median(per_query)),
         "seconds_job_one_query": setup + per_query[0],
+        # the refinement's path differs between cases (an early stop, the fallback): per iteration too
+        "iterations_per_query": float(np.mean(iterations)),
+        "seconds_per_iteration": float(np.median(np.divide(per_query, np.maximum(iterations, 1)))),
         "seconds_render_per_query": float(np.median(render)),
+        # CPU time (all the process's threads): less moved than wall time by a shared host's steal
+        "cpu_seconds_per_query": float(np.median(cpu_query)),
+        "cpu_seconds_render_per_query": float(np.median(cpu_render)),
         "cpu_seconds_process": r.ru_utime + r.ru_stime,
         "peak_rss_gb": _peak_rss_kb(r) / 1024**2,
         "poses": poses,
@@ -185,6 +194,8 @@ def main(argv=None):
     ap.add_argument("--lod-levels", type=int, default=ScaleConf.tile_lod_levels)
     ap.add_argument("--gap-m", type=float, default=0.0, help="space between the copies (0: touching)")
     ap.add_argument("--scales", type=int, nargs="+", default=list(SCALES), help="replicas: squares of 1, 2, 4, ...")
+    ap.add_argument("--rounds", type=int, default=1, help="run every case this many times, interleaved; medians reported")
+    ap.add_argument("--only", nargs="+", help="run only the cases with these labels (e.g. 'whole mesh' 'tiles, occlusion')")
     ap.add_argument("--work", default="benchmarks/bench_meshes", help="where the replicated meshes and their tiles go")
     ap.add_argument("--out", default="benchmarks/scale_bench.json")
     ap.add_argument("--case", help=argparse.SUPPRESS)
@@ -194,6 +205,47 @@ def main(argv=None):
         return 0
     with logging_to(sys.stderr):
         return bench(a)
+
+
+def variants(a: argparse.Namespace) -> list[tuple[str, dict | None]]:
+    """[(label, TileSettings keywords or None for the whole mesh)] of the cases the arguments ask for.
+    "tiles": those in the view (frustum culling alone); "occlusion": of those, the ones not hidden."""
+    out = [
+        ("whole mesh", None),
+        ("tiles", ScaleConf(tiles=True, tile_occlusion=False).tile_settings()),
+        ("tiles, occlusion", ScaleConf(tiles=True).tile_settings()),
+    ]
+    if a.far_m:
+        out.append((f"tiles, far {a.far_m:g} m", ScaleConf(tiles=True, tile_far_m=a.far_m, tile_occlusion=False).tile_settings()))
+        out.append((f"tiles, occlusion, far {a.far_m:g} m", ScaleConf(tiles=True, tile_far_m=a.far_m).tile_settings()))
+    for px in a.lod_px:
+        out.append((f"tiles, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px, tile_occlusion=False).tile_settings()))
+        out.append((f"tiles, occlusion, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px).tile_settings()))
+    return out
+
+
+def _run(case: dict) -> dict | None:
+    """One case in its own process, as a refinement job would run (None: it failed; the log says why)."""
+    t = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "refpose.bench_scale", "--case", json.dumps(case)], capture_output=True, text=True)
+    if p.returncode != 0:
+        log.error(f"x{case['scale']} {case['label']}: failed\n{p.stderr[-2000:]}")
+        return None
+    row = json.loads(p.stdout.strip().splitlines()[-1])
+    row["seconds_process"] = time.perf_counter() - t
+    return row
+
+
+def _pooled(rounds: list[dict]) -> dict:
+    """A case's rounds as one row: the median of each time and of the peak memory, the first round's
+    poses (and whether every round gave the same), and each round's times under ``rounds``."""
+    row = dict(rounds[0])
+    timed = [k for k in row if k.startswith(("seconds_", "cpu_seconds_")) or k == "peak_rss_gb"]
+    for k in timed:
+        row[k] = float(np.median([r[k] for r in rounds]))
+    row["rounds"] = [{k: r[k] for k in timed} for r in rounds]
+    row["same_poses_every_round"] = all(r["poses"] == rounds[0]["poses"] for r in rounds)
+    return row
 
 
 def bench(a: argparse.Namespace) -> int:
@@ -209,7 +261,11 @@ def bench(a: argparse.Namespace) -> int:
         return 1
     work = Path(a.work)
     base = decimated(str(mesh), a.faces, work / f"{a.dataset}_{a.faces}.ply") if a.faces else str(mesh)
-    rows = []
+    known = [v for v, _ in variants(a)]
+    if a.only and set(a.only) - set(known):
+        log.error(f"--only: no case {sorted(set(a.only) - set(known))}; with these arguments the cases are {known}")
+        return 1
+    cases = []
     for s in a.scales:
         k = int(round(s**0.5))
         if k * k != s:
@@ -224,53 +280,44 @@ def bench(a: argparse.Namespace) -> int:
             index = cut_tiles(rep, tiles_dir, a.tile_size_m, a.lod_voxel_m, a.lod_levels)
             log.info(f"x{s}: {index['faces']:,d} faces cut into {len(index['tiles'])} tiles in {time.perf_counter() - t:.1f} s")
         index = json.loads((tiles_dir / "index.json").read_text())
-        # "tiles": those in the view (frustum culling alone); "occlusion": of those, the ones not hidden
-        variants = [
-            ("whole mesh", None),
-            ("tiles", ScaleConf(tiles=True, tile_occlusion=False).tile_settings()),
-            ("tiles, occlusion", ScaleConf(tiles=True).tile_settings()),
-        ]
-        if a.far_m:
-            far = ScaleConf(tiles=True, tile_far_m=a.far_m, tile_occlusion=False)
-            variants.append((f"tiles, far {a.far_m:g} m", far.tile_settings()))
-            far = ScaleConf(tiles=True, tile_far_m=a.far_m)
-            variants.append((f"tiles, occlusion, far {a.far_m:g} m", far.tile_settings()))
-        for px in a.lod_px:
-            variants.append(
-                (f"tiles, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px, tile_occlusion=False).tile_settings())
-            )
-            variants.append((f"tiles, occlusion, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px).tile_settings()))
-        for label, tiles in variants:
-            case = {
-                "scale": s,
-                "label": label,
-                "mesh": rep,
-                "tiles_dir": str(tiles_dir),
-                "tiles": tiles,
-                "mesh_faces": index["faces"],
-                "data": str(data),
-                "results": str(results),
-                "queries": a.queries,
-                "iterations": a.iterations,
-                "threads": a.threads,
-                "features": a.features,
-                "renderer": a.renderer,
-            }
-            t = time.perf_counter()
-            p = subprocess.run(
-                [sys.executable, "-m", "refpose.bench_scale", "--case", json.dumps(case)], capture_output=True, text=True
-            )
-            if p.returncode != 0:
-                log.error(f"x{s} {label}: failed\n{p.stderr[-2000:]}")
+        for label, tiles in variants(a):
+            if a.only and label not in a.only:
                 continue
-            row = json.loads(p.stdout.strip().splitlines()[-1])
-            row["seconds_process"] = time.perf_counter() - t
-            rows.append(row)
-            log.info(
-                f"x{s:<3d} {label:18s} {row['faces_loaded']:>11,d} of {row['mesh_faces']:>11,d} faces: setup {row['seconds_setup']:.1f} s, "
-                f"{row['seconds_per_query']:.1f} s/query, job of one query {row['seconds_job_one_query']:.1f} s, "
-                f"rendering {row['seconds_render_per_query']:.2f} s/query, peak {row['peak_rss_gb']:.2f} GB"
+            cases.append(
+                {
+                    "scale": s,
+                    "label": label,
+                    "mesh": rep,
+                    "tiles_dir": str(tiles_dir),
+                    "tiles": tiles,
+                    "mesh_faces": index["faces"],
+                    "data": str(data),
+                    "results": str(results),
+                    "queries": a.queries,
+                    "iterations": a.iterations,
+                    "threads": a.threads,
+                    "features": a.features,
+                    "renderer": a.renderer,
+                }
             )
+    # with several rounds, each round runs every case once, a case's scales one after the other, so that
+    # the machine's own drift in speed (this VM's: up to 30 % between runs) falls on every scale alike
+    order = sorted(cases, key=lambda c: (known.index(c["label"]), c["scale"]))
+    runs: dict[tuple, list[dict]] = {}
+    for rnd in range(a.rounds):
+        for case in order:
+            row = _run(case)
+            if row is None:
+                continue
+            runs.setdefault((case["scale"], case["label"]), []).append(row)
+            log.info(
+                f"round {rnd + 1}: x{case['scale']:<3d} {case['label']:18s} {row['faces_loaded']:>11,d} of {row['mesh_faces']:>11,d} faces: "
+                f"setup {row['seconds_setup']:.1f} s, {row['seconds_per_query']:.1f} s/query ({row['iterations_per_query']:.1f} "
+                f"iterations, {row['seconds_per_iteration']:.2f} s each), job of one query {row['seconds_job_one_query']:.1f} s, "
+                f"rendering {row['seconds_render_per_query']:.2f} s/query, CPU {row['cpu_seconds_per_query']:.1f} / "
+                f"{row['cpu_seconds_render_per_query']:.2f} s, peak {row['peak_rss_gb']:.2f} GB"
+            )
+    rows = [_pooled(runs[(c["scale"], c["label"])]) for c in cases if (c["scale"], c["label"]) in runs]
     # each case's poses against the truth, where the dataset has it: the copies are translations with the
     # original in place, so the queries' true poses hold at every scale
     truth_file = data / "ground_truth" / "poses.txt"
@@ -287,7 +334,15 @@ def bench(a: argparse.Namespace) -> int:
     for r in rows:
         if ref is None:
             break
-        for key in ("seconds_per_query", "seconds_job_one_query", "seconds_render_per_query", "peak_rss_gb"):
+        for key in (
+            "seconds_per_query",
+            "seconds_per_iteration",
+            "seconds_job_one_query",
+            "seconds_render_per_query",
+            "cpu_seconds_per_query",
+            "cpu_seconds_render_per_query",
+            "peak_rss_gb",
+        ):
             r[f"{key}_vs_1x"] = r[key] / ref[key]
         r["max_pose_difference_to_1x"] = _max_pose_difference(r, ref)
         # an approximate case (far limit, levels of detail) against the exact tiles of its scale
@@ -298,7 +353,15 @@ def bench(a: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(
         json.dumps(
-            {"dataset": a.dataset, "base_mesh": base, "gap_m": a.gap_m, "cpu_count": os.cpu_count(), "cases": rows}, indent=1
+            {
+                "dataset": a.dataset,
+                "base_mesh": base,
+                "gap_m": a.gap_m,
+                "rounds": a.rounds,
+                "cpu_count": os.cpu_count(),
+                "cases": rows,
+            },
+            indent=1,
         )
     )
     log.info(f"written {out}")

@@ -3,7 +3,7 @@ the networks once for all its queries (rule refine_batch), and the mesh cut into
 of which a job loads those its query's view reaches (refpose.render.tiles).
 
 These are the ``refine`` settings that do not change what a query's refinement computes (a finite
-``tile_far_m`` or ``tile_lod_px`` aside): they are not in its record's ``settings`` nor in the rules' ``refine`` params
+``tile_far_m`` or ``tile_lod_px`` aside, which the record names under ``rendering_approximations``): they are not in its record's ``settings`` nor in the rules' ``refine`` params
 (``refine_settings``), so a new ``group_size`` re-runs no refinement. The tile settings reach the jobs
 as their own ``tiles`` param, and turning tiles on or off changes the jobs' inputs (the tiles' folder
 instead of the mesh): Snakemake re-runs the refinements then, though their results stay the same. This

@@ -443,6 +443,14 @@ def test_a_batch_rendering_from_tiles_gives_the_whole_mesh_outputs(wall_queries,
         a, b = _read_outputs(tmp_path / "whole", q["wildcard"]), _read_outputs(tmp_path / "tiled", q["wildcard"])
         assert a[0]["status"] == "accepted" and _without_times(a[0]) == _without_times(b[0])
         pd.testing.assert_frame_equal(a[1], b[1])
+    # a far limit changes what may be rendered, so the record names it (here beyond the wall: same result)
+    run_batch(wall_queries[:1], tmp_path / "tiles", conf, tmp_path / "far", tiles={**tiles, "far_m": 100.0})
+    a, c = (
+        _read_outputs(tmp_path / "whole", wall_queries[0]["wildcard"]),
+        _read_outputs(tmp_path / "far", wall_queries[0]["wildcard"]),
+    )
+    assert c[0].pop("rendering_approximations") == {"tile_far_m": 100.0}
+    assert _without_times(a[0]) == _without_times(c[0])
 
 
 def test_the_scaling_benchmark_replicates_the_mesh_on_a_grid(tmp_path):
@@ -484,6 +492,20 @@ def test_the_scaling_benchmark_scores_only_accepted_poses_against_the_truth():
     np.testing.assert_allclose(t["max"], [0.05, 0.3], atol=1e-9)  # |(0.03, 0, 0.04)| = 0.05 m
     np.testing.assert_allclose(t["median"], [0.025, 0.15], atol=1e-9)
     assert truth_errors({"poses": {"c": row["poses"]["c"]}}, truth) == {"accepted": 0, "of": 1}
+
+
+def test_the_scaling_benchmark_reports_the_median_of_its_rounds():
+    from refpose.bench_scale import _pooled
+
+    rounds = [
+        {"label": "tiles", "seconds_per_query": t, "peak_rss_gb": m, "faces_loaded": 7, "poses": {"q": p}}
+        for t, m, p in ((5.0, 1.5, 1), (9.0, 1.4, 1), (6.0, 1.6, 1))
+    ]
+    row = _pooled(rounds)
+    assert row["seconds_per_query"] == 6.0 and row["peak_rss_gb"] == 1.5 and row["faces_loaded"] == 7
+    assert [r["seconds_per_query"] for r in row["rounds"]] == [5.0, 9.0, 6.0] and row["same_poses_every_round"]
+    rounds[1]["poses"] = {"q": 2}
+    assert not _pooled(rounds)["same_poses_every_round"]
 
 
 def test_coarser_levels_have_fewer_faces_in_the_tile_box_and_load_by_their_projected_size(block_mesh, tmp_path):

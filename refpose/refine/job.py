@@ -41,6 +41,12 @@ def run_query(
     from ..io import read_image
 
     base = {"query": name, "features": conf.features, "renderer": conf.renderer, "settings": conf_dict(conf)}
+    if tiles is not None:  # a far limit or levels of detail change what is rendered: the record says which
+        from ..render.tiles import TileSettings
+
+        approx = (TileSettings(**tiles) if isinstance(tiles, dict) else tiles).approximations()
+        if approx:
+            base["rendering_approximations"] = approx
 
     def failed(reason, pose=None, real=None, exc_info=False):
         return not_refined(name, (camera.width, camera.height), conf, "failed", reason, pose, real, exc_info)

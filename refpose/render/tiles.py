@@ -57,6 +57,12 @@ class TileSettings:
     lod_px: float | None = None  # the coarsest level whose voxel projects to at most this many pixels (None: full detail)
     occlusion: bool = True  # pyrender: load only the tiles not hidden behind the surface of those loaded (exact)
 
+    def approximations(self) -> dict:
+        """The settings, under their ``refine`` names, by which the rendering differs from the whole
+        mesh's ({} when it does not): a refinement record names them (refpose.refine.job)."""
+        named = {"tile_far_m": self.far_m, "tile_lod_px": self.lod_px}
+        return {k: v for k, v in named.items() if v is not None}
+
 
 def grid_axes(V: np.ndarray) -> tuple[int, int]:
     """The two axes along which the vertices extend most, in axis order."""

@@ -41,6 +41,15 @@ from .scale import ScaleConf
 log = logging.getLogger("refpose.bench_scale")  # not __name__: "__main__" under python -m
 
 SCALES = (1, 4, 16)
+RATIO_KEYS = (  # the times and memory each case reports as ratios to the 1x cases
+    "seconds_per_query",
+    "seconds_per_iteration",
+    "seconds_job_one_query",
+    "seconds_render_per_query",
+    "cpu_seconds_per_query",
+    "cpu_seconds_render_per_query",
+    "peak_rss_gb",
+)
 REPLAY_STEPS = 4  # renderings per query at fixed poses beside the initial one (0.1 m and 0.2 degrees apart, growing)
 
 
@@ -161,7 +170,7 @@ def run_case(case: dict) -> dict:
         "seconds_setup": setup,
         "seconds_per_query": float(np.median(per_query)),
         "seconds_job_one_query": setup + per_query[0],
-        # the refinement's path differs between cases (an early stop, the fallback): per iteration too
+        # the refinement's path differs between cases (an early stop): per iteration too
         "iterations_per_query": float(np.mean(iterations)),
         "seconds_per_iteration": float(np.median(np.divide(per_query, np.maximum(iterations, 1)))),
         "seconds_render_per_query": float(np.median(render)),
@@ -215,13 +224,27 @@ def variants(a: argparse.Namespace) -> list[tuple[str, dict | None]]:
         ("tiles", ScaleConf(tiles=True, tile_occlusion=False).tile_settings()),
         ("tiles, occlusion", ScaleConf(tiles=True).tile_settings()),
     ]
-    if a.far_m:
+    if a.far_m is not None:
         out.append((f"tiles, far {a.far_m:g} m", ScaleConf(tiles=True, tile_far_m=a.far_m, tile_occlusion=False).tile_settings()))
         out.append((f"tiles, occlusion, far {a.far_m:g} m", ScaleConf(tiles=True, tile_far_m=a.far_m).tile_settings()))
     for px in a.lod_px:
         out.append((f"tiles, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px, tile_occlusion=False).tile_settings()))
         out.append((f"tiles, occlusion, LOD {px:g} px", ScaleConf(tiles=True, tile_lod_px=px).tile_settings()))
     return out
+
+
+def exact_of(label: str) -> str:
+    """The label of the exact case that a case of ``variants`` approximates (itself when it is exact):
+    the far limit and the levels of detail are the suffixes ``, far ...`` and ``, LOD ...``."""
+    for approx in (", far ", ", LOD "):
+        label = label.split(approx)[0]
+    return label
+
+
+def _ratios(rounds: list[dict], ref_rounds: list[dict], key: str) -> list[float]:
+    """``key`` of each round over the same round's ``key`` of the reference case."""
+    ref = {r["round"]: r[key] for r in ref_rounds}
+    return [r[key] / ref[r["round"]] for r in rounds if r["round"] in ref and ref[r["round"]]]
 
 
 def _run(case: dict) -> dict | None:
@@ -243,8 +266,10 @@ def _pooled(rounds: list[dict]) -> dict:
     timed = [k for k in row if k.startswith(("seconds_", "cpu_seconds_")) or k == "peak_rss_gb"]
     for k in timed:
         row[k] = float(np.median([r[k] for r in rounds]))
-    row["rounds"] = [{k: r[k] for k in timed} for r in rounds]
-    row["same_poses_every_round"] = all(r["poses"] == rounds[0]["poses"] for r in rounds)
+    row["rounds"] = [{"round": r.get("round", i), **{k: r[k] for k in timed}} for i, r in enumerate(rounds)]
+    # the rest is the first round's: the poses, faces and iterations should not change between rounds
+    for k in ("poses", "faces_loaded", "iterations_per_query"):
+        row[f"same_{k}_every_round"] = all(r.get(k) == rounds[0].get(k) for r in rounds)
     return row
 
 
@@ -261,6 +286,9 @@ def bench(a: argparse.Namespace) -> int:
         return 1
     work = Path(a.work)
     base = decimated(str(mesh), a.faces, work / f"{a.dataset}_{a.faces}.ply") if a.faces else str(mesh)
+    if a.rounds < 1 or (a.far_m is not None and a.far_m <= 0):
+        log.error(f"--rounds must be at least 1 and --far-m above 0, got {a.rounds} and {a.far_m}")
+        return 1
     known = [v for v, _ in variants(a)]
     if a.only and set(a.only) - set(known):
         log.error(f"--only: no case {sorted(set(a.only) - set(known))}; with these arguments the cases are {known}")
@@ -309,6 +337,7 @@ def bench(a: argparse.Namespace) -> int:
             row = _run(case)
             if row is None:
                 continue
+            row["round"] = rnd
             runs.setdefault((case["scale"], case["label"]), []).append(row)
             log.info(
                 f"round {rnd + 1}: x{case['scale']:<3d} {case['label']:18s} {row['faces_loaded']:>11,d} of {row['mesh_faces']:>11,d} faces: "
@@ -322,33 +351,30 @@ def bench(a: argparse.Namespace) -> int:
     # original in place, so the queries' true poses hold at every scale
     truth_file = data / "ground_truth" / "poses.txt"
     if truth_file.exists():
+        truth = io.read_poses(truth_file)
         for r in rows:
-            r["truth_errors"] = t = truth_errors(r, io.read_poses(truth_file))
+            r["truth_errors"] = t = truth_errors(r, truth)
             if t["accepted"]:
                 log.info(
                     f"x{r['scale']:<3d} {r['label']:18s} against the truth: {t['accepted']} of {t['of']} accepted, median "
                     f"{100 * t['median'][0]:.1f} cm / {t['median'][1]:.3f} deg, largest {100 * t['max'][0]:.1f} cm / {t['max'][1]:.3f} deg"
                 )
-    # each case against the 1x whole mesh: ratios, and how far its poses are from that case's
-    ref = next((r for r in rows if r["scale"] == min(a.scales) and r["label"] == "whole mesh"), None)
+    # each case against the 1x whole mesh and against the same case at 1x: the ratio in each round (whose
+    # cases ran back to back) and the median of those ratios; how far its poses are from theirs
+    by = {(r["scale"], r["label"]): r for r in rows}
     for r in rows:
-        if ref is None:
-            break
-        for key in (
-            "seconds_per_query",
-            "seconds_per_iteration",
-            "seconds_job_one_query",
-            "seconds_render_per_query",
-            "cpu_seconds_per_query",
-            "cpu_seconds_render_per_query",
-            "peak_rss_gb",
-        ):
-            r[f"{key}_vs_1x"] = r[key] / ref[key]
-        r["max_pose_difference_to_1x"] = _max_pose_difference(r, ref)
-        # an approximate case (far limit, levels of detail) against the exact tiles of its scale
-        exact = next((e for e in rows if e["scale"] == r["scale"] and e["label"] == "tiles"), None)
-        if exact is not None and r is not exact and r["label"].startswith("tiles"):
-            r["max_pose_difference_to_exact_tiles"] = _max_pose_difference(r, exact)
+        for name, ref in (("1x", by.get((min(a.scales), "whole mesh"))), ("same_case_1x", by.get((min(a.scales), r["label"])))):
+            if ref is None:
+                continue
+            for key in RATIO_KEYS:
+                ratios = _ratios(r["rounds"], ref["rounds"], key)
+                r[f"{key}_vs_{name}"] = float(np.median(ratios)) if ratios else None
+                r[f"{key}_vs_{name}_rounds"] = ratios
+            r[f"max_pose_difference_to_{name}"] = _max_pose_difference(r, ref)
+        # an approximate case (far limit, levels of detail) against the exact case it approximates, same scale
+        exact = by.get((r["scale"], exact_of(r["label"])))
+        if exact is not None and exact is not r:
+            r["max_pose_difference_to_exact"] = _max_pose_difference(r, exact)
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(

@@ -508,6 +508,27 @@ def test_the_scaling_benchmark_reports_the_median_of_its_rounds():
     assert not _pooled(rounds)["same_poses_every_round"]
 
 
+def test_the_scaling_benchmark_pairs_each_case_with_its_exact_case_and_its_own_rounds():
+    import argparse
+
+    from refpose.bench_scale import _ratios, exact_of, variants
+
+    labels = [v for v, _ in variants(argparse.Namespace(far_m=60.0, lod_px=[4.0]))]
+    assert {v: exact_of(v) for v in labels} == {
+        "whole mesh": "whole mesh",
+        "tiles": "tiles",
+        "tiles, occlusion": "tiles, occlusion",
+        "tiles, far 60 m": "tiles",
+        "tiles, occlusion, far 60 m": "tiles, occlusion",
+        "tiles, LOD 4 px": "tiles",
+        "tiles, occlusion, LOD 4 px": "tiles, occlusion",
+    }
+    # round by round: a round missing from the reference (its case failed) is left out, not shifted
+    big = [{"round": 0, "t": 6.0}, {"round": 1, "t": 9.0}, {"round": 2, "t": 4.0}]
+    small = [{"round": 0, "t": 5.0}, {"round": 2, "t": 4.0}]
+    assert _ratios(big, small, "t") == [1.2, 1.0]
+
+
 def test_coarser_levels_have_fewer_faces_in_the_tile_box_and_load_by_their_projected_size(block_mesh, tmp_path):
     """Levels of detail (refpose.render.tiles): each kept level has < 0.7 of the finer level's faces and
     stays in the tile's box; a tile loads at the coarsest level whose voxel projects to at most lod_px

@@ -44,12 +44,15 @@ def run_query(
     if tiles is not None:  # a far limit or levels of detail change what is rendered: the record says which
         from ..render.tiles import TileSettings
 
-        approx = (TileSettings(**tiles) if isinstance(tiles, dict) else tiles).approximations()
+        approx = TileSettings.of(tiles).approximations()
         if approx:
             base["rendering_approximations"] = approx
 
     def failed(reason, pose=None, real=None, exc_info=False):
-        return not_refined(name, (camera.width, camera.height), conf, "failed", reason, pose, real, exc_info)
+        out = not_refined(name, (camera.width, camera.height), conf, "failed", reason, pose, real, exc_info)
+        if "rendering_approximations" in base:  # it may have rendered before it failed
+            out[0]["rendering_approximations"] = base["rendering_approximations"]
+        return out
 
     if initial_pose is None:
         return not_refined(

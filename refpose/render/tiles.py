@@ -57,6 +57,11 @@ class TileSettings:
     lod_px: float | None = None  # the coarsest level whose voxel projects to at most this many pixels (None: full detail)
     occlusion: bool = True  # pyrender: load only the tiles not hidden behind the surface of those loaded (exact)
 
+    @classmethod
+    def of(cls, settings: "TileSettings | dict | None") -> "TileSettings":
+        """``settings`` as TileSettings: given, from its keywords, or the defaults (None)."""
+        return cls(**settings) if isinstance(settings, dict) else (settings or cls())
+
     def approximations(self) -> dict:
         """The settings, under their ``refine`` names, by which the rendering differs from the whole
         mesh's ({} when it does not): a refinement record names them (refpose.refine.job)."""
@@ -226,7 +231,7 @@ class TiledRenderer:
         from .gl import ZFAR
 
         self.folder, self.index = read_index(index_path)
-        self.settings = TileSettings(**settings) if isinstance(settings, dict) else (settings or TileSettings())
+        self.settings = TileSettings.of(settings)
         self.bounds = np.asarray([t["bounds"] for t in self.index["tiles"]], float).reshape(-1, 2, 3)
         self.far = self.settings.far_m or (ZFAR if backend == "pyrender" else math.inf)
         self.name = backend

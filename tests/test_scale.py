@@ -451,6 +451,14 @@ def test_a_batch_rendering_from_tiles_gives_the_whole_mesh_outputs(wall_queries,
     )
     assert c[0].pop("rendering_approximations") == {"tile_far_m": 100.0}
     assert _without_times(a[0]) == _without_times(c[0])
+    from refpose.refine import collect  # and the refinement summary carries it, for that query only
+
+    whole, far = (
+        collect([d / batch_file_names(wall_queries[0]["wildcard"])[0]])[1]["queries"]
+        for d in (tmp_path / "whole", tmp_path / "far")
+    )
+    assert "rendering_approximations" not in next(iter(whole.values()))
+    assert next(iter(far.values()))["rendering_approximations"] == {"tile_far_m": 100.0}
 
 
 def test_the_scaling_benchmark_replicates_the_mesh_on_a_grid(tmp_path):

@@ -34,6 +34,8 @@ def collect(json_paths) -> tuple[dict, dict]:
             "seconds_per_iteration": float(np.median(totals)) if totals else None,
             "rendered_fraction": r.get("rendered_fraction"),  # of the view, at the final pose
         }
+        if r.get("rendering_approximations"):  # a far limit or levels of detail (refine.tile_far_m, tile_lod_px)
+            queries[q]["rendering_approximations"] = r["rendering_approximations"]
     n_acc = sum(s["status"] == "accepted" for s in queries.values())
     n_skip = sum(s["status"] == "skipped" for s in queries.values())
     summary = {

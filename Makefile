@@ -46,6 +46,7 @@ bench: setup
 bench-scale: setup
 	@$(BIN)/python -m refpose.bench_scale --dataset synthtown --far-m 120 --lod-px 2 4 --out benchmarks/scale_bench.json
 	@$(BIN)/python -m refpose.bench_scale --dataset synthtown --scales 1 16 --gap-m 400 --out benchmarks/scale_bench_gap.json
+	@$(BIN)/python -m refpose.bench_scale --dataset synthtown --scales 1 16 --queries 6 --far-m 60 --rounds 2 --only 'whole mesh' 'tiles, occlusion' 'tiles, occlusion, far 60 m' --out benchmarks/scale_bench_rounds.json
 
 dry-run: setup
 	@$(BIN)/snakemake -n --cores $(CORES)

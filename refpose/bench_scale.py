@@ -284,8 +284,6 @@ def bench(a: argparse.Namespace) -> int:
     if not mesh.exists():
         log.error(f"{mesh} not found: run the workflow for dataset {a.dataset!r} first (make demo)")
         return 1
-    work = Path(a.work)
-    base = decimated(str(mesh), a.faces, work / f"{a.dataset}_{a.faces}.ply") if a.faces else str(mesh)
     if a.rounds < 1 or (a.far_m is not None and a.far_m <= 0):
         log.error(f"--rounds must be at least 1 and --far-m above 0, got {a.rounds} and {a.far_m}")
         return 1
@@ -293,6 +291,8 @@ def bench(a: argparse.Namespace) -> int:
     if a.only and set(a.only) - set(known):
         log.error(f"--only: no case {sorted(set(a.only) - set(known))}; with these arguments the cases are {known}")
         return 1
+    work = Path(a.work)  # the arguments checked before the mesh is decimated (minutes)
+    base = decimated(str(mesh), a.faces, work / f"{a.dataset}_{a.faces}.ply") if a.faces else str(mesh)
     cases = []
     for s in a.scales:
         k = int(round(s**0.5))

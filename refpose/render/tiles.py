@@ -259,11 +259,13 @@ class TiledRenderer:
         reach = dist * s.lod_px / max(K[0, 0], K[1, 1])  # the largest voxel allowed
         return {int(i): int(np.searchsorted(self.lods[i], r, side="right")) for i, r in zip(keep, reach)}
 
-    def _hidden(self, tiles: np.ndarray, camera, pose, depth, grow: float = 0.0) -> np.ndarray:
-        """Which of the ``tiles`` are hidden behind the surface ``depth`` (the pinhole image of ``camera`` at
-        ``pose`` drawn by the backend), their boxes grown by ``grow`` on every side."""
+    def _hidden(self, camera, pose, depth, grow: float, *tiles: np.ndarray) -> list[np.ndarray]:
+        """For each array of ``tiles``, which of them are hidden behind the surface ``depth`` (the pinhole
+        image of ``camera`` at ``pose`` drawn by the backend), their boxes grown by ``grow`` on every side:
+        one test of the depth for all of them."""
         K = pinhole_for(camera)[0]
-        return boxes_hidden(self.bounds[tiles] + np.array([-grow, grow])[None, :, None], K, pose, depth)
+        boxes = np.concatenate([self.bounds[t] for t in tiles]) + np.array([-grow, grow])[None, :, None]
+        return np.split(boxes_hidden(boxes, K, pose, depth), np.cumsum([len(t) for t in tiles])[:-1])
 
     def _distance(self, tiles: np.ndarray, pose) -> np.ndarray:
         """Each tile's box's distance from the camera centre (0 inside it)."""
@@ -356,17 +358,16 @@ class TiledRenderer:
         wide = None
         for _ in range(len(self.bounds) + 1):  # each round loads a tile: at most every tile once
             todo = np.array([i for i, lv in needed.items() if self.loaded.get(i, lv + 1) > lv], np.int64)
-            missing = todo if out is None or not len(todo) else todo[~self._hidden(todo, camera, pose, out[1])]
+            missing = todo if out is None or not len(todo) else todo[~self._hidden(camera, pose, out[1], 0.0, todo)[0]]
             if not len(missing):
                 return self.backend.finish(camera, *out) if out is not None else _nothing(camera)
             wide = wide if wide is not None else self.tiles_for(camera, pose)
-            # with those it must load, those a camera within the margin might see: fewer reloads
-            todo = todo if out is None else todo[~self._hidden(todo, camera, pose, out[1], self.settings.margin_m)]
+            keep = np.array([i for i in self.loaded if i in wide], np.int64)
+            if out is not None:  # with those it must load, those a camera within the margin might see: fewer reloads
+                todo_hidden, keep_hidden = self._hidden(camera, pose, out[1], self.settings.margin_m, todo, keep)
+                todo, keep = todo[~todo_hidden], keep[~keep_hidden]
             near = self._distance(todo, pose)
             take = todo[near <= 2 * self._distance(missing, pose).min() + self.index.get("tile_size_m", 0.0)]
-            keep = np.array([i for i in self.loaded if i in wide], np.int64)
-            if len(keep) and out is not None:
-                keep = keep[~self._hidden(keep, camera, pose, out[1], self.settings.margin_m)]
             tiles = {int(i): self.loaded[int(i)] for i in keep}
             tiles.update({int(i): min(wide.get(int(i), needed[int(i)]), needed[int(i)]) for i in take})
             self._load(tiles)

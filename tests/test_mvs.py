@@ -720,3 +720,53 @@ def test_isolated_points_are_dropped_before_poisson_and_the_surface_stays():
     from scipy.spatial import cKDTree
 
     assert np.percentile(cKDTree(V).query(square)[0], 99) < 0.03  # the square is still there
+
+
+def test_flat_pixels_take_the_wide_window_and_the_others_keep_theirs():
+    """``ncc_flat_window``: where the reference's small window is flat (below ``flat_std``) the cost is
+    the NCC over the wide window, elsewhere exactly the small window's."""
+    from refpose.mvs import stereo
+
+    rng = np.random.default_rng(3)
+    ref = np.full((60, 80), 0.5, np.float32)
+    ref[:, :40] += rng.normal(0, 0.05, (60, 40)).astype(np.float32)  # textured left half
+    ref[:, 40:] += rng.normal(0, 0.002, (60, 40)).astype(np.float32)  # noise of 0.5 grey levels on the right
+    src = (np.roll(ref, 1, axis=1) + rng.normal(0, 0.002, ref.shape)).astype(np.float32)
+    small, wide = stereo.NCC(ref, 7).cost(src), stereo.NCC(ref, 15).cost(src)
+    both = stereo.NCC(ref, 7, flat_window=15, flat_std=0.006).cost(src)
+    assert np.array_equal(both[:, 5:30], small[:, 5:30])
+    assert np.array_equal(both[:, 50:75], wide[:, 50:75])
+    assert np.array_equal(stereo.NCC(ref, 7, flat_window=15, flat_std=0.0).cost(src), small)
+
+
+def test_a_faint_shading_under_the_noise_matches_with_the_wide_window():
+    """A wall whose only texture is shading of ±1.5 grey levels over tens of pixels, under 1 grey level
+    of noise per image (synthtown's blank walls): a 7 × 7 window sees mostly the noise; the wide window
+    on the flat pixels finds the wall."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    shade = cv2.GaussianBlur(rng.normal(0, 1, (400, 400)).astype(np.float32), (0, 0), 3.0)
+    weak = 0.5 + shade * (1.5 / 255) / shade.std()
+    n = np.array([0.0, -0.2, 1.0]) / np.linalg.norm([0.0, -0.2, 1.0])
+    ex, ey = np.array([1.0, 0, 0]), np.cross(n, [1.0, 0, 0])
+    origin = n * 8.0 - 6 * ex - 6 * ey
+    views = [
+        _view("ref", [0, 0, 0], [0, 0, 8]),
+        _view("a", [0.6, 0, 0], [0, 0, 8]),
+        _view("b", [-0.6, 0.1, 0], [0, 0, 8]),
+        _view("c", [0, -0.5, 0.2], [0, 0, 8]),
+    ]
+    imgs = {}
+    for v in views:
+        img, z = _render_plane(v, weak, n, 8.0, origin, ex, ey, 0.03)
+        imgs[v.name] = (img + rng.normal(0, 1.0 / 255, img.shape)).astype(np.float32)
+        if v.name == "ref":
+            truth = z
+    ref = views[0]
+    ref.depth_range = (3.0, 30.0)
+    srcs = [(v, imgs[v.name]) for v in views[1:]]
+    dens, acc = _accuracy(dp.depth_map(ref, imgs["ref"], srcs, dp.StereoConf())[0], truth)
+    dens_w, acc_w = _accuracy(dp.depth_map(ref, imgs["ref"], srcs, dp.StereoConf(ncc_flat_window=15))[0], truth)
+    print(f"faint shading: within 1 %, {dens * acc:.2f} of the wall; wide window on flat pixels {dens_w * acc_w:.2f}")
+    assert dens_w * acc_w > dens * acc + 0.2  # measured: 0.55 against 0.23

@@ -52,8 +52,6 @@ properties:
       cost: {type: string, enum: [ncc, census, both], default: ncc, description: matching cost}
       ncc_window: {type: integer, minimum: 3, default: 7}
       ncc_eps: {type: number, exclusiveMinimum: 0, default: 1.0e-6, description: "a window pair whose product of standard deviations (intensities 0..1) is below this is flat and has no NCC; 1e-6 is about 0.25 grey levels, so weakly textured walls still match"}
-      ncc_flat_window: {type: integer, minimum: 0, default: 0, description: "pixels; where the reference's ncc_window has a standard deviation below ncc_flat_std, the NCC is taken over this window instead (weakly textured walls; 0: never)"}
-      ncc_flat_std: {type: number, minimum: 0, default: 0.006, description: "intensities 0..1 (0.006: 1.5 grey levels); the standard deviation of the ncc_window below which ncc_flat_window is used"}
       census_radius: {type: integer, minimum: 1, maximum: 3, default: 3}
       best_k: {type: integer, minimum: 1, default: 2, description: sources that count at each pixel (the best ones)}
       single_source_penalty: {type: number, default: 0.05, description: "with best_k 2: where only one source view sees a pixel (at a depth hypothesis), that source's cost plus this counts, instead of its mean with a miss (cost 1), which no depth passes; negative: the mean with the miss"}

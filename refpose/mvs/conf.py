@@ -47,10 +47,6 @@ class StereoConf(Section):
     cost: str = "ncc"  # ncc | census | both (the mean of the two)
     ncc_window: int = 7
     ncc_eps: float = NCC_EPS  # windows whose std product is below this are flat (no cost)
-    # where the reference's ncc_window has a standard deviation below ncc_flat_std (0..1; 0.006: 1.5 grey
-    # levels), the NCC is taken over ncc_flat_window pixels instead (0: never)
-    ncc_flat_window: int = 0
-    ncc_flat_std: float = 0.006
     best_k: int = 2  # sources that count at each pixel and hypothesis (the best ones)
     # where only one source sees a pixel (best_k 2): its cost plus this (< 0: the mean with a miss, cost 1)
     single_source_penalty: float = 0.05

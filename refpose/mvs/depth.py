@@ -53,9 +53,7 @@ class Sweep:
         self.use_census, self.use_ncc = conf.cost in ("census", "both"), conf.cost in ("ncc", "both")
         # only the cost in use is prepared (census codes of every source are the expensive part)
         self.census = stereo.Census(ref_gray, conf.census_radius) if self.use_census else None
-        self.ncc = (
-            stereo.NCC(ref_gray, conf.ncc_window, conf.ncc_eps, conf.ncc_flat_window, conf.ncc_flat_std) if self.use_ncc else None
-        )
+        self.ncc = stereo.NCC(ref_gray, conf.ncc_window, conf.ncc_eps) if self.use_ncc else None
         u, v = np.meshgrid(np.arange(self.W) + COLMAP_FROM_OPENCV, np.arange(self.H) + COLMAP_FROM_OPENCV)
         pix = np.stack([u, v, np.ones_like(u)], 0).reshape(3, -1)  # COLMAP pixel coordinates
         self.rays = (np.linalg.inv(ref.K) @ pix).reshape(3, self.H, self.W).astype(np.float32)  # z = 1

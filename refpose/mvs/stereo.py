@@ -17,38 +17,19 @@ NCC_EPS = 1e-6
 
 class NCC:
     """Windowed NCC of a reference image against warped source images; the reference's window means
-    and variances are computed once.
+    and variances are computed once."""
 
-    With ``flat_window`` > ``window``, the pixels whose ``window`` has a standard deviation below
-    ``flat_std`` (intensities 0..1) take the NCC over ``flat_window`` instead. On a weakly textured wall
-    a small window holds little but the sensor's noise (synthtown's blank walls: 0.8 grey levels at the
-    median over 7 × 7 pixels of a 512-px view, where textured facades have 9 and the street 5), while
-    the wall's faint shading varies over tens of pixels; a window that large everywhere would blur the
-    depth edges of the textured surfaces."""
-
-    def __init__(self, ref: np.ndarray, window: int = 7, eps: float = NCC_EPS, flat_window: int = 0, flat_std: float = 0.0):
+    def __init__(self, ref: np.ndarray, window: int = 7, eps: float = NCC_EPS):
         self.k = (window, window)
         self.ref = ref.astype(np.float32)
         self.eps = eps
         self.mu = cv2.boxFilter(self.ref, -1, self.k)
         self.var = np.maximum(cv2.boxFilter(self.ref * self.ref, -1, self.k) - self.mu * self.mu, 0)
         self._box = np.ones(self.k, np.uint8)
-        self.wide = None  # (the NCC over flat_window, the pixels that take it)
-        if flat_window > window and flat_std > 0:
-            flat = self.var < np.float32(flat_std) ** 2
-            if flat.any():
-                self.wide = (NCC(ref, flat_window, eps), flat)
 
     def cost(self, src: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
         """1 − NCC per pixel of the source image ``src`` warped into the reference; pixels whose window
         is flat, or whose source sample is invalid, get INVALID_COST."""
-        c = self._cost(src, valid)
-        if self.wide is not None:
-            wide, flat = self.wide
-            np.copyto(c, wide._cost(src, valid), where=flat)
-        return c
-
-    def _cost(self, src: np.ndarray, valid: np.ndarray | None) -> np.ndarray:
         s = src if src.dtype == np.float32 else src.astype(np.float32)
         mu_s = cv2.boxFilter(s, -1, self.k)
         var_s = cv2.boxFilter(s * s, -1, self.k)

@@ -232,3 +232,57 @@ def test_faces_without_texture_coordinates_take_their_vertex_colours(backend):
             r.close()
     assert np.isfinite(depth[:, 20:140]).all()
     assert (rgb[:, 20:70] == (255, 0, 0)).all() and (rgb[:, 90:140] == (0, 0, 255)).all()
+
+
+def test_a_face_goes_to_the_view_with_most_pixels_times_its_weight():
+    """Two views of a plane: A 4 m away sees each face with 4× the pixels of B, 8 m away and to the side.
+    Alike, A colours what both see; with B weighted 10× above A, B does, and A keeps what only A sees."""
+    from refpose.mvs.texture import face_views
+
+    V, F = _grid_plane(4.0, half=6.0, n=24)
+    A, B = IDENTITY, Pose(np.array([1.0, 0, 0, 0]), np.array([-5.0, 0.0, 4.0]))
+    cam = _camera()
+    cen = V[F].mean(1)
+
+    def sees(pose):  # the face's centre inside the view, a pixel's margin
+        c = cen - pose.center
+        return (np.abs(c[:, 0] / c[:, 2] * FOCAL) < W / 2 - 1) & (np.abs(c[:, 1] / c[:, 2] * FOCAL) < H / 2 - 1)
+
+    def touches(pose):  # any vertex of the face within two pixels of the view
+        c = V[F] - pose.center
+        u, v = c[..., 0] / c[..., 2] * FOCAL, c[..., 1] / c[..., 2] * FOCAL
+        return ((np.abs(u) < W / 2 + 2) & (np.abs(v) < H / 2 + 2)).any(1)
+
+    both, only_a = sees(A) & sees(B), sees(A) & ~touches(B)
+    assert both.sum() > 20 and only_a.sum() > 20
+    alike, count, _, _ = face_views(V, F, [(cam, A), (cam, B)], 1)
+    assert (alike[both] == 0).all() and (alike[only_a] == 0).all()
+    weighted, count_w, _, _ = face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.1, 1.0])
+    assert (weighted[both] == 1).all() and (weighted[only_a] == 0).all()
+    assert (count_w[both] < count[both]).all()  # the count is the chosen view's pixels, unweighted
+
+
+def test_a_view_with_fewer_observations_gets_a_larger_pose_sigma_and_a_smaller_weight():
+    """First order, with the points held fixed: the centre's σ grows as 1/√n with the observations
+    (200 against 20: √10 = 3.2); an image with 3 observations has none."""
+    from refpose.cameras import make_camera
+    from refpose.mvs.texture import MIN_VIEW_WEIGHT, view_pose_sigmas, view_weights
+
+    rng = np.random.default_rng(1)
+    X = np.stack([rng.uniform(-3, 3, 200), rng.uniform(-2, 2, 200), rng.uniform(8, 12, 200)], 1)
+    rec = pycolmap.Reconstruction()
+    rec.add_camera_with_trivial_rig(make_camera("PINHOLE", 800, 600, [600, 600, 400, 300], camera_id=1))
+    counts = {"many": 200, "few": 20, "none": 3}
+    for i, (name, n) in enumerate(counts.items(), 1):
+        uv = X[:n, :2] / X[:n, 2:] * 600 + [400, 300] + rng.normal(0, 0.5, (n, 2))
+        pts = pycolmap.Point2DList([pycolmap.Point2D(p) for p in uv])
+        rec.add_image_with_trivial_frame(pycolmap.Image(name=name, points2D=pts, camera_id=1, image_id=i), IDENTITY.to_rigid3d())
+    for j in range(200):
+        els = [pycolmap.TrackElement(i, j) for i, (name, n) in enumerate(counts.items(), 1) if j < n]
+        rec.add_point3D(X[j], pycolmap.Track(els), np.zeros(3, np.uint8))
+    s = view_pose_sigmas(rec, list(counts))
+    assert 2.0 < s["few"] / s["many"] < 5.0, s
+    assert s["none"] == np.inf
+    w = view_weights([s["many"], s["few"], s["none"]], s["many"])
+    assert w[0] == 0.5 and w[1] < 0.2 and w[2] == MIN_VIEW_WEIGHT
+    assert (view_weights([s["many"], s["none"]], 0.0) == 1).all()

@@ -9,7 +9,12 @@ mesh's geometry and gives each face its own square of texels, ``texel_m`` on a s
 * **Which view.** Rays from every view of the model (one per ``texture_visibility_stride``² pixels, Open3D's
   ray caster) say which face each pixel sees; a face takes its colour from the view in which it covers
   the most pixels, the one that sees it nearest and most squarely, unoccluded; pixels that the photo's
-  exposure clipped do not count. A face no view sees keeps its vertex colours.
+  exposure clipped do not count. A face no view sees keeps its vertex colours. With
+  ``texture_pose_sigma_m`` > 0 a view's pixels count × 1 / (1 + (σ / texture_pose_sigma_m)²), where σ is
+  the first-order uncertainty of its camera centre from its own observations in the model
+  (:func:`view_pose_sigmas`): the texture places each feature where its view's pose puts it, and the
+  refinement places a query where the texture puts the scene, so a poorly registered view (a photo
+  added with few points) should colour only what no better view sees well.
 * **The atlas.** A face of area a gets a square of s = ⌈√(2a)/texel_m⌉ + 1 texels (2 ≤ s ≤
   ``texture_max_square``); its corners sit at the centres of three corner texels, so the face covers half the
   square and bilinear sampling inside it never reads another face's texels. The squares are packed in
@@ -119,13 +124,14 @@ def exposure_gains(samples: list, n_views: int, iterations: int = 4, outlier: fl
     return np.exp(gains)
 
 
-def face_views(V, F, views, stride: int, photos=None):
+def face_views(V, F, views, stride: int, photos=None, weights=None):
     """(best view index per face (−1: none), its pixel count per face, per view its ray-cast z-depth at
     the ``stride`` grid, colour samples): ``views`` is a list of (camera, pose) (pycolmap camera,
     refpose Pose). With ``photos`` (view index -> image), a pixel counts only where the photo is not
     clipped (SATURATED): a view whose auto exposure burns a sunlit wall out does not colour it; the
     samples are then (view, faces, mean colour at the face's pixels) of the faces a view sees with at
-    least MIN_SAMPLE_PIXELS pixels (:func:`exposure_gains`)."""
+    least MIN_SAMPLE_PIXELS pixels (:func:`exposure_gains`). ``weights`` (one per view, > 0): the best
+    view is the one with the most pixels times its weight."""
     import open3d as o3d
 
     from ..cameras import pixel_rays
@@ -135,6 +141,8 @@ def face_views(V, F, views, stride: int, photos=None):
     scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
     best = np.full(len(F), -1, np.int64)
     count = np.zeros(len(F), np.int64)
+    score = np.zeros(len(F))
+    weights = np.ones(len(views)) if weights is None else np.asarray(weights, float)
     depths, samples = [], []
     for k, (camera, pose) in enumerate(views):
         uv = _grid(camera, stride)
@@ -150,11 +158,48 @@ def face_views(V, F, views, stride: int, photos=None):
             counts = hit & (img.max(-1) < SATURATED)
             _face_means(samples, k, prim[counts].astype(np.int64), img[counts], len(F))
         c = np.bincount(prim[counts].astype(np.int64), minlength=len(F))
-        better = c > count
-        best[better], count[better] = k, c[better]
+        better = c * weights[k] > score
+        best[better], count[better], score[better] = k, c[better], c[better] * weights[k]
         w = len(np.arange(0, camera.width, stride))
         depths.append(np.where(hit, t, np.inf).astype(np.float32).reshape(-1, w))
     return best, count, depths, samples
+
+
+def view_pose_sigmas(rec, names) -> dict:
+    """{name: σ (metres)} of the registered images ``names`` of the pycolmap model ``rec``: the length of the
+    per-axis standard deviations of the camera centre, first order, from the image's own 2D–3D
+    observations with the points held fixed (refpose.uncertainty.first_order, with the residuals' σ);
+    infinite for an image with fewer than 6 observations or whose estimate fails. This leaves out the
+    points' own uncertainty. It is smaller than the true error: on synthtown it is 0.13 cm for the
+    database images against 1.0 cm of true error, at the median. But it ranks the photos added with few
+    points last: the extra day photos have 0.45 cm."""
+    from ..poses import image_pose
+    from ..uncertainty import first_order
+
+    rng = np.random.default_rng(0)
+    out = {}
+    for name in names:
+        im = rec.find_image_with_name(name)
+        obs = [(p.xy, rec.points3D[p.point3D_id].xyz) for p in im.points2D if p.has_point3D()]
+        fo = {"status": "failed"}
+        if len(obs) >= 6:
+            p2, p3 = np.array([o[0] for o in obs], float), np.array([o[1] for o in obs], float)
+            fo = first_order(p2, p3, rec.cameras[im.camera_id], image_pose(im), 200, rng)
+        out[name] = float(np.linalg.norm(fo["sigma_position_m"])) if fo["status"] == "ok" else math.inf
+    return out
+
+
+def view_weights(sigmas, sigma0: float) -> np.ndarray:
+    """1 / (1 + (σ / sigma0)²) of each σ (1 for every view when sigma0 is 0), at least MIN_VIEW_WEIGHT:
+    a view without an estimate still colours the faces that no other view sees."""
+    s = np.asarray(list(sigmas), float)
+    if sigma0 <= 0:
+        return np.ones(len(s))
+    with np.errstate(over="ignore"):
+        return np.maximum(1.0 / (1.0 + (s / sigma0) ** 2), MIN_VIEW_WEIGHT)
+
+
+MIN_VIEW_WEIGHT = 1e-6
 
 
 # --- the atlas -------------------------------------------------------------------------------------
@@ -272,13 +317,14 @@ def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
     return rgb, seen, int((inside & ~seen).sum())
 
 
-def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf()):
+def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=None):
     """(atlas (H, W, 3) uint8, uv (M, 3, 2) float32, report) for the mesh (V, F, vertex colours C in
-    0..1) from ``views`` (list of (name, camera, pose)) whose photos ``load_image(name)`` returns."""
+    0..1) from ``views`` (list of (name, camera, pose)) whose photos ``load_image(name)`` returns;
+    ``weights``: one per view, as :func:`face_views` takes them (:func:`view_weights`)."""
     t0 = time.perf_counter()
     V, F, C = np.asarray(V, np.float64), np.asarray(F, np.int64), np.asarray(C, np.float64)
     best, count, depths, samples = face_views(
-        V, F, [(c, p) for _, c, p in views], conf.texture_visibility_stride, lambda k: load_image(views[k][0])
+        V, F, [(c, p) for _, c, p in views], conf.texture_visibility_stride, lambda k: load_image(views[k][0]), weights
     )
     view_gains = exposure_gains(samples, len(views))
     t1 = time.perf_counter()
@@ -480,6 +526,10 @@ def texture_mesh(
     )
     if not views:
         raise InputError("the model has no registered images to colour the mesh from", model_path)
+    weights, sigmas = None, {}
+    if conf.texture_pose_sigma_m > 0:
+        sigmas = view_pose_sigmas(rec, [name for name, _, _ in views])
+        weights = view_weights([sigmas[name] for name, _, _ in views], conf.texture_pose_sigma_m)
     cache: dict = {}
 
     def load(name):
@@ -488,7 +538,10 @@ def texture_mesh(
             cache[name] = io.read_image(Path(images_dir) / name)
         return cache[name]
 
-    atlas, uv, report = bake(V, F, C, views, load, conf)
+    atlas, uv, report = bake(V, F, C, views, load, conf, weights)
+    if weights is not None:
+        report["view_pose_sigma_m"] = {name: round(sigmas[name], 5) for name, _, _ in views}
+        report["view_weights"] = {name: round(float(w), 4) for (name, _, _), w in zip(views, weights)}
     write_textured_mesh(out_ply, out_png, V, F, C, uv, atlas)
     if figure_path is not None:
         io.write_image(figure_path, texture_sheet(V, F, C, uv, atlas, views, load, report))

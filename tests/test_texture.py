@@ -259,7 +259,11 @@ def test_a_face_goes_to_the_view_with_most_pixels_times_its_weight():
     assert (alike[both] == 0).all() and (alike[only_a] == 0).all()
     weighted, count_w, _, _ = face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.1, 1.0])
     assert (weighted[both] == 1).all() and (weighted[only_a] == 0).all()
-    assert (count_w[both] < count[both]).all()  # the count is the chosen view's pixels, unweighted
+    # the count is the chosen view's pixels, unweighted: B's alone where B wins, A's (weight 0.1) where only A sees
+    _, count_b, _, _ = face_views(V, F, [(cam, B)], 1)
+    assert (count_w[both] == count_b[both]).all() and (count_w[only_a] == count[only_a]).all()
+    with pytest.raises(ValueError, match="one weight > 0 per view"):
+        face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.0, 1.0])
 
 
 def test_a_view_with_fewer_observations_gets_a_larger_pose_sigma_and_a_smaller_weight():
@@ -282,7 +286,24 @@ def test_a_view_with_fewer_observations_gets_a_larger_pose_sigma_and_a_smaller_w
         rec.add_point3D(X[j], pycolmap.Track(els), np.zeros(3, np.uint8))
     s = view_pose_sigmas(rec, list(counts))
     assert 2.0 < s["few"] / s["many"] < 5.0, s
+    # against Gauss–Newton by hand: at the identity pose the centre is −t, and ∂u/∂(ω, t) = P·[−[X]×, I]
+    for name in ("many", "few"):
+        n = counts[name]
+        J, r = [], []
+        for j in range(n):
+            x, y, z = X[j]
+            P = 600.0 / z * np.array([[1.0, 0, -x / z], [0, 1.0, -y / z]])
+            skew = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+            J.append(np.hstack([-P @ skew, P]))
+            r.append(rec.images[list(counts).index(name) + 1].points2D[j].xy - (X[j, :2] / z * 600 + [400, 300]))
+        J, r = np.vstack(J), np.concatenate(r)
+        sigma_px2 = np.sum(r**2) / (2 * n - 6)
+        expected = np.sqrt(np.trace(np.linalg.inv(J.T @ J)[3:, 3:]) * sigma_px2)
+        # pycolmap's refinement weighs the residuals (Cauchy loss, 1 px), and 200 draws give the spread
+        assert abs(s[name] / expected - 1) < 0.3, (name, s[name], expected)
     assert s["none"] == np.inf
     w = view_weights([s["many"], s["few"], s["none"]], s["many"])
     assert w[0] == 0.5 and w[1] < 0.2 and w[2] == MIN_VIEW_WEIGHT
     assert (view_weights([s["many"], s["none"]], 0.0) == 1).all()
+    assert view_weights([float("nan")], 0.005)[0] == MIN_VIEW_WEIGHT  # no estimate
+    assert view_pose_sigmas(rec, ["few"])["few"] == s["few"]  # each image draws alone: the same σ in any company

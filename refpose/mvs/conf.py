@@ -101,9 +101,8 @@ class TextureConf(Section):
     texture_max_atlas_px: int = 16384  # the atlas's largest side (OpenGL's texture limit on Mesa)
     texture_visibility_stride: int = 2  # one ray per stride × stride pixels picks each face's view
     texture_occlusion_tolerance: float = 0.03  # relative depth behind the view's surface at which a texel is occluded
-    texture_pose_sigma_m: float = (
-        0.005  # a view's pixels count x 1/(1 + (sigma/this)^2), sigma its centre's first-order uncertainty (0: all alike)
-    )
+    # a view's pixels count x 1/(1 + (sigma/this)^2), sigma its centre's first-order uncertainty (0: all alike)
+    texture_pose_sigma_m: float = 0.005
 
 
 STEP_CONFS = {

@@ -143,6 +143,8 @@ def face_views(V, F, views, stride: int, photos=None, weights=None):
     count = np.zeros(len(F), np.int64)
     score = np.zeros(len(F))
     weights = np.ones(len(views)) if weights is None else np.asarray(weights, float)
+    if weights.shape != (len(views),) or not (weights > 0).all():
+        raise ValueError(f"face_views: one weight > 0 per view ({len(views)}), got {weights.tolist()}")
     depths, samples = [], []
     for k, (camera, pose) in enumerate(views):
         uv = _grid(camera, stride)
@@ -169,23 +171,29 @@ def view_pose_sigmas(rec, names) -> dict:
     """{name: σ (metres)} of the registered images ``names`` of the pycolmap model ``rec``: the length of the
     per-axis standard deviations of the camera centre, first order, from the image's own 2D–3D
     observations with the points held fixed (refpose.uncertainty.first_order, with the residuals' σ);
-    infinite for an image with fewer than 6 observations or whose estimate fails. This leaves out the
+    infinite for an image with fewer than 6 observations or whose estimate fails. Each image draws from
+    its own generator (by name), so its σ does not depend on the other images. This leaves out the
     points' own uncertainty. It is smaller than the true error: on synthtown it is 0.13 cm for the
     database images against 1.0 cm of true error, at the median. But it ranks the photos added with few
     points last: the extra day photos have 0.45 cm."""
     from ..poses import image_pose
-    from ..uncertainty import first_order
+    from ..uncertainty import first_order, query_rng
 
-    rng = np.random.default_rng(0)
     out = {}
     for name in names:
         im = rec.find_image_with_name(name)
         obs = [(p.xy, rec.points3D[p.point3D_id].xyz) for p in im.points2D if p.has_point3D()]
-        fo = {"status": "failed"}
+        sigma = math.inf
         if len(obs) >= 6:
             p2, p3 = np.array([o[0] for o in obs], float), np.array([o[1] for o in obs], float)
-            fo = first_order(p2, p3, rec.cameras[im.camera_id], image_pose(im), 200, rng)
-        out[name] = float(np.linalg.norm(fo["sigma_position_m"])) if fo["status"] == "ok" else math.inf
+            try:
+                fo = first_order(p2, p3, rec.cameras[im.camera_id], image_pose(im), 200, query_rng(name, 0))
+            except (ValueError, np.linalg.LinAlgError) as e:  # a degenerate covariance: no estimate
+                log.info(f"{name}: no pose uncertainty ({type(e).__name__}: {e})")
+            else:
+                if fo["status"] == "ok":
+                    sigma = float(np.linalg.norm(fo["sigma_position_m"]))
+        out[name] = sigma if math.isfinite(sigma) else math.inf
     return out
 
 
@@ -195,6 +203,7 @@ def view_weights(sigmas, sigma0: float) -> np.ndarray:
     s = np.asarray(list(sigmas), float)
     if sigma0 <= 0:
         return np.ones(len(s))
+    s = np.where(np.isfinite(s), s, np.inf)  # NaN: no estimate
     with np.errstate(over="ignore"):
         return np.maximum(1.0 / (1.0 + (s / sigma0) ** 2), MIN_VIEW_WEIGHT)
 
@@ -540,8 +549,9 @@ def texture_mesh(
 
     atlas, uv, report = bake(V, F, C, views, load, conf, weights)
     if weights is not None:
-        report["view_pose_sigma_m"] = {name: round(sigmas[name], 5) for name, _, _ in views}
-        report["view_weights"] = {name: round(float(w), 4) for (name, _, _), w in zip(views, weights)}
+        # no estimate: null, as the uncertainty tables write it; weights to 3 significant digits (the floor is 1e-06)
+        report["view_pose_sigma_m"] = {n: round(sigmas[n], 5) if math.isfinite(sigmas[n]) else None for n, _, _ in views}
+        report["view_weights"] = {n: float(f"{w:.3g}") for (n, _, _), w in zip(views, weights)}
     write_textured_mesh(out_ply, out_png, V, F, C, uv, atlas)
     if figure_path is not None:
         io.write_image(figure_path, texture_sheet(V, F, C, uv, atlas, views, load, report))

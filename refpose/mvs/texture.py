@@ -537,8 +537,12 @@ def texture_mesh(
         raise InputError("the model has no registered images to colour the mesh from", model_path)
     weights, sigmas = None, {}
     if conf.texture_pose_sigma_m > 0:
+        t0 = time.perf_counter()
         sigmas = view_pose_sigmas(rec, [name for name, _, _ in views])
         weights = view_weights([sigmas[name] for name, _, _ in views], conf.texture_pose_sigma_m)
+        sigma_seconds = round(time.perf_counter() - t0, 1)
+        low = ", ".join(f"{views[k][0]} {weights[k]:.3g}" for k in np.argsort(weights, kind="stable")[:3])
+        log.info(f"pose uncertainty of {len(views)} views: {sigma_seconds} s; the lowest weights: {low}")
     cache: dict = {}
 
     def load(name):
@@ -552,6 +556,7 @@ def texture_mesh(
         # no estimate: null, as the uncertainty tables write it; weights to 3 significant digits (the floor is 1e-06)
         report["view_pose_sigma_m"] = {n: round(sigmas[n], 5) if math.isfinite(sigmas[n]) else None for n, _, _ in views}
         report["view_weights"] = {n: float(f"{w:.3g}") for (n, _, _), w in zip(views, weights)}
+        report["seconds"]["view_pose_sigmas"] = sigma_seconds
     write_textured_mesh(out_ply, out_png, V, F, C, uv, atlas)
     if figure_path is not None:
         io.write_image(figure_path, texture_sheet(V, F, C, uv, atlas, views, load, report))

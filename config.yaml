@@ -63,6 +63,7 @@ mvs:
   texture_max_atlas_px: 16384
   texture_visibility_stride: 2
   texture_occlusion_tolerance: 0.03
+  texture_blend_views: 1         # a face's texels blend its this many best views, weighted by pixels x weight (docs/refine.md)
   texture_pose_sigma_m: 0.005   # metres; prefer well-registered views for the texture: pixels x 1/(1 + (sigma/this)^2) (0: off; docs/refine.md)
 
 # Sensitivity to the initial pose (the paper's Fig. 14), its own target: snakemake --cores 2 sensitivity

@@ -88,6 +88,7 @@ properties:
       texture_visibility_stride: {type: integer, minimum: 1, default: 2, description: "one ray per stride x stride pixels of each view decides which view colours each face"}
       texture_occlusion_tolerance: {type: number, minimum: 0, default: 0.03, description: "relative depth behind a view's surface at which a texel counts as occluded in that view (it then takes the vertex colours)"}
       texture_pose_sigma_m: {type: number, minimum: 0, default: 0.005, description: "metres; each face takes the view with the most pixels of it times 1/(1 + (sigma/this)^2), sigma the first-order uncertainty of the view's camera centre from its own observations, so that poorly registered photos colour only what no better view sees (0: every view alike)"}
+      texture_blend_views: {type: integer, minimum: 1, maximum: 8, default: 1, description: "a face's texels are the mean of its this many best views (by pixels times the weight above), each weighted by that score, over the views that see the texel unoccluded (1: the best view alone)"}
   refine:
     type: object
     description: per-query iterative refinement by view synthesis (render, match, lift, LO-RANSAC P3P, refine)

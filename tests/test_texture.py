@@ -255,15 +255,80 @@ def test_a_face_goes_to_the_view_with_most_pixels_times_its_weight():
 
     both, only_a = sees(A) & sees(B), sees(A) & ~touches(B)
     assert both.sum() > 20 and only_a.sum() > 20
-    alike, count, _, _ = face_views(V, F, [(cam, A), (cam, B)], 1)
-    assert (alike[both] == 0).all() and (alike[only_a] == 0).all()
-    weighted, count_w, _, _ = face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.1, 1.0])
-    assert (weighted[both] == 1).all() and (weighted[only_a] == 0).all()
+    alike = face_views(V, F, [(cam, A), (cam, B)], 1)
+    assert (alike.best[both] == 0).all() and (alike.best[only_a] == 0).all()
+    weighted = face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.1, 1.0])
+    assert (weighted.best[both] == 1).all() and (weighted.best[only_a] == 0).all()
     # the count is the chosen view's pixels, unweighted: B's alone where B wins, A's (weight 0.1) where only A sees
-    _, count_b, _, _ = face_views(V, F, [(cam, B)], 1)
+    count_b = face_views(V, F, [(cam, B)], 1).count[:, 0]
+    count_w, count = weighted.count[:, 0], alike.count[:, 0]
     assert (count_w[both] == count_b[both]).all() and (count_w[only_a] == count[only_a]).all()
+    # the two best views, best first, with their scores; a face only A sees has no second view
+    two = face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.1, 1.0], k=2)
+    assert (two.view[both] == [1, 0]).all() and (two.view[only_a] == [0, -1]).all()
+    assert np.allclose(two.score[both, 0], count_b[both]) and np.allclose(two.score[both, 1], 0.1 * count[both])
+    assert (two.count[only_a, 1] == 0).all() and (two.score[:, 0] >= two.score[:, 1]).all()
     with pytest.raises(ValueError, match="one weight > 0 per view"):
         face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.0, 1.0])
+
+
+def test_blended_texels_are_the_score_weighted_mean_of_the_best_views():
+    """Two photos at one pose, one reddish and one bluish, weights 3 and 1 (their channels at 0 leave the
+    exposure gains at 1): alone, the better view colours the plane; blended, each texel is (3 A + B) / 4."""
+    V, F = _grid_plane(4.0)
+    C = np.full((len(V), 3), 0.5)
+    a = np.zeros((H, W, 3), np.uint8)
+    a[..., 0], a[..., 2] = 200, 40
+    b = a[..., ::-1].copy()  # (40, 0, 200)
+    photos = {"a": a, "b": b}
+    views = [("a", _camera(), IDENTITY), ("b", _camera(), IDENTITY)]
+    inner = (slice(10, -10), slice(10, -10))
+    for k, want in ((1, (200, 0, 40)), (2, (160, 0, 80))):
+        conf = TextureConf(texel_m=0.02, texture_visibility_stride=1, texture_blend_views=k)
+        atlas, uv, rep = bake(V, F, C, views, photos.get, conf, weights=[3.0, 1.0])
+        assert rep["blend_views"] == k and rep["exposure_gain_range"] == [1.0, 1.0]
+        rgb = RaycastRenderer(V, F, C, texture=(uv, atlas)).render(_camera(), IDENTITY)[0]
+        assert (np.abs(rgb[inner].astype(int) - want) <= 1).all(), (
+            k,
+            rgb[inner].reshape(-1, 3).min(0),
+            rgb[inner].reshape(-1, 3).max(0),
+        )
+
+
+def test_a_texel_hidden_from_the_best_view_takes_the_second_views_colour():
+    """The wall and board of the occlusion test, seen also by a view 1.5 m to the right, whose photo is
+    red and weighted half as much: the wall behind the board in the first view takes the second view's
+    red, not the vertex colours' green, once two views are blended; where both see the wall, both
+    colours mix."""
+    back_V = np.array([[-4, -3, 6], [4, -3, 6], [4, 3, 6], [-4, 3, 6.0]])
+    board_V = np.array([[-0.5, -0.5, 2], [0.5, -0.5, 2], [0.5, 0.5, 2], [-0.5, 0.5, 2.0]])
+    quad = np.array([[0, 1, 2], [0, 2, 3]])
+    V, F = np.concatenate([back_V, board_V]), np.concatenate([quad, quad + 4])
+    C = np.concatenate([np.tile([0.0, 1.0, 0.0], (4, 1)), np.ones((4, 3))])
+    blue = np.zeros((H, W, 3), np.uint8)
+    blue[..., 2] = 230
+    x0, x1 = int(W / 2 - FOCAL * 0.25), int(W / 2 + FOCAL * 0.25)
+    y0, y1 = int(H / 2 - FOCAL * 0.25), int(H / 2 + FOCAL * 0.25)
+    blue[y0:y1, x0:x1] = 230
+    red = np.zeros((H, W, 3), np.uint8)
+    red[..., 0] = 230
+    right = Pose(np.array([1.0, 0, 0, 0]), np.array([-1.5, 0.0, 0.0]))  # centre at x = 1.5 m
+    views = [("front", _camera(), IDENTITY), ("right", _camera(), right)]
+    photos = {"front": blue, "right": red}
+    seen = {}
+    for k in (1, 2):
+        conf = TextureConf(texel_m=0.05, texture_visibility_stride=1, texture_blend_views=k)
+        atlas, uv, rep = bake(V, F, C, views, photos.get, conf, weights=[1.0, 0.5])  # the front view is the best
+        wall = RaycastRenderer(back_V, quad, C[:4], texture=(uv[:2], atlas)).render(_camera(), IDENTITY)[0]
+        seen[k] = (wall[H // 2 - 3 : H // 2 + 3, W // 2 - 3 : W // 2 + 3].reshape(-1, 3).astype(int), rep["texels_occluded"])
+        outer = wall[H // 2 - 3 : H // 2 + 3, 125:135].reshape(-1, 3).astype(int)  # right of the board: both views see it
+        if k == 2:
+            assert (outer[:, 0] > 40).all() and (outer[:, 2] > 100).all() and (outer[:, 1] < 10).all()
+    centre_1, occluded_1 = seen[1]
+    centre_2, occluded_2 = seen[2]
+    assert (centre_1[:, 1] > 200).all() and (centre_1[:, 0] < 60).all()  # green: the vertex colours
+    assert (centre_2[:, 0] > 200).all() and (centre_2[:, 1] < 20).all() and (centre_2[:, 2] < 20).all()  # the right view's red
+    assert occluded_1 > 50 and occluded_2 < occluded_1 / 10, (occluded_1, occluded_2)
 
 
 def test_a_view_with_fewer_observations_gets_a_larger_pose_sigma_and_a_smaller_weight():

@@ -103,6 +103,7 @@ class TextureConf(Section):
     texture_occlusion_tolerance: float = 0.03  # relative depth behind the view's surface at which a texel is occluded
     # a view's pixels count x 1/(1 + (sigma/this)^2), sigma its centre's first-order uncertainty (0: all alike)
     texture_pose_sigma_m: float = 0.005
+    texture_blend_views: int = 1  # a face's texels: the score-weighted mean of its this many best views
 
 
 STEP_CONFS = {

@@ -38,6 +38,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -124,29 +125,65 @@ def exposure_gains(samples: list, n_views: int, iterations: int = 4, outlier: fl
     return np.exp(gains)
 
 
-def face_views(V, F, views, stride: int, photos=None, weights=None):
-    """(best view index per face (−1: none), its pixel count per face, per view its ray-cast z-depth at
-    the ``stride`` grid, colour samples): ``views`` is a list of (camera, pose) (pycolmap camera,
-    refpose Pose). With ``photos`` (view index -> image), a pixel counts only where the photo is not
-    clipped (SATURATED): a view whose auto exposure burns a sunlit wall out does not colour it; the
-    samples are then (view, faces, mean colour at the face's pixels) of the faces a view sees with at
-    least MIN_SAMPLE_PIXELS pixels (:func:`exposure_gains`). ``weights`` (one per view, > 0): the best
-    view is the one with the most pixels times its weight."""
+@dataclass
+class FaceViews:
+    """What :func:`face_views` finds: per face its ``k`` best views, best first (``view`` (M, k), −1 where
+    fewer views see it), their raw pixel counts (``count``) and scores (``score``: pixels × the view's
+    weight); per view its ray-cast z-depth at the stride grid (``depths``); the colour samples of
+    :func:`exposure_gains` (``samples``)."""
+
+    view: np.ndarray
+    count: np.ndarray
+    score: np.ndarray
+    depths: list
+    samples: list
+
+    @property
+    def best(self) -> np.ndarray:
+        """The best view of each face (−1: none)."""
+        return self.view[:, 0]
+
+
+def _insert_top(view, count, score, k: int, c: np.ndarray, sc: np.ndarray) -> None:
+    """Insert view ``k`` (pixel counts ``c``, scores ``sc`` per face) into each face's rows of the best
+    views so far (descending score; on a tie the earlier view stays ahead), in place."""
+    K = view.shape[1]
+    pos = (score >= sc[:, None]).sum(1)
+    rows = np.flatnonzero((pos < K) & (sc > 0))
+    if not len(rows):
+        return
+    p = pos[rows][:, None]
+    col = np.arange(K)[None]
+    src = np.where(col < p, col, np.where(col == p, K, col - 1))  # K: the new entry
+    for arr, new in ((view, np.full(len(rows), k)), (count, c[rows]), (score, sc[rows])):
+        arr[rows] = np.take_along_axis(np.concatenate([arr[rows], new[:, None].astype(arr.dtype)], 1), src, 1)
+
+
+def face_views(V, F, views, stride: int, photos=None, weights=None, k: int = 1) -> FaceViews:
+    """The ``k`` best views of each face (:class:`FaceViews`): ``views`` is a list of (camera, pose)
+    (pycolmap camera, refpose Pose); a view's score of a face is the pixels (at the ``stride`` grid) in
+    which it sees the face, times its weight. With ``photos`` (view index -> image), a pixel counts only
+    where the photo is not clipped (SATURATED): a view whose auto exposure burns a sunlit wall out does
+    not colour it; the samples are then (view, faces, mean colour at the face's pixels) of the faces a
+    view sees with at least MIN_SAMPLE_PIXELS pixels (:func:`exposure_gains`). ``weights``: one per
+    view, > 0 (None: all 1)."""
     import open3d as o3d
 
     from ..cameras import pixel_rays
     from ..poses import directions_to_world
 
+    if k < 1:
+        raise ValueError(f"face_views: k must be at least 1, got {k}")
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
-    best = np.full(len(F), -1, np.int64)
-    count = np.zeros(len(F), np.int64)
-    score = np.zeros(len(F))
+    top = np.full((len(F), k), -1, np.int64)
+    count = np.zeros((len(F), k), np.int64)
+    score = np.zeros((len(F), k))
     weights = np.ones(len(views)) if weights is None else np.asarray(weights, float)
     if weights.shape != (len(views),) or not (weights > 0).all():
         raise ValueError(f"face_views: one weight > 0 per view ({len(views)}), got {weights.tolist()}")
     depths, samples = [], []
-    for k, (camera, pose) in enumerate(views):
+    for v, (camera, pose) in enumerate(views):
         uv = _grid(camera, stride)
         d = directions_to_world(pixel_rays(camera, uv), pose.R)  # unit z in the camera: t_hit is the z-depth
         rays = np.concatenate([np.broadcast_to(pose.center, d.shape), d], 1).astype(np.float32)
@@ -156,15 +193,14 @@ def face_views(V, F, views, stride: int, photos=None, weights=None):
         hit = np.isfinite(t)
         counts = hit
         if photos is not None:
-            img = photos(k)[::stride, ::stride].reshape(-1, 3)
+            img = photos(v)[::stride, ::stride].reshape(-1, 3)
             counts = hit & (img.max(-1) < SATURATED)
-            _face_means(samples, k, prim[counts].astype(np.int64), img[counts], len(F))
+            _face_means(samples, v, prim[counts].astype(np.int64), img[counts], len(F))
         c = np.bincount(prim[counts].astype(np.int64), minlength=len(F))
-        better = c * weights[k] > score
-        best[better], count[better], score[better] = k, c[better], c[better] * weights[k]
+        _insert_top(top, count, score, v, c, c * weights[v])
         w = len(np.arange(0, camera.width, stride))
         depths.append(np.where(hit, t, np.inf).astype(np.float32).reshape(-1, w))
-    return best, count, depths, samples
+    return FaceViews(top, count, score, depths, samples)
 
 
 def view_pose_sigmas(rec, names) -> dict:
@@ -299,7 +335,7 @@ def _vertex_colour(C, F, faces, a, b):
 
 def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
     """The photo's colours (k, 3) in 0..1 at the texels (barycentric a, b of the faces P (n, 3, 3)) that
-    the view sees, the mask (n·t,) of those texels, and how many it sees behind another surface."""
+    the view sees, the mask (n·t,) of those texels, and the mask of those it has behind another surface."""
     from ..cameras import COLMAP_FROM_OPENCV, project
     from ..render import sample_points
 
@@ -323,59 +359,83 @@ def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
     gy = np.clip(np.nan_to_num(uv[:, 1] // st).astype(np.int64), 0, depth.shape[0] - 1)
     seen = inside & (z <= depth[gy, gx] * (1 + conf.texture_occlusion_tolerance) + 1e-3)
     rgb = sample_points(img, uv[seen] - COLMAP_FROM_OPENCV) / 255.0
-    return rgb, seen, int((inside & ~seen).sum())
+    return rgb, seen, inside & ~seen
 
 
 def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=None):
     """(atlas (H, W, 3) uint8, uv (M, 3, 2) float32, report) for the mesh (V, F, vertex colours C in
     0..1) from ``views`` (list of (name, camera, pose)) whose photos ``load_image(name)`` returns;
-    ``weights``: one per view, as :func:`face_views` takes them (:func:`view_weights`)."""
+    ``weights``: one per view, as :func:`face_views` takes them (:func:`view_weights`). Each face's
+    texels are the mean of its ``texture_blend_views`` best views' colours, each view weighted by its
+    score of the face (pixels × weight), over the views that see the texel unoccluded; a texel none of
+    them sees keeps the vertex colours."""
     t0 = time.perf_counter()
     V, F, C = np.asarray(V, np.float64), np.asarray(F, np.int64), np.asarray(C, np.float64)
-    best, count, depths, samples = face_views(
-        V, F, [(c, p) for _, c, p in views], conf.texture_visibility_stride, lambda k: load_image(views[k][0]), weights
+    fv = face_views(
+        V,
+        F,
+        [(c, p) for _, c, p in views],
+        conf.texture_visibility_stride,
+        lambda k: load_image(views[k][0]),
+        weights,
+        k=conf.texture_blend_views,
     )
-    view_gains = exposure_gains(samples, len(views))
+    best = fv.best
+    view_gains = exposure_gains(fv.samples, len(views))
     t1 = time.perf_counter()
     areas = face_areas(V, F)
     sizes, origin, width, height, texel = layout(areas, best >= 0, conf)
     log.info(
         f"{len(F)} faces, {int((best >= 0).sum())} seen by one of {len(views)} views ({t1 - t0:.1f} s); "
-        f"atlas {width} × {height} at {texel * 100:.2f} cm per texel"
+        f"atlas {width} × {height} at {texel * 100:.2f} cm per texel, {conf.texture_blend_views} view(s) blended per face"
     )
-    atlas = np.zeros((height, width, 3), np.uint8)
-    occluded = textured = 0
-    gains = {}
-    for k in np.unique(best):  # view by view: each photo is read once
-        fk = np.flatnonzero(best == k)
-        img = load_image(views[k][0]) if k >= 0 else None
-        gain = view_gains[k] if k >= 0 else np.ones(3)
-        if img is not None:
-            gains[views[k][0]] = np.round(gain, 4).tolist()
-        for s in np.unique(sizes[fk]):
+
+    def squares(faces):  # (faces, i, j, a, b) of the faces' squares, size by size, in chunks of ~2 M texels
+        for s in np.unique(sizes[faces]):
             i, j, a, b = _texel_grid(int(s))
-            faces = fk[sizes[fk] == s]
-            for chunk in np.array_split(faces, len(faces) * len(a) // 2_000_000 + 1):
-                col = _vertex_colour(C, F, chunk, a, b)  # (n, t, 3)
-                if img is not None:
-                    rgb, seen, hidden = _photo_colours(V[F[chunk]], a, b, views[k][1], views[k][2], depths[k], img, conf)
-                    flat = col.reshape(-1, 3)
-                    flat[seen] = np.minimum(rgb * gain, 1.0)
-                    col = flat.reshape(col.shape)
-                    occluded += hidden
-                    textured += int(seen.sum())
-                ox, oy = origin[chunk, 0], origin[chunk, 1]
-                atlas[oy[:, None] + j[None], ox[:, None] + i[None]] = np.clip(col * 255 + 0.5, 0, 255).astype(np.uint8)
+            of_size = faces[sizes[faces] == s]
+            for chunk in np.array_split(np.arange(len(of_size)), len(of_size) * len(a) // 2_000_000 + 1):
+                yield of_size[chunk], i, j, a, b
+
+    atlas = np.zeros((height, width, 3), np.uint8)
+    for chunk, i, j, a, b in squares(np.arange(len(F))):  # the vertex colours everywhere first
+        col = _vertex_colour(C, F, chunk, a, b)
+        atlas[origin[chunk, 1][:, None] + j[None], origin[chunk, 0][:, None] + i[None]] = np.clip(col * 255 + 0.5, 0, 255).astype(
+            np.uint8
+        )
+    acc = np.zeros((height, width, 3), np.float32)  # Σ score × colour of the views that see a texel ...
+    wsum = np.zeros((height, width), np.float32)  # ... and Σ score
+    hidden = np.zeros((height, width), bool)  # a chosen view has the texel behind another surface
+    gains = {}
+    for k in np.unique(fv.view[fv.view >= 0]):  # view by view: each photo is read once
+        slot = fv.view == k
+        fk = np.flatnonzero(slot.any(1))
+        score = fv.score[fk][slot[fk]]  # this view's score of each of those faces (a view holds one slot of a face)
+        img = load_image(views[k][0])
+        gain = view_gains[k]
+        gains[views[k][0]] = np.round(gain, 4).tolist()
+        for chunk, i, j, a, b in squares(fk):
+            rgb, seen, behind = _photo_colours(V[F[chunk]], a, b, views[k][1], views[k][2], fv.depths[k], img, conf)
+            yy = (origin[chunk, 1][:, None] + j[None]).ravel()
+            xx = (origin[chunk, 0][:, None] + i[None]).ravel()
+            w = np.repeat(score[np.searchsorted(fk, chunk)].astype(np.float32), len(a))
+            hidden[yy[behind], xx[behind]] = True
+            acc[yy[seen], xx[seen]] += np.minimum(rgb * gain, 1.0).astype(np.float32) * w[seen, None]
+            wsum[yy[seen], xx[seen]] += w[seen]
+    has = wsum > 0
+    atlas[has] = np.clip(acc[has] / wsum[has, None] * 255 + 0.5, 0, 255).astype(np.uint8)
+    del acc
     uv = corner_uvs(origin, sizes, width, height)
     report = {
         "faces": int(len(F)),
         "faces_seen": int((best >= 0).sum()),
         "views": len(views),
+        "blend_views": conf.texture_blend_views,
         "faces_per_view": {views[k][0]: int(n) for k, n in zip(*np.unique(best[best >= 0], return_counts=True))},
         "atlas_px": [int(width), int(height)],
         "texel_m": round(float(texel), 5),
-        "texels_from_photos": textured,
-        "texels_occluded": occluded,
+        "texels_from_photos": int(has.sum()),
+        "texels_occluded": int((hidden & ~has).sum()),
         "exposure_gains": gains,
         "exposure_gain_range": [float(np.min(list(gains.values()) or [1.0])), float(np.max(list(gains.values()) or [1.0]))],
         "seconds": {"visibility": round(t1 - t0, 1), "total": round(time.perf_counter() - t0, 1)},

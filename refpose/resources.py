@@ -42,6 +42,7 @@ class Scale:
     iterations: int = REF_ITERATIONS  # refine.num_iterations
     feature_configs: int = 1  # 2 with a fallback configuration (tried on a failed query)
     draws: int = 50  # uncertainty.draws
+    blend_views: int = 1  # mvs.texture_blend_views
 
 
 def _stereo(s: Scale) -> float:
@@ -92,8 +93,11 @@ MODELS = {
     # uncertainty_query, 4 fractions x 50 draws: 217 MB, 12 s
     "uncertainty_query": (lambda s: 300, lambda s: 12 * s.draws / 50),
     # mesh_texture (mvs.texture), 2 M faces, 119 views of 1600 x 1200: 1276 MB, 57 s CPU (bake only); the views'
-    # pose sigmas (texture_pose_sigma_m) 9 CPU-s for 119 views
-    "mesh_texture": (lambda s: 600 + 1000 * s.faces / REF_FACES, lambda s: 20 + 60 * s.faces / REF_FACES + 0.08 * s.views),
+    # pose sigmas (texture_pose_sigma_m) 9 CPU-s for 119 views; 3 views blended (texture_blend_views) 2179 MB, 118 CPU-s
+    "mesh_texture": (
+        lambda s: 600 + (1000 + 450 * min(s.blend_views - 1, 2)) * s.faces / REF_FACES,
+        lambda s: 20 + (60 + 22 * (s.blend_views - 1)) * s.faces / REF_FACES + 0.08 * s.views,
+    ),
     # mesh_tiles (refine.tiles), 2 M faces into 16 tiles of 20 m: 561 MB, 13 s
     "mesh_tiles": (lambda s: 300 + 300 * s.faces / REF_FACES, lambda s: 13 * s.faces / REF_FACES),
     # gt_mesh: 734 MB, 16 s; scene_difficulty: 523 MB, 8.5 s

@@ -194,6 +194,7 @@ def job_scale(rule, w):
         iterations=refine["num_iterations"],
         feature_configs=2 if refine["fallback_features"] else 1,
         draws=config["uncertainty"]["draws"],
+        blend_views=mvs["texture_blend_views"],
     )
 
 

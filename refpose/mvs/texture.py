@@ -14,7 +14,9 @@ mesh's geometry and gives each face its own square of texels, ``texel_m`` on a s
   the first-order uncertainty of its camera centre from its own observations in the model
   (:func:`view_pose_sigmas`): the texture places each feature where its view's pose puts it, and the
   refinement places a query where the texture puts the scene, so a poorly registered view (a photo
-  added with few points) should colour only what no better view sees well.
+  added with few points) should colour only what no better view sees well. With
+  ``texture_blend_views`` K > 1 a face keeps its K best views by that score, and each texel is their
+  colours' mean weighted by the scores, over the views that see the texel unoccluded.
 * **The atlas.** A face of area a gets a square of s = ⌈√(2a)/texel_m⌉ + 1 texels (2 ≤ s ≤
   ``texture_max_square``); its corners sit at the centres of three corner texels, so the face covers half the
   square and bilinear sampling inside it never reads another face's texels. The squares are packed in
@@ -26,7 +28,7 @@ mesh's geometry and gives each face its own square of texels, ``texel_m`` on a s
   the gain that makes the views agree on the faces they share (:func:`exposure_gains`), and faces of
   neighbouring views meet without a step in brightness. A texel that the view sees behind
   another surface (its depth more than ``texture_occlusion_tolerance`` behind the view's ray-cast depth) takes
-  the face's vertex colours instead.
+  the next of its K views' colours, or the face's vertex colours when none of them sees it.
 
 The result is ``mesh/textured.ply`` — the mesh's vertices and faces with per-face texture coordinates
 (MeshLab's ``texcoord`` face property, ``comment TextureFile texture.png``; readers that ignore the

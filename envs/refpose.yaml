@@ -30,3 +30,4 @@ dependencies:
       - scikit-image==0.26.0
       - pyyaml==6.0.4
       - jsonschema==4.26.0
+      - threadpoolctl==3.6.0

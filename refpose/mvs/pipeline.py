@@ -111,7 +111,9 @@ def run_depth(extended: Path, images: Path, out: Path, conf: dict | None = None,
 
 def _map(fn, jobs, workers: int):
     """``fn`` over ``jobs``, in order, in ``workers`` processes (NumPy's element-wise work is
-    single-threaded), each with single-threaded OpenCV: ``workers`` threads in all."""
+    single-threaded), each with single-threaded OpenCV and BLAS: ``workers`` threads in all. (Forked
+    workers that keep OpenBLAS's threads fuse 3 times slower on 2 cores than one process does: 1.95
+    against 0.64 s per view with one BLAS thread each, synthtown, docs/mvs.md.)"""
     if workers == 1:
         with _opencv_threads(1):
             yield from map(fn, jobs)
@@ -125,8 +127,10 @@ def _map(fn, jobs, workers: int):
 
 def _single_threaded():
     import cv2
+    from threadpoolctl import threadpool_limits
 
     cv2.setNumThreads(1)
+    threadpool_limits(1)  # BLAS (NumPy's matrix products): the worker's whole life
 
 
 @contextlib.contextmanager

@@ -405,8 +405,11 @@ def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=
         atlas[origin[chunk, 1][:, None] + j[None], origin[chunk, 0][:, None] + i[None]] = np.clip(col * 255 + 0.5, 0, 255).astype(
             np.uint8
         )
-    acc = np.zeros((height, width, 3), np.float32)  # Σ score × colour of the views that see a texel ...
-    wsum = np.zeros((height, width), np.float32)  # ... and Σ score
+    # one view per face writes its colours straight into the atlas; several accumulate them, weighted
+    blend = conf.texture_blend_views > 1
+    acc = np.zeros((height, width, 3), np.float32) if blend else None  # Σ score × colour of the views that see a texel ...
+    wsum = np.zeros((height, width), np.float32) if blend else None  # ... and Σ score
+    has = np.zeros((height, width), bool)  # a chosen view sees the texel
     hidden = np.zeros((height, width), bool)  # a chosen view has the texel behind another surface
     gains = {}
     for k in np.unique(fv.view[fv.view >= 0]):  # view by view: each photo is read once
@@ -420,13 +423,18 @@ def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=
             rgb, seen, behind = _photo_colours(V[F[chunk]], a, b, views[k][1], views[k][2], fv.depths[k], img, conf)
             yy = (origin[chunk, 1][:, None] + j[None]).ravel()
             xx = (origin[chunk, 0][:, None] + i[None]).ravel()
-            w = np.repeat(score[np.searchsorted(fk, chunk)].astype(np.float32), len(a))
             hidden[yy[behind], xx[behind]] = True
-            acc[yy[seen], xx[seen]] += np.minimum(rgb * gain, 1.0).astype(np.float32) * w[seen, None]
-            wsum[yy[seen], xx[seen]] += w[seen]
-    has = wsum > 0
-    atlas[has] = np.clip(acc[has] / wsum[has, None] * 255 + 0.5, 0, 255).astype(np.uint8)
-    del acc
+            has[yy[seen], xx[seen]] = True
+            col = np.minimum(rgb * gain, 1.0)
+            if blend:
+                w = np.repeat(score[np.searchsorted(fk, chunk)].astype(np.float32), len(a))
+                acc[yy[seen], xx[seen]] += col.astype(np.float32) * w[seen, None]
+                wsum[yy[seen], xx[seen]] += w[seen]
+            else:
+                atlas[yy[seen], xx[seen]] = np.clip(col * 255 + 0.5, 0, 255).astype(np.uint8)
+    if blend:
+        atlas[has] = np.clip(acc[has] / wsum[has, None] * 255 + 0.5, 0, 255).astype(np.uint8)
+        del acc, wsum
     uv = corner_uvs(origin, sizes, width, height)
     report = {
         "faces": int(len(F)),

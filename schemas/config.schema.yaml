@@ -31,6 +31,8 @@ properties:
       align_max_error_m: {type: number, exclusiveMinimum: 0, default: 0.5, description: RANSAC threshold of the Sim3 onto scale_reference.txt}
       sequence_overlap: {type: integer, minimum: 1, default: 5, description: sequence frames matched with this many successors}
       remove_alignment_outliers: {type: boolean, default: true, description: "de-register database images whose camera centre is farther than align_max_error_m from scale_reference.txt after alignment"}
+      keypoint_adjustment: {type: boolean, default: true, description: "a base model built from db_images.txt: move each 3D point's observations onto one reference patch (affine Gauss-Newton) before a final global bundle adjustment (refpose.sfm.keypoints, docs/sfm.md)"}
+      final_ba_cauchy_px: {type: number, minimum: 0, default: 0.5, description: "Cauchy loss scale (pixels) of the final global bundle adjustment of a base model built from db_images.txt, run to convergence; 0: least squares when keypoint_adjustment, else no final adjustment"}
   mvs:
     type: object
     description: dense reconstruction (depth maps, fusion, screened Poisson)

@@ -18,6 +18,8 @@ class SfmConf(Section):
     align_max_error_m: float = 0.5  # RANSAC threshold of the Sim3 onto scale_reference.txt
     sequence_overlap: int = 5  # sequence frames are matched with this many successors
     remove_alignment_outliers: bool = True  # de-register database images farther than align_max_error_m from their known centre
+    keypoint_adjustment: bool = True  # a built base model: observations moved onto one reference patch
+    final_ba_cauchy_px: float = 0.5  # Cauchy scale of a built base model's final bundle adjustment
 
     def sift(self, threads: int = 1) -> SiftConf:
         """The SIFT extraction these settings ask for, on ``threads`` threads."""

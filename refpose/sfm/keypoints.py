@@ -1,0 +1,230 @@
+"""Keypoint adjustment: make the observations of each 3D point agree to a fraction of a pixel before the
+final bundle adjustment, in the manner of Pixel-Perfect SfM (Lindenberger et al., ICCV 2021), with
+image patches instead of CNN feature maps.
+
+SIFT keypoints of one 3D point, detected independently in each image, scatter by a few tenths of a pixel
+about the point's true projections (a DoG extremum moves with the viewpoint, the blur and the sampling).
+That scatter, not the number of points, limits how well incremental SfM places the cameras (docs/sfm.md).
+Here every track gets one reference observation (the one of median SIFT scale); each other observation is
+moved to where its image best matches the reference's patch: Gauss-Newton on a 2D affine warp (the
+observation's position and a 2×2 matrix, started from the two SIFT frames' similarity), on
+mean- and contrast-normalised intensities, so that the track's observations all show the same surface
+point. A move that ends with a poor match (ZNCC below ``min_zncc``), farther than ``max_move_px`` from
+the SIFT position, on a flat reference patch or with samples outside the image is not made: that
+observation keeps its SIFT position. Only the model's observations move; the database keeps SIFT's.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pycolmap
+from scipy.ndimage import map_coordinates
+
+from .. import io
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class KeypointConf:
+    half: int = 7  # samples on each side of the keypoint: a (2 half + 1)² patch
+    max_step_px: float = 3.0  # patch sample spacing in the reference image: SIFT scale / 2, within [1, this]
+    iterations: int = 12  # Gauss-Newton iterations
+    blur_sigma: float = 1.0  # Gaussian pre-blur (pixels) of the images the patches are sampled from
+    min_zncc: float = 0.8  # a move is kept only if the warped patch matches the reference this well ...
+    max_move_px: float = 2.0  # ... and ends this close to the SIFT position
+    min_contrast: float = 0.01  # reference patches flatter than this (intensity std, 0..1) are not used
+
+
+def _load(images: Path, name: str, sigma: float, gradients: bool):
+    g = io.read_image(images / name, grayscale=True).astype(np.float32) / 255.0
+    if sigma > 0:
+        g = cv2.GaussianBlur(g, (0, 0), sigma)
+    if not gradients:
+        return g, None, None
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    return g, gx, gy
+
+
+def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of ``img`` at COLMAP image coordinates (the top-left corner of the top-left pixel
+    is (0, 0), so pixel (r, c) has its centre at (c + 0.5, r + 0.5))."""
+    return map_coordinates(img, [y.ravel() - 0.5, x.ravel() - 0.5], order=1, mode="nearest").reshape(x.shape)
+
+
+def _normalise(p: np.ndarray):
+    mu = p.mean(1, keepdims=True)
+    sd = p.std(1, keepdims=True) + 1e-6
+    return (p - mu) / sd, sd
+
+
+def _observations(rec):
+    """(point3D id, image id, point2D index) of every observation of the model, as an (N, 3) array."""
+    rows = [(pid, el.image_id, el.point2D_idx) for pid, pt in rec.points3D.items() for el in pt.track.elements]
+    return np.array(rows, np.int64).reshape(-1, 3)
+
+
+def _keypoint_frames(rec, database: Path) -> dict[int, np.ndarray]:
+    """{model image id: the database's (K, 6) keypoints (x, y, a11, a12, a21, a22) of that image}, matched
+    by image name; the model's point2D indices are indices into these."""
+    frames = {}
+    with pycolmap.Database.open(str(database)) as db:
+        for iid, im in rec.images.items():
+            if not im.has_pose:
+                continue
+            kp = np.asarray(db.read_keypoints(db.read_image_with_name(im.name).image_id), np.float64)
+            if kp.shape[0] != im.num_points2D() or kp.shape[1] < 6:
+                raise ValueError(
+                    f"{database}: image {im.name!r} has {kp.shape[0]} keypoints there but {im.num_points2D()} in the model"
+                )
+            frames[iid] = kp
+    return frames
+
+
+def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = KeypointConf()) -> dict:
+    """Move the observations of ``rec`` (a pycolmap.Reconstruction, changed in place) onto their track's
+    reference patch (module doc); ``database`` holds the SIFT keypoints the model was built from (their
+    scale and orientation start each warp), ``images`` the image folder. Returns a report."""
+    t0 = time.perf_counter()
+    obs = _observations(rec)
+    report = {"observations": int(len(obs)), "tracks": int(rec.num_points3D())}
+    if not len(obs):
+        return {**report, "adjusted": 0, "seconds": 0.0}
+    kps = _keypoint_frames(rec, database)
+    xy = np.array([kps[i][j, :2] for _, i, j in obs])
+    A = np.array([kps[i][j, 2:6] for _, i, j in obs]).reshape(-1, 2, 2)
+    scale = np.sqrt(np.abs(np.linalg.det(A)))
+    # one reference per track: its observation of median SIFT scale
+    order = np.lexsort((scale, obs[:, 0]))
+    obs, xy, A, scale = obs[order], xy[order], A[order], scale[order]
+    _, start, count = np.unique(obs[:, 0], return_index=True, return_counts=True)
+    ref = start + count // 2
+    ref_of = np.repeat(ref, count)
+    u = np.arange(-conf.half, conf.half + 1, dtype=np.float64)
+    U, V = (a.ravel() for a in np.meshgrid(u, u))
+    step = np.clip(scale / 2.0, 1.0, conf.max_step_px)  # used at the reference rows
+    names = {iid: rec.images[iid].name for iid in np.unique(obs[:, 1])}
+
+    # pass 1: the reference patches (normalised), image by image
+    patch = np.zeros((len(obs), len(U)), np.float32)  # filled at the reference rows only
+    contrast = np.zeros(len(obs))
+    for iid in np.unique(obs[ref, 1]):
+        rows = ref[obs[ref, 1] == iid]
+        g, _, _ = _load(images, names[iid], conf.blur_sigma, gradients=False)
+        X = xy[rows, :1] + step[rows, None] * U
+        Y = xy[rows, 1:] + step[rows, None] * V
+        patch[rows], sd = _normalise(_sample(g, X, Y))
+        contrast[rows] = sd[:, 0]
+
+    # pass 2: each target observation's warp, image by image
+    targets = np.setdiff1d(np.arange(len(obs)), ref)
+    new_xy = xy.copy()
+    status = np.zeros(len(obs), np.int8)  # 0 reference, 1 adjusted, 2 flat, 3 poor match, 4 moved far, 5 outside
+    done_images = 0
+    for iid in np.unique(obs[targets, 1]):
+        rows = targets[obs[targets, 1] == iid]
+        rr = ref_of[rows]
+        g, gx, gy = _load(images, names[iid], conf.blur_sigma, gradients=True)
+        h, w = g.shape
+        du = step[rr, None] * U
+        dv = step[rr, None] * V
+        M = A[rows] @ np.linalg.inv(A[rr])  # reference offsets -> this image's, from the SIFT frames
+        t = xy[rows].copy()
+        Ir = patch[rr].astype(np.float64)
+        for _ in range(conf.iterations):
+            X = t[:, :1] + M[:, 0, :1] * du + M[:, 0, 1:] * dv
+            Y = t[:, 1:] + M[:, 1, :1] * du + M[:, 1, 1:] * dv
+            In, sd = _normalise(_sample(g, X, Y))
+            Gx, Gy = _sample(gx, X, Y) / sd, _sample(gy, X, Y) / sd
+            J = np.stack([Gx, Gy, Gx * du, Gx * dv, Gy * du, Gy * dv], -1)
+            J -= J.mean(1, keepdims=True)  # the mean normalisation's derivative
+            H = np.einsum("npi,npj->nij", J, J) + 1e-6 * np.eye(6)
+            b = np.einsum("npi,np->ni", J, In - Ir)
+            dp = -np.linalg.solve(H, b[..., None])[..., 0]
+            t += dp[:, :2]
+            M = M + dp[:, 2:].reshape(-1, 2, 2)
+        X = t[:, :1] + M[:, 0, :1] * du + M[:, 0, 1:] * dv
+        Y = t[:, 1:] + M[:, 1, :1] * du + M[:, 1, 1:] * dv
+        In, _ = _normalise(_sample(g, X, Y))
+        zncc = (In * Ir).mean(1)
+        move = np.linalg.norm(t - xy[rows], axis=1)
+        inside = (X.min(1) >= 0.5) & (Y.min(1) >= 0.5) & (X.max(1) <= w - 0.5) & (Y.max(1) <= h - 0.5)
+        st = np.where(
+            contrast[rr] < conf.min_contrast,
+            2,
+            np.where(
+                ~np.isfinite(zncc) | (zncc < conf.min_zncc), 3, np.where(~(move <= conf.max_move_px), 4, np.where(~inside, 5, 1))
+            ),
+        )
+        status[rows] = st
+        ok = rows[st == 1]
+        new_xy[ok] = t[st == 1]
+        done_images += 1
+        if done_images % 25 == 0:
+            log.info(f"keypoint adjustment: {done_images} images done")
+
+    for k in np.flatnonzero(status == 1):
+        rec.images[int(obs[k, 1])].points2D[int(obs[k, 2])].xy = new_xy[k]
+    moved = np.linalg.norm(new_xy - xy, axis=1)[status == 1]
+    report.update(
+        {
+            "adjusted": int((status == 1).sum()),
+            "kept_sift": {
+                "flat_reference": int((status == 2).sum()),
+                "poor_match": int((status == 3).sum()),
+                "moved_too_far": int((status == 4).sum()),
+                "outside_image": int((status == 5).sum()),
+            },
+            "move_px_median": float(np.median(moved)) if len(moved) else 0.0,
+            "move_px_p90": float(np.percentile(moved, 90)) if len(moved) else 0.0,
+            "settings": conf.__dict__,
+            "seconds": round(time.perf_counter() - t0, 1),
+        }
+    )
+    log.info(
+        f"keypoint adjustment: {report['adjusted']} of {len(targets)} observations moved "
+        f"(median {report['move_px_median']:.2f} px) in {report['seconds']} s"
+    )
+    return report
+
+
+def bundle_adjustment(rec, cauchy_px: float, refine_intrinsics: bool, threads: int, max_iterations: int = 2000) -> dict:
+    """Global bundle adjustment of ``rec`` in place with a Cauchy loss of ``cauchy_px`` (an observation
+    that misses by much more counts little: SIFT keypoints on depth edges and mismatches; 0: least
+    squares), run to convergence: the weak, large-scale modes of a street-long model converge slowly (hundreds of
+    iterations, where COLMAP's default of 100 stops short). Principal points stay fixed; focal length and
+    distortion are refined only with ``refine_intrinsics``."""
+    t0 = time.perf_counter()
+    o = pycolmap.BundleAdjustmentOptions()
+    o.refine_focal_length = refine_intrinsics
+    o.refine_extra_params = refine_intrinsics
+    o.refine_principal_point = False
+    o.print_summary = False
+    if cauchy_px > 0:
+        o.ceres.loss_function_type = pycolmap.LossFunctionType.CAUCHY
+        o.ceres.loss_function_scale = float(cauchy_px)
+    o.ceres.solver_options.max_num_iterations = int(max_iterations)
+    o.ceres.solver_options.num_threads = int(threads)
+    rec.update_point_3d_errors()
+    before = float(rec.compute_mean_reprojection_error())
+    pycolmap.bundle_adjustment(rec, o)
+    rec.update_point_3d_errors()
+    out = {
+        "loss": "cauchy" if cauchy_px > 0 else "squared",
+        "cauchy_px": float(cauchy_px),
+        "mean_reprojection_error_px_before": before,
+        "mean_reprojection_error_px_after": float(rec.compute_mean_reprojection_error()),
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    log.info(
+        f"final bundle adjustment ({out['loss']}, {cauchy_px} px): mean reprojection error "
+        f"{before:.3f} -> {out['mean_reprojection_error_px_after']:.3f} px in {out['seconds']} s"
+    )
+    return out

@@ -42,15 +42,9 @@ class KeypointConf:
     min_contrast: float = 0.01  # reference patches flatter than this (intensity std, 0..1) are not used
 
 
-def _load(images: Path, name: str, sigma: float, gradients: bool):
-    g = io.read_image(images / name, grayscale=True).astype(np.float32) / 255.0
-    if sigma > 0:
-        g = cv2.GaussianBlur(g, (0, 0), sigma)
-    if not gradients:
-        return g, None, None
-    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) / 8.0
-    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) / 8.0
-    return g, gx, gy
+def _load(path: Path, sigma: float) -> np.ndarray:
+    g = io.read_image(path, grayscale=True).astype(np.float32) / 255.0
+    return cv2.GaussianBlur(g, (0, 0), sigma) if sigma > 0 else g
 
 
 def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -99,100 +93,123 @@ def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = Key
         return {**report, "adjusted": 0, "seconds": 0.0}
     kps = _keypoint_frames(rec, database)
     xy = np.array([kps[i][j, :2] for _, i, j in obs])
-    A = np.array([kps[i][j, 2:6] for _, i, j in obs]).reshape(-1, 2, 2)
-    scale = np.sqrt(np.abs(np.linalg.det(A)))
+    frames = np.array([kps[i][j, 2:6] for _, i, j in obs]).reshape(-1, 2, 2)
+    names = {int(iid): rec.images[int(iid)].name for iid in np.unique(obs[:, 1])}
+    new_xy, status = adjust_observations(
+        obs[:, 0], obs[:, 1], xy, frames, lambda iid: _load(images / names[iid], conf.blur_sigma), conf
+    )
+    for k in np.flatnonzero(status == ADJUSTED):
+        rec.images[int(obs[k, 1])].points2D[int(obs[k, 2])].xy = new_xy[k]
+    moved = np.linalg.norm(new_xy - xy, axis=1)[status == ADJUSTED]
+    report.update(
+        {
+            "adjusted": int((status == ADJUSTED).sum()),
+            "references": int((status == REFERENCE).sum()),
+            "kept_sift": {why: int((status == code).sum()) for code, why in KEPT.items()},
+            "move_px_median": float(np.median(moved)) if len(moved) else 0.0,
+            "move_px_p90": float(np.percentile(moved, 90)) if len(moved) else 0.0,
+            "settings": dict(conf.__dict__),
+            "seconds": round(time.perf_counter() - t0, 1),
+        }
+    )
+    log.info(
+        f"keypoint adjustment: {report['adjusted']} of {len(obs) - report['references']} observations moved "
+        f"(median {report['move_px_median']:.2f} px) in {report['seconds']} s"
+    )
+    return report
+
+
+REFERENCE, ADJUSTED = 0, 1
+KEPT = {2: "flat_reference", 3: "poor_match", 4: "moved_too_far", 5: "outside_image"}  # status: why SIFT's position stays
+
+
+def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = KeypointConf()):
+    """The array form of :func:`adjust_keypoints`. Observation k is of track ``track[k]`` in image
+    ``image[k]`` at ``xy[k]`` (COLMAP pixel coordinates) with the SIFT frame ``frames[k]`` (2×2: the
+    keypoint's scale and orientation, a unit patch offset -> pixels); ``load(image id)`` gives that
+    image as float32 grey levels in [0, 1] (blurred as wanted). Returns (new xy, status): per
+    observation REFERENCE (its track's reference, not moved), ADJUSTED, or a KEPT code (not moved).
+    Images are loaded one at a time, each twice at most."""
+    track, image = np.asarray(track), np.asarray(image)
+    xy, frames = np.asarray(xy, np.float64), np.asarray(frames, np.float64)
+    n = len(track)
+    scale = np.sqrt(np.abs(np.linalg.det(frames)))
     # one reference per track: its observation of median SIFT scale
-    order = np.lexsort((scale, obs[:, 0]))
-    obs, xy, A, scale = obs[order], xy[order], A[order], scale[order]
-    _, start, count = np.unique(obs[:, 0], return_index=True, return_counts=True)
-    ref = start + count // 2
-    ref_of = np.repeat(ref, count)
+    order = np.lexsort((scale, track))
+    _, start, count = np.unique(track[order], return_index=True, return_counts=True)
+    ref = order[start + count // 2]
+    ref_of = np.empty(n, np.int64)
+    ref_of[order] = np.repeat(ref, count)
     u = np.arange(-conf.half, conf.half + 1, dtype=np.float64)
     U, V = (a.ravel() for a in np.meshgrid(u, u))
-    step = np.clip(scale / 2.0, 1.0, conf.max_step_px)  # used at the reference rows
-    names = {iid: rec.images[iid].name for iid in np.unique(obs[:, 1])}
+    step = np.clip(scale / 2.0, 1.0, conf.max_step_px)  # sample spacing, used at the reference rows
 
     # pass 1: the reference patches (normalised), image by image
-    patch = np.zeros((len(obs), len(U)), np.float32)  # filled at the reference rows only
-    contrast = np.zeros(len(obs))
-    for iid in np.unique(obs[ref, 1]):
-        rows = ref[obs[ref, 1] == iid]
-        g, _, _ = _load(images, names[iid], conf.blur_sigma, gradients=False)
+    patch = np.zeros((n, len(U)), np.float32)  # filled at the reference rows only
+    contrast = np.zeros(n)
+    for iid in np.unique(image[ref]):
+        rows = ref[image[ref] == iid]
+        g = load(int(iid))
         X = xy[rows, :1] + step[rows, None] * U
         Y = xy[rows, 1:] + step[rows, None] * V
         patch[rows], sd = _normalise(_sample(g, X, Y))
         contrast[rows] = sd[:, 0]
 
-    # pass 2: each target observation's warp, image by image
-    targets = np.setdiff1d(np.arange(len(obs)), ref)
+    # pass 2: each other observation's warp, image by image
+    is_ref = np.zeros(n, bool)
+    is_ref[ref] = True
+    targets = np.flatnonzero(~is_ref)
     new_xy = xy.copy()
-    status = np.zeros(len(obs), np.int8)  # 0 reference, 1 adjusted, 2 flat, 3 poor match, 4 moved far, 5 outside
-    done_images = 0
-    for iid in np.unique(obs[targets, 1]):
-        rows = targets[obs[targets, 1] == iid]
+    status = np.full(n, REFERENCE, np.int8)
+    for done, iid in enumerate(np.unique(image[targets]), 1):
+        rows = targets[image[targets] == iid]
         rr = ref_of[rows]
-        g, gx, gy = _load(images, names[iid], conf.blur_sigma, gradients=True)
-        h, w = g.shape
-        du = step[rr, None] * U
-        dv = step[rr, None] * V
-        M = A[rows] @ np.linalg.inv(A[rr])  # reference offsets -> this image's, from the SIFT frames
-        t = xy[rows].copy()
-        Ir = patch[rr].astype(np.float64)
-        for _ in range(conf.iterations):
-            X = t[:, :1] + M[:, 0, :1] * du + M[:, 0, 1:] * dv
-            Y = t[:, 1:] + M[:, 1, :1] * du + M[:, 1, 1:] * dv
-            In, sd = _normalise(_sample(g, X, Y))
-            Gx, Gy = _sample(gx, X, Y) / sd, _sample(gy, X, Y) / sd
-            J = np.stack([Gx, Gy, Gx * du, Gx * dv, Gy * du, Gy * dv], -1)
-            J -= J.mean(1, keepdims=True)  # the mean normalisation's derivative
-            H = np.einsum("npi,npj->nij", J, J) + 1e-6 * np.eye(6)
-            b = np.einsum("npi,np->ni", J, In - Ir)
-            dp = -np.linalg.solve(H, b[..., None])[..., 0]
-            t += dp[:, :2]
-            M = M + dp[:, 2:].reshape(-1, 2, 2)
-        X = t[:, :1] + M[:, 0, :1] * du + M[:, 0, 1:] * dv
-        Y = t[:, 1:] + M[:, 1, :1] * du + M[:, 1, 1:] * dv
-        In, _ = _normalise(_sample(g, X, Y))
-        zncc = (In * Ir).mean(1)
-        move = np.linalg.norm(t - xy[rows], axis=1)
-        inside = (X.min(1) >= 0.5) & (Y.min(1) >= 0.5) & (X.max(1) <= w - 0.5) & (Y.max(1) <= h - 0.5)
-        st = np.where(
-            contrast[rr] < conf.min_contrast,
-            2,
-            np.where(
-                ~np.isfinite(zncc) | (zncc < conf.min_zncc), 3, np.where(~(move <= conf.max_move_px), 4, np.where(~inside, 5, 1))
-            ),
+        g = load(int(iid))
+        M = frames[rows] @ np.linalg.inv(frames[rr])  # reference offsets -> this image's, from the SIFT frames
+        t, zncc, inside = _align(
+            g, xy[rows], M, patch[rr].astype(np.float64), step[rr, None] * U, step[rr, None] * V, conf.iterations
         )
+        move = np.linalg.norm(t - xy[rows], axis=1)
+        st = np.full(len(rows), ADJUSTED, np.int8)
+        st[~inside] = 5
+        st[~(move <= conf.max_move_px)] = 4
+        st[~(zncc >= conf.min_zncc)] = 3
+        st[contrast[rr] < conf.min_contrast] = 2
         status[rows] = st
-        ok = rows[st == 1]
-        new_xy[ok] = t[st == 1]
-        done_images += 1
-        if done_images % 25 == 0:
-            log.info(f"keypoint adjustment: {done_images} images done")
+        new_xy[rows[st == ADJUSTED]] = t[st == ADJUSTED]
+        if done % 25 == 0:
+            log.info(f"keypoint adjustment: {done} images done")
+    return new_xy, status
 
-    for k in np.flatnonzero(status == 1):
-        rec.images[int(obs[k, 1])].points2D[int(obs[k, 2])].xy = new_xy[k]
-    moved = np.linalg.norm(new_xy - xy, axis=1)[status == 1]
-    report.update(
-        {
-            "adjusted": int((status == 1).sum()),
-            "kept_sift": {
-                "flat_reference": int((status == 2).sum()),
-                "poor_match": int((status == 3).sum()),
-                "moved_too_far": int((status == 4).sum()),
-                "outside_image": int((status == 5).sum()),
-            },
-            "move_px_median": float(np.median(moved)) if len(moved) else 0.0,
-            "move_px_p90": float(np.percentile(moved, 90)) if len(moved) else 0.0,
-            "settings": conf.__dict__,
-            "seconds": round(time.perf_counter() - t0, 1),
-        }
-    )
-    log.info(
-        f"keypoint adjustment: {report['adjusted']} of {len(targets)} observations moved "
-        f"(median {report['move_px_median']:.2f} px) in {report['seconds']} s"
-    )
-    return report
+
+def _align(g, t, M, Ir, du, dv, iterations: int):
+    """Gauss-Newton on the affine warps x = t + M (du, dv) that make image ``g`` match the normalised
+    reference patches ``Ir`` (one row per observation, sampled at offsets (du, dv) about the reference
+    keypoint); intensities mean- and contrast-normalised. Returns (t, ZNCC at the end, whether every
+    sample lies inside the image)."""
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    t, M = t.copy(), M.copy()
+
+    def warp():
+        return t[:, :1] + M[:, 0, :1] * du + M[:, 0, 1:] * dv, t[:, 1:] + M[:, 1, :1] * du + M[:, 1, 1:] * dv
+
+    for _ in range(iterations):
+        X, Y = warp()
+        In, sd = _normalise(_sample(g, X, Y))
+        Gx, Gy = _sample(gx, X, Y) / sd, _sample(gy, X, Y) / sd
+        J = np.stack([Gx, Gy, Gx * du, Gx * dv, Gy * du, Gy * dv], -1)
+        J -= J.mean(1, keepdims=True)  # the mean normalisation's derivative
+        H = np.einsum("npi,npj->nij", J, J) + 1e-6 * np.eye(6)
+        b = np.einsum("npi,np->ni", J, In - Ir)
+        dp = -np.linalg.solve(H, b[..., None])[..., 0]
+        t += dp[:, :2]
+        M += dp[:, 2:].reshape(-1, 2, 2)
+    X, Y = warp()
+    In, _ = _normalise(_sample(g, X, Y))
+    h, w = g.shape
+    inside = (X.min(1) >= 0.5) & (Y.min(1) >= 0.5) & (X.max(1) <= w - 0.5) & (Y.max(1) <= h - 0.5)
+    return t, (In * Ir).mean(1), inside
 
 
 def bundle_adjustment(rec, cauchy_px: float, refine_intrinsics: bool, threads: int, max_iterations: int = 2000) -> dict:

@@ -1,0 +1,105 @@
+"""Keypoint adjustment (refpose.sfm.keypoints) against warps known in closed form: the adjusted
+observations must land where the reference keypoint's surface point truly is in the other image."""
+
+import cv2
+import numpy as np
+import pytest
+
+from refpose.sfm.keypoints import ADJUSTED, KEPT, REFERENCE, adjust_observations
+
+H, W = 240, 320
+CODE = {why: code for code, why in KEPT.items()}
+
+
+def texture(seed, h=H, w=W):
+    rng = np.random.default_rng(seed)
+    g = cv2.GaussianBlur(rng.random((h, w)).astype(np.float32), (0, 0), 2.0)
+    return (g - g.min()) / (g.max() - g.min())
+
+
+def colmap_affine(A, b):
+    """The map of COLMAP pixel coordinates (pixel centres at +0.5) that cv2.warpAffine(src, [A | b])
+    applies to the image content (cv2 puts pixel centres at integers): q = A (p - 0.5) + b + 0.5."""
+    return lambda p: (np.asarray(p) - 0.5) @ np.asarray(A).T + b + 0.5
+
+
+def inverse_affine(f):
+    o = f(np.zeros(2))
+    A_inv = np.linalg.inv(np.column_stack([f([1.0, 0.0]) - o, f([0.0, 1.0]) - o]))
+    return lambda q: (np.asarray(q) - o) @ A_inv.T
+
+
+def frame(scale):
+    return np.eye(2) * scale
+
+
+@pytest.fixture(scope="module")
+def warped():
+    src = texture(0)
+    th = np.radians(6.0)
+    A = np.array([[1.08, 0.06], [-0.04, 0.95]]) @ np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    b = np.array([12.0, -7.0])
+    dst = cv2.warpAffine(src, np.hstack([A, b[:, None]]), (W, H), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    return src, dst, colmap_affine(A, b)
+
+
+def test_observations_move_onto_the_reference_point(warped):
+    src, dst, to_dst = warped
+    rng = np.random.default_rng(1)
+    p = np.column_stack([rng.uniform(60, W - 60, 40), rng.uniform(60, H - 60, 40)])
+    q = to_dst(p)
+    start = q + rng.uniform(-0.7, 0.7, q.shape)  # SIFT's scatter, and more
+    n = len(p)
+    track = np.repeat(np.arange(n), 2)
+    image = np.tile([0, 1], n)
+    xy = np.empty((2 * n, 2))
+    xy[0::2], xy[1::2] = p, start
+    # image 0's keypoints have the larger scale: the median of two is the second, so they are the references;
+    # the warps start from the SIFT frames' similarity (here the identity), not from the true affine map
+    frames = np.array([frame(3.2), frame(3.0)] * n)
+    images = {0: cv2.GaussianBlur(src, (0, 0), 1.0), 1: cv2.GaussianBlur(dst, (0, 0), 1.0)}
+    new, status = adjust_observations(track, image, xy, frames, images.__getitem__)
+    assert (status[0::2] == REFERENCE).all() and (new[0::2] == p).all()
+    assert (status[1::2] == ADJUSTED).all()
+    before = np.linalg.norm(start - q, axis=1)
+    after = np.linalg.norm(new[1::2] - q, axis=1)
+    assert np.median(before) > 0.3
+    assert np.median(after) < 0.02 and after.max() < 0.06, after
+
+
+def test_the_median_scale_observation_is_the_reference(warped):
+    src, dst, to_dst = warped
+    p = np.array([[150.0, 120.0]])
+    q = to_dst(p)
+    xy = np.vstack([q + 0.4, p, q - 0.3])
+    frames = np.array([frame(2.0), frame(3.0), frame(5.0)])  # image 1 (p) has the median scale
+    images = {0: dst, 1: src, 2: dst}
+    new, status = adjust_observations([7, 7, 7], [0, 1, 2], xy, frames, images.__getitem__)
+    assert list(status) == [ADJUSTED, REFERENCE, ADJUSTED]
+    assert np.linalg.norm(new[[0, 2]] - q, axis=1).max() < 0.06
+
+
+def test_bad_matches_keep_their_sift_positions(warped):
+    src, dst, to_dst = warped
+    to_src = inverse_affine(to_dst)
+    flat = src.copy()
+    flat[:, :100] = 0.5  # a blank wall on the left
+    other = texture(5)  # a different surface altogether
+    p = np.array([[50.0, 120.0], [200.0, 120.0], [200.0, 120.0], [0.0, 0.0]])
+    p[3] = to_src(np.array([W - 4.0, 120.0]))  # a point 4 px from image 1's right border: its patch leaves the image
+    q = to_dst(p)
+    xy = np.empty((8, 2))
+    xy[0::2], xy[1::2] = p, q + 0.3
+    frames = np.array([frame(3.2), frame(3.0)] * 4)
+    track = np.repeat(np.arange(4), 2)
+    # image 1: the warped texture; image 2: an unrelated one (track 2 is a mismatch)
+    image = np.array([0, 1, 0, 1, 0, 2, 0, 1])
+    images = {0: flat, 1: dst, 2: other}
+    new, status = adjust_observations(track, image, xy, frames, images.__getitem__)
+    assert status[1] == CODE["flat_reference"]
+    assert status[3] == ADJUSTED
+    assert status[5] in (CODE["poor_match"], CODE["moved_too_far"])
+    assert status[7] == CODE["outside_image"]
+    kept = [1, 5, 7]
+    assert (new[kept] == xy[kept]).all()
+    assert np.linalg.norm(new[3] - q[1]) < 0.06

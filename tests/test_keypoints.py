@@ -103,3 +103,61 @@ def test_bad_matches_keep_their_sift_positions(warped):
     kept = [1, 5, 7]
     assert (new[kept] == xy[kept]).all()
     assert np.linalg.norm(new[3] - q[1]) < 0.06
+
+
+def _scene(seed=0, n_points=300, outlier_fraction=0.06):
+    """Five cameras around a cloud of points; observations are the true projections plus 0.2 px of noise,
+    a few of them 8 px off (mismatches). Returns (reconstruction at the true poses, true centres)."""
+    import pycolmap
+
+    from refpose.poses import Pose
+
+    rng = np.random.default_rng(seed)
+    X = rng.uniform([-3, -2, 8], [3, 2, 14], (n_points, 3))
+    rec = pycolmap.Reconstruction()
+    cam = pycolmap.Camera(model="SIMPLE_PINHOLE", width=800, height=600, params=[700, 400, 300], camera_id=1)
+    rec.add_camera_with_trivial_rig(cam)
+    poses = [Pose.look_at(np.array([x, -1.0, 0.0]), np.array([0, 0, 11.0]), up=(0, -1, 0)) for x in (-4, -2, 0, 2, 4)]
+    tracks = [[] for _ in range(n_points)]
+    for i, pose in enumerate(poses, 1):
+        uv = cam.img_from_cam((X @ pose.R.T) + pose.t)
+        uv = uv + rng.normal(0, 0.2, uv.shape)
+        bad = rng.random(n_points) < outlier_fraction
+        uv[bad] += rng.choice([-8.0, 8.0], (bad.sum(), 2))
+        img = pycolmap.Image(name=f"{i}.jpg", camera_id=1, image_id=i)
+        img.points2D = pycolmap.Point2DList([pycolmap.Point2D(xy) for xy in uv])
+        rec.add_image_with_trivial_frame(img, pose.to_rigid3d())
+        for k in range(n_points):
+            tracks[k].append((i, k))
+    for k, x in enumerate(X):
+        track = pycolmap.Track()
+        for i, j in tracks[k]:
+            track.add_element(i, j)
+        rec.add_point3D(x, track)
+    return rec, {f"{i}.jpg": p.center for i, p in enumerate(poses, 1)}
+
+
+@pytest.mark.parametrize("cauchy_px", [0.0, 0.5])
+def test_final_bundle_adjustment_holds_constant_frames_and_resists_outliers(cauchy_px):
+    from refpose.poses import Pose, image_pose
+    from refpose.sfm.keypoints import bundle_adjustment
+
+    rec, centres = _scene()
+    rng = np.random.default_rng(3)
+    fixed = {}
+    for iid, im in rec.images.items():
+        pose = image_pose(im)
+        if iid in (1, 5):  # the base frames: held
+            fixed[iid] = np.asarray(im.cam_from_world().params).copy()
+            continue
+        moved = Pose.from_center(pose.R, pose.center + rng.normal(0, 0.05, 3))
+        rec.frames[im.frame_id].rig_from_world = moved.to_rigid3d()
+    report = bundle_adjustment(rec, cauchy_px, False, 1, constant_frames=[rec.images[i].frame_id for i in (1, 5)])
+    for iid, params in fixed.items():
+        assert (np.asarray(rec.images[iid].cam_from_world().params) == params).all()
+    err = max(np.linalg.norm(image_pose(rec.images[i]).center - centres[f"{i}.jpg"]) for i in (2, 3, 4))
+    assert report["loss"] == ("cauchy" if cauchy_px else "squared")
+    if cauchy_px:
+        assert err < 0.004, err  # mismatches 8 px off barely count
+    else:
+        assert 0.004 < err < 0.05, err  # least squares: they pull the free cameras by centimetres

@@ -112,17 +112,6 @@ def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
     return tri, {**how, "given_pose_roundoff_max": roundoff, "given_points": int(given.num_points3D())}
 
 
-def final_adjustment(rec, database: Path, images: Path, conf: SfmConf, refine_intrinsics: bool, threads: int) -> dict | None:
-    """The mapper's model made more accurate (docs/sfm.md): its keypoints adjusted
-    (``conf.keypoint_adjustment``), then one global bundle adjustment with a Cauchy loss of
-    ``conf.final_ba_cauchy_px`` (least squares at 0), run to convergence. None when neither is asked for."""
-    if not conf.keypoint_adjustment and conf.final_ba_cauchy_px <= 0:
-        return None
-    out = {"keypoints": keypoints.adjust_keypoints(rec, database, images) if conf.keypoint_adjustment else None}
-    out["bundle_adjustment"] = keypoints.bundle_adjustment(rec, conf.final_ba_cauchy_px, refine_intrinsics, threads)
-    return out
-
-
 def build_base(
     images: Path,
     out: Path,
@@ -169,7 +158,9 @@ def build_base(
         )
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
-        report["final_adjustment"] = final_adjustment(rec, work / "database.db", images, conf, refine_intrinsics, threads)
+        report["final_adjustment"] = keypoints.final_adjustment(
+            rec, work / "database.db", images, conf, refine_intrinsics, threads
+        )
         if centres:
             report["alignment"] = align.align_to_centres(rec, centres, conf.align_max_error_m, source=str(scale_reference))
             removed = report["alignment"]["outliers"] if conf.remove_alignment_outliers else []

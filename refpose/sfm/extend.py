@@ -12,7 +12,7 @@ import pycolmap
 
 from .. import io
 from ..errors import InputError
-from . import features, mapping, matching, retrieval
+from . import features, keypoints, mapping, matching, retrieval
 from .conf import SfmConf
 
 log = logging.getLogger(__name__)
@@ -87,6 +87,12 @@ def extend(
             )
         except mapping.NothingRegistered:
             raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir) from None
+        # the same final adjustment as the base model's, the base frames held
+        held = set(base_names)
+        base_frames = [im.frame_id for im in rec.images.values() if im.has_pose and im.name in held]
+        report["final_adjustment"] = keypoints.final_adjustment(
+            rec, work / "database.db", images, conf, conf.refine_intrinsics, threads, constant_frames=base_frames
+        )
         # the base frames were held fixed: write back their exact values so they are bit-identical
         report["base_pose_roundoff_max"] = mapping.restore_poses(rec, base)
     reg = mapping.registered_names(rec)

@@ -212,12 +212,28 @@ def _align(g, t, M, Ir, du, dv, iterations: int):
     return t, (In * Ir).mean(1), inside
 
 
-def bundle_adjustment(rec, cauchy_px: float, refine_intrinsics: bool, threads: int, max_iterations: int = 2000) -> dict:
+def final_adjustment(rec, database: Path, images: Path, conf, refine_intrinsics: bool, threads: int, constant_frames=()):
+    """The mapper's model made more accurate (docs/sfm.md), in place: its keypoints adjusted
+    (``conf.keypoint_adjustment``), then one global bundle adjustment with a Cauchy loss of
+    ``conf.final_ba_cauchy_px`` (least squares at 0), run to convergence, the frames of
+    ``constant_frames`` held. ``conf``: the ``sfm`` settings (refpose.sfm.conf.SfmConf). Returns the
+    report, or None when neither is asked for."""
+    if not conf.keypoint_adjustment and conf.final_ba_cauchy_px <= 0:
+        return None
+    out = {"keypoints": adjust_keypoints(rec, database, images) if conf.keypoint_adjustment else None}
+    out["bundle_adjustment"] = bundle_adjustment(rec, conf.final_ba_cauchy_px, refine_intrinsics, threads, constant_frames)
+    return out
+
+
+def bundle_adjustment(
+    rec, cauchy_px: float, refine_intrinsics: bool, threads: int, constant_frames=(), max_iterations: int = 2000
+) -> dict:
     """Global bundle adjustment of ``rec`` in place with a Cauchy loss of ``cauchy_px`` (an observation
     that misses by much more counts little: SIFT keypoints on depth edges and mismatches; 0: least
     squares), run to convergence: the weak, large-scale modes of a street-long model converge slowly (hundreds of
     iterations, where COLMAP's default of 100 stops short). Principal points stay fixed; focal length and
-    distortion are refined only with ``refine_intrinsics``."""
+    distortion are refined only with ``refine_intrinsics``. The frames of ``constant_frames`` (frame ids)
+    keep their poses and their images' cameras their intrinsics: an extended model's base frames."""
     t0 = time.perf_counter()
     o = pycolmap.BundleAdjustmentOptions()
     o.refine_focal_length = refine_intrinsics
@@ -231,7 +247,20 @@ def bundle_adjustment(rec, cauchy_px: float, refine_intrinsics: bool, threads: i
     o.ceres.solver_options.num_threads = int(threads)
     rec.update_point_3d_errors()
     before = float(rec.compute_mean_reprojection_error())
-    pycolmap.bundle_adjustment(rec, o)
+    if constant_frames:
+        config = pycolmap.BundleAdjustmentConfig()
+        for iid, im in rec.images.items():
+            if im.has_pose:
+                config.add_image(iid)
+        held = set(constant_frames)
+        for fid in held:
+            config.set_constant_rig_from_world_pose(fid)
+        for im in rec.images.values():
+            if im.has_pose and im.frame_id in held:
+                config.set_constant_cam_intrinsics(im.camera_id)
+        pycolmap.create_default_bundle_adjuster(o, config, rec).solve()
+    else:
+        pycolmap.bundle_adjustment(rec, o)
     rec.update_point_3d_errors()
     out = {
         "loss": "cauchy" if cauchy_px > 0 else "squared",

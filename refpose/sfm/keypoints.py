@@ -27,6 +27,7 @@ import pycolmap
 from scipy.ndimage import map_coordinates
 
 from .. import io
+from ..errors import RefposeError
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,7 @@ def _keypoint_frames(rec, database: Path) -> dict[int, np.ndarray]:
                 continue
             kp = np.asarray(db.read_keypoints(db.read_image_with_name(im.name).image_id), np.float64)
             if kp.shape[0] != im.num_points2D() or kp.shape[1] < 6:
-                raise ValueError(
+                raise RefposeError(
                     f"{database}: image {im.name!r} has {kp.shape[0]} keypoints there but {im.num_points2D()} in the model"
                 )
             frames[iid] = kp
@@ -85,7 +86,8 @@ def _keypoint_frames(rec, database: Path) -> dict[int, np.ndarray]:
 def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = KeypointConf()) -> dict:
     """Move the observations of ``rec`` (a pycolmap.Reconstruction, changed in place) onto their track's
     reference patch (module doc); ``database`` holds the SIFT keypoints the model was built from (their
-    scale and orientation start each warp), ``images`` the image folder. Returns a report."""
+    scale and orientation start each warp), ``images`` the image folder. An observation whose move is not
+    made keeps the position it has in ``rec``. Returns a report."""
     t0 = time.perf_counter()
     obs = _observations(rec)
     report = {"observations": int(len(obs)), "tracks": int(rec.num_points3D())}

@@ -61,10 +61,12 @@ def _render(s: Scale) -> float:
 MODELS = {
     # synthesize_scene: default preset 2477 MB, 172 s
     "synthesize_scene": (lambda s: 2500, lambda s: 175),
-    # sfm_base: 82 database images 585 MB, 185 s; tiny (16) 308 MB, 15 s
-    "sfm_base": (lambda s: 300 + 3.5 * s.views, lambda s: 2.3 * s.views),
-    # sfm_extend: 128 model images 593 MB, 182 s; tiny 309 MB, 11 s
-    "sfm_extend": (lambda s: 300 + 2.5 * s.views, lambda s: 1.5 * s.views),
+    # sfm_base: 82 database images 585 MB, 185 s; tiny (16) 308 MB, 15 s; with the final adjustment
+    # (docs/sfm.md) 451 MB, 265 s on a shared machine (keypoints 33 s, bundle adjustment 19 s)
+    "sfm_base": (lambda s: 300 + 3.5 * s.views, lambda s: 3.0 * s.views),
+    # sfm_extend: 128 model images 593 MB, 182 s; tiny 309 MB, 11 s; with the final adjustment 572 MB,
+    # 384 s on a machine shared with the test suite (keypoints 96 s, bundle adjustment 51 s)
+    "sfm_extend": (lambda s: 300 + 2.5 * s.views, lambda s: 2.5 * s.views),
     # mvs_depth at 512 px: 119 views 710 MB, 562 s (4.7 s/view); tiny 22 views 654 MB, 136 s (6.2 s/view)
     "mvs_depth": (
         lambda s: 650 * _stereo(s) + 0.6 * s.views,

@@ -37,7 +37,8 @@ rule sfm_extend:
     input:
         unpack(lambda w: list_files(w.ds, "extra", "sequences")),
         unpack(lambda w: camera_lists(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences])),
-        unpack(lambda w: image_files(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences])),
+        # the new images, and the base model's: the final adjustment (sfm.keypoint_adjustment) reads them all
+        unpack(lambda w: model_images(w.ds, [*plan(w.ds).db, *plan(w.ds).extra, *plan(w.ds).sequences])),
         base="results/{ds}/sfm/base",
         base_db="results/{ds}/sfm/work_base/database.db",
     output:

@@ -5,10 +5,17 @@ import cv2
 import numpy as np
 import pytest
 
-from refpose.sfm.keypoints import ADJUSTED, KEPT, REFERENCE, adjust_observations
+from refpose.sfm.keypoints import (
+    ADJUSTED,
+    FLAT_REFERENCE,
+    MOVED_TOO_FAR,
+    OUTSIDE_IMAGE,
+    POOR_MATCH,
+    REFERENCE,
+    adjust_observations,
+)
 
 H, W = 240, 320
-CODE = {why: code for code, why in KEPT.items()}
 
 
 def texture(seed, h=H, w=W):
@@ -96,10 +103,10 @@ def test_bad_matches_keep_their_sift_positions(warped):
     image = np.array([0, 1, 0, 1, 0, 2, 0, 1])
     images = {0: flat, 1: dst, 2: other}
     new, status = adjust_observations(track, image, xy, frames, images.__getitem__)
-    assert status[1] == CODE["flat_reference"]
+    assert status[1] == FLAT_REFERENCE
     assert status[3] == ADJUSTED
-    assert status[5] in (CODE["poor_match"], CODE["moved_too_far"])
-    assert status[7] == CODE["outside_image"]
+    assert status[5] in (POOR_MATCH, MOVED_TOO_FAR)
+    assert status[7] == OUTSIDE_IMAGE
     kept = [1, 5, 7]
     assert (new[kept] == xy[kept]).all()
     assert np.linalg.norm(new[3] - q[1]) < 0.06

@@ -27,6 +27,7 @@ import pycolmap
 from scipy.ndimage import map_coordinates
 
 from .. import io
+from ..cameras import COLMAP_FROM_OPENCV
 from ..errors import RefposeError
 
 log = logging.getLogger(__name__)
@@ -51,7 +52,9 @@ def _load(path: Path, sigma: float) -> np.ndarray:
 def _sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear samples of ``img`` at COLMAP image coordinates (the top-left corner of the top-left pixel
     is (0, 0), so pixel (r, c) has its centre at (c + 0.5, r + 0.5))."""
-    return map_coordinates(img, [y.ravel() - 0.5, x.ravel() - 0.5], order=1, mode="nearest").reshape(x.shape)
+    # scipy rather than cv2.remap (refpose.render.sample_points): remap interpolates in 1/32 px steps
+    at = [y.ravel() - COLMAP_FROM_OPENCV, x.ravel() - COLMAP_FROM_OPENCV]
+    return map_coordinates(img, at, order=1, mode="nearest").reshape(x.shape)
 
 
 def _normalise(p: np.ndarray):
@@ -121,8 +124,14 @@ def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = Key
     return report
 
 
-REFERENCE, ADJUSTED = 0, 1
-KEPT = {2: "flat_reference", 3: "poor_match", 4: "moved_too_far", 5: "outside_image"}  # status: why SIFT's position stays
+REFERENCE, ADJUSTED, FLAT_REFERENCE, POOR_MATCH, MOVED_TOO_FAR, OUTSIDE_IMAGE = range(6)
+# the statuses of observations not moved, and their names in the report: why they keep SIFT's position
+KEPT = {
+    FLAT_REFERENCE: "flat_reference",
+    POOR_MATCH: "poor_match",
+    MOVED_TOO_FAR: "moved_too_far",
+    OUTSIDE_IMAGE: "outside_image",
+}
 
 
 def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = KeypointConf()):
@@ -173,10 +182,10 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
         )
         move = np.linalg.norm(t - xy[rows], axis=1)
         st = np.full(len(rows), ADJUSTED, np.int8)
-        st[~inside] = 5
-        st[~(move <= conf.max_move_px)] = 4
-        st[~(zncc >= conf.min_zncc)] = 3
-        st[contrast[rr] < conf.min_contrast] = 2
+        st[~inside] = OUTSIDE_IMAGE  # the later reasons take precedence
+        st[~(move <= conf.max_move_px)] = MOVED_TOO_FAR
+        st[~(zncc >= conf.min_zncc)] = POOR_MATCH
+        st[contrast[rr] < conf.min_contrast] = FLAT_REFERENCE
         status[rows] = st
         new_xy[rows[st == ADJUSTED]] = t[st == ADJUSTED]
         if done % 25 == 0:
@@ -210,7 +219,8 @@ def _align(g, t, M, Ir, du, dv, iterations: int):
     X, Y = warp()
     In, _ = _normalise(_sample(g, X, Y))
     h, w = g.shape
-    inside = (X.min(1) >= 0.5) & (Y.min(1) >= 0.5) & (X.max(1) <= w - 0.5) & (Y.max(1) <= h - 0.5)
+    lo = COLMAP_FROM_OPENCV  # the first pixel's centre; the last one's is at w - lo, h - lo
+    inside = (X.min(1) >= lo) & (Y.min(1) >= lo) & (X.max(1) <= w - lo) & (Y.max(1) <= h - lo)
     return t, (In * Ir).mean(1), inside
 
 

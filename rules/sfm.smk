@@ -63,6 +63,8 @@ rule sfm_extend:
         images=lambda w: image_root(w.ds),
         cameras=lambda w: camera_params(w.ds, [*plan(w.ds).extra, *plan(w.ds).sequences]),
         conf=lambda w: config["sfm"],
+        # sfm.extend_base_poses auto: a given base_model/ keeps its poses, a model built here is adjusted
+        base_given=lambda w: bool(base_model(w.ds)),
     script:
         "../scripts/sfm_extend.py"
 
@@ -72,6 +74,8 @@ rule sfm_reference:
         unpack(lambda w: list_files(w.ds, "db", "extra", "sequences")),
         base="results/{ds}/sfm/base",
         extended="results/{ds}/sfm/extended",
+        # base_poses: whether the extension held the database poses (checked bit for bit) or adjusted them
+        extended_report="results/{ds}/sfm/extended_report.json",
     output:
         model=directory("results/{ds}/sfm/reference"),
         stats="results/{ds}/sfm/stats.json",

@@ -33,6 +33,7 @@ properties:
       remove_alignment_outliers: {type: boolean, default: true, description: "de-register database images whose camera centre is farther than align_max_error_m from scale_reference.txt after alignment"}
       keypoint_adjustment: {type: boolean, default: true, description: "a base model built from db_images.txt: move each 3D point's observations onto one reference patch (affine Gauss-Newton) before a final global bundle adjustment (refpose.sfm.keypoints, docs/sfm.md)"}
       final_ba_cauchy_px: {type: number, minimum: 0, default: 0.5, description: "Cauchy loss scale (pixels) of the final global bundle adjustment of a base model built from db_images.txt, run to convergence; 0: least squares when keypoint_adjustment, else no final adjustment"}
+      extend_base_poses: {type: string, enum: [auto, fixed, adjusted], default: auto, description: "the extension's final bundle adjustment: fixed holds the base model's frames (the paper's extended base model, bit-identical database poses); adjusted frees them, then puts the model back onto the base model's camera centres by a similarity transform, so the published database poses gain from the extra photos and sequences; auto: adjusted for a base model built from db_images.txt, fixed for a given base_model/"}
   mvs:
     type: object
     description: dense reconstruction (depth maps, fusion, screened Poisson)

@@ -24,5 +24,6 @@ with rule_log(snakemake):
         **opt,
         cameras=known_cameras(snakemake),
         threads=colmap_threads(snakemake.threads, snakemake.params.reproducible),
+        base_given=snakemake.params.base_given,
     )
     io.write_json(snakemake.output.report, report)

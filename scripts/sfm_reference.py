@@ -21,4 +21,6 @@ with rule_log(snakemake):
         db=read_input(snakemake, "db", read_image_names),
         extra=read_input(snakemake, "extra", io.read_image_list, []),
         sequences=read_input(snakemake, "sequences", io.read_image_list, []),
+        # a report written before sfm.extend_base_poses: the extension held the base frames
+        base_poses=io.read_json(inp.extended_report).get("base_poses", "fixed"),
     )

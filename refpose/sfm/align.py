@@ -40,3 +40,13 @@ def align_to_centres(rec, centres: dict, max_error: float = 0.5, source: str = "
         "residual_max_m": float(err.max()),
         "outliers": sorted(n for n, ok in zip(names, inl) if not ok),
     }
+
+
+def realign_to_base(rec, base, max_error: float = 0.5) -> dict:
+    """Put ``rec`` (an extension of ``base`` whose base frames were adjusted with the new images) back into
+    the base model's frame: the similarity transform that maps its base images' camera centres onto their
+    centres in ``base`` (:func:`align_to_centres`; so the base model's scale and gauge, from
+    scale_reference.txt where it was aligned), applied in place. Returns that report: its residuals are
+    how far the base images' centres moved from their base positions."""
+    centres = {im.name: im.projection_center() for im in base.images.values() if im.has_pose}
+    return align_to_centres(rec, centres, max_error, source="the base model's camera centres")

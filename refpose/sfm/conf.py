@@ -20,6 +20,14 @@ class SfmConf(Section):
     remove_alignment_outliers: bool = True  # de-register database images farther than align_max_error_m from their known centre
     keypoint_adjustment: bool = True  # a built base model: observations moved onto one reference patch
     final_ba_cauchy_px: float = 0.5  # Cauchy scale of a built base model's final bundle adjustment
+    # the extension's final adjustment: auto = adjusted for a base model built here, fixed for a given base_model/
+    extend_base_poses: str = "auto"
+
+    def extension_adjusts_base(self, base_given: bool) -> bool:
+        """Whether the extension's final adjustment moves the base frames too (``extend_base_poses``:
+        ``adjusted``, or ``auto`` for a base model built from db_images.txt) or holds them (``fixed``, or
+        ``auto`` for a given ``base_model/``: the paper's extended base model)."""
+        return self.extend_base_poses == "adjusted" or (self.extend_base_poses == "auto" and not base_given)
 
     def sift(self, threads: int = 1) -> SiftConf:
         """The SIFT extraction these settings ask for, on ``threads`` threads."""

@@ -1,5 +1,6 @@
-"""The extended base model: extra day images and sequence frames registered into the base model with
-the base frames held fixed (the paper's "extended base model")."""
+"""The extended base model: extra day images and sequence frames registered into the base model, then
+the final adjustment with the base frames held fixed (the paper's "extended base model") or adjusted
+with the new images and put back onto the base model's camera centres (``sfm.extend_base_poses``)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pycolmap
 
 from .. import io
 from ..errors import InputError
-from . import features, keypoints, mapping, matching, retrieval
+from . import align, features, keypoints, mapping, matching, retrieval
 from .conf import SfmConf
 
 log = logging.getLogger(__name__)
@@ -29,12 +30,16 @@ def extend(
     sequences: Path | None = None,
     cameras: dict | None = None,
     threads: int = 1,
+    base_given: bool = False,
 ) -> dict:
     """Register the images of ``extra`` (extra_day_images.txt) and ``sequences`` (sequences.txt) into
     the base model (COLMAP binary in ``base_dir``, built from ``base_db``): each new image is matched
     against every base image, sequence frames also against their ``sequence_overlap`` successors (above
     ``exhaustive_max_images`` base images: against the most similar images by retrieval); COLMAP's
-    mapper continues the base model with its frames fixed and triangulates the new points. Writes the
+    mapper continues the base model with its frames fixed and triangulates the new points; the final
+    adjustment holds the base frames (bit-identical poses) or, where ``conf.extension_adjusts_base``
+    (``base_given``: the base model is a given ``base_model/``), adjusts them with the new images and
+    maps the model back onto the base model's camera centres (:func:`align.realign_to_base`). Writes the
     model to ``out`` and its feature database (every model image's SIFT, for localizing further day
     photos against it) to ``work/database.db``, also when there is nothing to add; returns a report.
     ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys); COLMAP runs on ``threads`` threads."""
@@ -54,6 +59,7 @@ def extend(
     shutil.copy(base_db, work / "database.db")
     if not new:
         rec = base
+        report["base_poses"] = "fixed"
     else:
         log.info(f"extracting SIFT from {len(new)} new images")
         features.extract(work / "database.db", images, new, db_cameras or None, conf.sift(threads))
@@ -87,14 +93,21 @@ def extend(
             )
         except mapping.NothingRegistered:
             raise InputError("COLMAP's mapper returned no model when continuing the base model", base_dir) from None
-        # the same final adjustment as the base model's, the base frames held
-        held = set(base_names)
+        # the same final adjustment as the base model's: the base frames held, or adjusted with the rest
+        adjust_base = conf.extension_adjusts_base(base_given)
+        held = set(base_names) if not adjust_base else set()
         base_frames = [im.frame_id for im in rec.images.values() if im.has_pose and im.name in held]
         report["final_adjustment"] = keypoints.final_adjustment(
             rec, work / "database.db", images, conf, conf.refine_intrinsics, threads, constant_frames=base_frames
         )
-        # the base frames were held fixed: write back their exact values so they are bit-identical
-        report["base_pose_roundoff_max"] = mapping.restore_poses(rec, base)
+        if adjust_base and report["final_adjustment"] is not None:
+            report["base_poses"] = "adjusted"
+            report["realignment"] = align.realign_to_base(rec, base, conf.align_max_error_m)
+        else:
+            # the base frames were held fixed (by the mapper, and by the final adjustment if any): write back
+            # their exact values so they are bit-identical
+            report["base_poses"] = "fixed"
+            report["base_pose_roundoff_max"] = mapping.restore_poses(rec, base)
     reg = mapping.registered_names(rec)
     report["extra_registered"] = sum(n in reg for n in extra_names)
     report["extra_registered_fraction"] = report["extra_registered"] / len(extra_names) if extra_names else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
 import pycolmap
 
 from . import mapping
@@ -50,10 +51,19 @@ def max_pose_difference(a, b, names) -> float:
     return max((mapping.pose_param_difference(a.find_image_with_name(n), b.find_image_with_name(n)) for n in names), default=0.0)
 
 
-def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), sequences=()) -> dict:
+def centre_distance(a, b, name: str) -> float:
+    """How far image ``name``'s camera centre lies in reconstruction ``b`` from where it lies in ``a`` (metres)."""
+    return float(
+        np.linalg.norm(a.find_image_with_name(name).projection_center() - b.find_image_with_name(name).projection_center())
+    )
+
+
+def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), sequences=(), base_poses="fixed") -> dict:
     """Write the reference model (COLMAP binary): the extended model restricted to the database images
     ``db`` (names; all images of the base model when None), and ``stats.json`` for the base, extended and
-    reference models; check that the database images kept their poses bit for bit."""
+    reference models. ``base_poses`` (the extension report's): ``fixed``, the extension held the base
+    frames, and the database images must have kept their poses bit for bit; ``adjusted``, the extension
+    adjusted them, and the stats say how far their centres moved from the base model's."""
     from .. import io
     from ..errors import RefposeError
 
@@ -63,7 +73,7 @@ def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), 
     ref = subset(extended, db)
     kept = mapping.registered_names(ref)
     moved = max_pose_difference(base, ref, kept & mapping.registered_names(base))
-    if moved != 0.0:
+    if base_poses == "fixed" and moved != 0.0:
         raise RefposeError(
             f"database poses differ between the base and the reference model (by up to {moved:g}); the extension must keep them fixed"
         )
@@ -72,7 +82,12 @@ def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), 
         name: {**mapping.model_stats(r), "registered_by_kind": kinds(r, *groups)}
         for name, r in (("base", base), ("extended", extended), ("reference", ref))
     }
+    stats["reference"]["db_poses"] = base_poses
     stats["reference"]["db_pose_max_difference_from_base"] = moved
+    if base_poses == "adjusted":
+        shift = [centre_distance(base, ref, n) for n in sorted(kept & mapping.registered_names(base))]
+        stats["reference"]["db_centre_shift_from_base_median_m"] = float(np.median(shift)) if shift else 0.0
+        stats["reference"]["db_centre_shift_from_base_max_m"] = max(shift, default=0.0)
     mapping.write_model(ref, out)
     io.write_json(stats_path, stats)
     log.info(

@@ -178,7 +178,8 @@ def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads)
 
 def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_threads):
     """A given base_model/ (text, no db_images.txt): its poses are kept bit for bit, its points are
-    re-triangulated from refpose's features, and extra images register into it; on the ``threads`` given."""
+    re-triangulated from refpose's features, and extra images register into it with its poses held; on
+    the ``threads`` given."""
     import pycolmap
 
     from refpose.sfm.base import build_base
@@ -212,6 +213,7 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
         {"exhaustive_max_images": 8},
         **_extend_files(root),
         threads=3,
+        base_given=True,
     )
     assert colmap_threads == {
         "extract_features": [3],
@@ -221,3 +223,9 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
     }
     assert ext["extra_registered_fraction"] == 1.0 and ext["sequence_registered"] >= 3
     assert ext["matching"]["pairs"] == "retrieval"
+    # a given base model keeps its poses through the extension too (sfm.extend_base_poses auto), bit for bit
+    assert ext["base_poses"] == "fixed"
+    extended = pycolmap.Reconstruction(str(tmp_path / "ext"))
+    for im in given.images.values():
+        e = extended.find_image_with_name(im.name)
+        assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(e.cam_from_world().params)), im.name

@@ -129,3 +129,59 @@ def test_feature_extraction_refuses_an_empty_name_list(tmp_path):
     with pytest.raises(InputError, match="no image names"):
         features.extract(tmp_path / "database.db", tmp_path / "images", [])
     assert not (tmp_path / "database.db").exists()
+
+
+def _move_centre(rec, name, d):
+    """Move image ``name``'s camera centre by ``d`` (world metres), its rotation kept."""
+    im = rec.find_image_with_name(name)
+    frame = rec.frames[im.frame_id]
+    R, t = frame.rig_from_world.rotation, frame.rig_from_world.translation
+    frame.rig_from_world = pycolmap.Rigid3d(R, t - R.matrix() @ np.asarray(d, float))
+
+
+def test_realign_to_base_undoes_a_known_similarity(rec):
+    """An extension whose base frames were adjusted is mapped back onto the base model's centres: a known
+    similarity (scale 1.7, a rotation, a shift) is undone exactly, and the one image moved by 3 cm on top
+    of it is reported as moved by 3 cm (an outlier at a 1 cm threshold, so the fit is the others')."""
+    import copy
+
+    from refpose.sfm.align import realign_to_base
+
+    base = copy.deepcopy(rec)
+    ext = copy.deepcopy(rec)
+    names = sorted(im.name for im in rec.images.values())
+    _move_centre(ext, names[3], [0.0, 0.03, 0.0])
+    ext.transform(pycolmap.Sim3d(1.7, pycolmap.Rotation3d(np.array([0.1, -0.3, 0.2])), np.array([5.0, -2.0, 1.0])))
+    rep = realign_to_base(ext, base, max_error=0.01)
+    assert rep["scale"] == pytest.approx(1 / 1.7, rel=1e-9)
+    assert rep["outliers"] == [names[3]] and rep["inliers"] == len(names) - 1
+    for n in names:
+        moved = np.linalg.norm(ext.find_image_with_name(n).projection_center() - base.find_image_with_name(n).projection_center())
+        assert moved == pytest.approx(0.03 if n == names[3] else 0.0, abs=1e-9), n
+    assert rep["residual_max_m"] == pytest.approx(0.03, abs=1e-9)
+
+
+def test_reference_checks_held_database_poses_and_reports_adjusted_ones(rec, tmp_path):
+    """sfm_reference: where the extension held the base frames, a database pose that moved is an error;
+    where it adjusted them, the reference takes the extended model's poses and reports how far the
+    centres moved (2 cm for one image, by construction)."""
+    import copy
+
+    from refpose.errors import RefposeError
+
+    names = sorted(im.name for im in rec.images.values())
+    ext = copy.deepcopy(rec)
+    _move_centre(ext, names[1], [0.02, 0.0, 0.0])
+    (tmp_path / "base").mkdir()
+    (tmp_path / "ext").mkdir()
+    rec.write(str(tmp_path / "base"))
+    ext.write(str(tmp_path / "ext"))
+    args = (tmp_path / "base", tmp_path / "ext", tmp_path / "ref", tmp_path / "stats.json")
+    with pytest.raises(RefposeError, match="must keep them fixed"):
+        reference.write_reference(*args, db=names[:5], base_poses="fixed")
+    stats = reference.write_reference(*args, db=names[:5], base_poses="adjusted")
+    assert stats["reference"]["db_poses"] == "adjusted"
+    assert stats["reference"]["db_centre_shift_from_base_max_m"] == pytest.approx(0.02, abs=1e-9)
+    assert stats["reference"]["db_centre_shift_from_base_median_m"] == pytest.approx(0.0, abs=1e-9)
+    ref = pycolmap.Reconstruction(str(tmp_path / "ref"))
+    assert reference.max_pose_difference(ext, ref, set(names[:5])) == 0.0

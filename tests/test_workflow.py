@@ -177,23 +177,27 @@ def test_tiny_preset_end_to_end(checkout):
     assert "Elapsed time" in (checkout / "logs" / "synthtown_tiny" / "sfm_base.log").read_text()  # COLMAP's own log lines
     ext = json.loads((res / "sfm" / "extended_report.json").read_text())
     assert ext["extra_registered_fraction"] >= 0.9 and ext["sequence_registered"] >= 3
-    # the base frames are bit-identical before and after the extension
+    # a base model built here: the extension adjusted its frames with the new images (sfm.extend_base_poses
+    # auto), then put them back onto their base centres; they moved by less than the base's own accuracy
     import numpy as np
     import pycolmap
 
     base = pycolmap.Reconstruction(str(res / "sfm" / "base"))
     extended = pycolmap.Reconstruction(str(res / "sfm" / "extended"))
+    assert ext["base_poses"] == "adjusted" and ext["realignment"]["inliers"] == base.num_reg_images()
     for im in base.images.values():
-        other = extended.find_image_with_name(im.name)
-        assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(other.cam_from_world().params)), im.name
+        moved = np.linalg.norm(im.projection_center() - extended.find_image_with_name(im.name).projection_center())
+        assert moved < 0.05, im.name
     assert extended.num_reg_images() == base.num_reg_images() + ext["extra_registered"] + ext["sequence_registered"]
-    # the published reference model: the database images only, with their base poses
+    # the published reference model: the database images only, with their extended (adjusted) poses
     ref = pycolmap.Reconstruction(str(res / "sfm" / "reference"))
     assert {im.name for im in ref.images.values()} == {im.name for im in base.images.values() if im.has_pose}
     for im in ref.images.values():
         assert np.array_equal(
-            np.asarray(im.cam_from_world().params), np.asarray(base.find_image_with_name(im.name).cam_from_world().params)
+            np.asarray(im.cam_from_world().params), np.asarray(extended.find_image_with_name(im.name).cam_from_world().params)
         ), im.name
+    stats = json.loads((res / "sfm" / "stats.json").read_text())["reference"]
+    assert stats["db_poses"] == "adjusted" and stats["db_centre_shift_from_base_max_m"] < 0.05
     # no model the workflow writes holds a night query
     queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
     for model in (base, extended, ref):

@@ -40,7 +40,7 @@ sfm:
   remove_alignment_outliers: true   # de-register database images farther than align_max_error_m from their known centre
   keypoint_adjustment: true       # each 3D point's observations moved onto one reference patch before a final bundle adjustment ...
   final_ba_cauchy_px: 0.5         # ... with this Cauchy loss, to convergence: database cameras 1.01 -> 0.55 cm, 0.046 -> 0.015 deg on synthtown (docs/sfm.md)
-  extend_base_poses: auto         # fixed | adjusted | auto (adjusted for a base model built here, fixed for a given base_model/)
+  extend_base_poses: auto         # fixed | adjusted | auto (adjusted for a built base model, fixed for a given base_model/): sequence frames 2.58 -> 0.55 cm on synthtown
 
 # Dense reconstruction: depth maps of all registered day views (a CPU plane sweep: coarse-to-fine, NCC,
 # SGM; or COLMAP's PatchMatch where pycolmap has CUDA), fusion, screened Poisson trimmed to the data.

@@ -14,7 +14,7 @@ def align_to_centres(rec, centres: dict, max_error: float = 0.5, source: str = "
     names = [n for n in centres if rec.find_image_with_name(n) is not None and rec.find_image_with_name(n).has_pose]
     if len(names) < 3:
         raise InputError(
-            f"scale reference: only {len(names)} of its {len(centres)} images are registered; at least 3 are needed to fix scale and gauge",
+            f"known camera centres: only {len(names)} of their {len(centres)} images are registered; at least 3 are needed to fix scale and gauge",
             source,
         )
     src = np.array([rec.find_image_with_name(n).projection_center() for n in names])
@@ -24,7 +24,7 @@ def align_to_centres(rec, centres: dict, max_error: float = 0.5, source: str = "
     res = pycolmap.estimate_sim3d_robust(src, tgt, opts)
     if res is None or res["num_inliers"] < 3:
         raise InputError(
-            f"scale reference: no similarity transform fits 3 or more of {len(names)} camera centres within {max_error} m", source
+            f"known camera centres: no similarity transform fits 3 or more of {len(names)} camera centres within {max_error} m", source
         )
     sim = res["tgt_from_src"]
     rec.transform(sim)

@@ -24,7 +24,8 @@ def align_to_centres(rec, centres: dict, max_error: float = 0.5, source: str = "
     res = pycolmap.estimate_sim3d_robust(src, tgt, opts)
     if res is None or res["num_inliers"] < 3:
         raise InputError(
-            f"known camera centres: no similarity transform fits 3 or more of {len(names)} camera centres within {max_error} m", source
+            f"known camera centres: no similarity transform fits 3 or more of {len(names)} camera centres within {max_error} m",
+            source,
         )
     sim = res["tgt_from_src"]
     rec.transform(sim)

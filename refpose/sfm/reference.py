@@ -8,6 +8,7 @@ import logging
 import numpy as np
 import pycolmap
 
+from ..poses import pose_difference, reconstruction_poses
 from . import mapping
 
 log = logging.getLogger(__name__)
@@ -51,13 +52,6 @@ def max_pose_difference(a, b, names) -> float:
     return max((mapping.pose_param_difference(a.find_image_with_name(n), b.find_image_with_name(n)) for n in names), default=0.0)
 
 
-def centre_distance(a, b, name: str) -> float:
-    """How far image ``name``'s camera centre lies in reconstruction ``b`` from where it lies in ``a`` (metres)."""
-    return float(
-        np.linalg.norm(a.find_image_with_name(name).projection_center() - b.find_image_with_name(name).projection_center())
-    )
-
-
 def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), sequences=(), base_poses="fixed") -> dict:
     """Write the reference model (COLMAP binary): the extended model restricted to the database images
     ``db`` (names; all images of the base model when None), and ``stats.json`` for the base, extended and
@@ -71,8 +65,8 @@ def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), 
     extended = pycolmap.Reconstruction(str(extended_dir))
     db = set(db) if db else {im.name for im in base.images.values()}
     ref = subset(extended, db)
-    kept = mapping.registered_names(ref)
-    moved = max_pose_difference(base, ref, kept & mapping.registered_names(base))
+    common = mapping.registered_names(ref) & mapping.registered_names(base)
+    moved = max_pose_difference(base, ref, common)
     if base_poses == "fixed" and moved != 0.0:
         raise RefposeError(
             f"database poses differ between the base and the reference model (by up to {moved:g}); the extension must keep them fixed"
@@ -85,7 +79,8 @@ def write_reference(base_dir, extended_dir, out, stats_path, db=None, extra=(), 
     stats["reference"]["db_poses"] = base_poses
     stats["reference"]["db_pose_max_difference_from_base"] = moved
     if base_poses == "adjusted":
-        shift = [centre_distance(base, ref, n) for n in sorted(kept & mapping.registered_names(base))]
+        a, b = reconstruction_poses(base), reconstruction_poses(ref)
+        shift = [pose_difference(a[n], b[n])[0] for n in sorted(common)]
         stats["reference"]["db_centre_shift_from_base_median_m"] = float(np.median(shift)) if shift else 0.0
         stats["reference"]["db_centre_shift_from_base_max_m"] = max(shift, default=0.0)
     mapping.write_model(ref, out)

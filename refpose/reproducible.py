@@ -1,12 +1,13 @@
 """Reproducible runs (config ``reproducible``): the same inputs give byte-identical outputs.
 
-Measured on synthtown (docs/determinism.md): on several threads, COLMAP's feature extraction numbers the
-images in the order their threads finish, its matcher's RANSAC draws from per-thread random generators,
-and Open3D's screened Poisson reconstruction sums in the order its threads finish; each run then differs
-a little, and every file downstream with it. The rest of the workflow (refpose's own stereo and fusion,
-the refinement, the uncertainty draws, the evaluation, the packaging) is deterministic on any number of
-threads. So a reproducible run seeds COLMAP's random generator and runs those steps on one thread; the
-jobs keep their ``threads`` for everything else.
+Measured on synthtown (docs/determinism.md): on several threads, COLMAP's incremental mapping and bundle
+adjustment and Open3D's screened Poisson reconstruction sum in the order their threads finish; each run
+then differs a little, and every file downstream with it. COLMAP's feature extraction and matching are
+made deterministic on any number of threads instead (``refpose.sfm.features.extract`` numbers the images
+before the extraction threads start; ``refpose.sfm.matching`` seeds each pair's verification RANSAC), as
+is the rest of the workflow (refpose's own stereo and fusion, the refinement, the uncertainty draws, the
+evaluation, the packaging). So a reproducible run seeds COLMAP's random generator and runs the mapping
+steps and Poisson on one thread; the jobs keep their ``threads`` for everything else.
 """
 
 from __future__ import annotations
@@ -33,12 +34,15 @@ def resolve(setting, synthetic: bool) -> bool:
 
 
 def colmap_threads(threads: int, reproducible: bool) -> int:
-    """The thread count for the steps that are deterministic on one thread only (COLMAP's extraction,
-    matching and mapping; Open3D's Poisson): 1 in a reproducible run, else ``threads``. Also seeds
+    """The thread count for the steps that are deterministic on one thread only (COLMAP's mapping, bundle
+    adjustments, triangulation and vocabulary tree; Open3D's Poisson): 1 in a reproducible run, else
+    ``threads``. Also seeds
     COLMAP's random generator (always: a seeded run is never worse), so call it before those steps."""
     import pycolmap
 
     pycolmap.set_random_seed(SEED)
     if reproducible and threads > 1:
-        log.info(f"reproducible run: the steps that are deterministic on one thread only run on 1 of the job's {threads} threads")
+        log.info(
+            f"reproducible run: the steps that are deterministic on one thread only (mapping, adjustment, Poisson) run on 1 of the job's {threads} threads"
+        )
     return 1 if reproducible else max(1, int(threads))

@@ -153,7 +153,8 @@ def colmap_threads(monkeypatch):
 
 def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads):
     """Above sfm.exhaustive_max_images the database images are matched by vocabulary-tree retrieval;
-    every COLMAP step runs on the ``threads`` given (3: no function's default)."""
+    extraction and matching run on the ``threads`` given, the vocabulary tree and the mapping on the
+    ``mapping_threads`` (3 and 2: no function's default)."""
     from refpose.sfm.base import build_base
 
     root = _tiny_copy(tiny_dataset, tmp_path / "ds")
@@ -164,12 +165,13 @@ def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads)
         {"exhaustive_max_images": 8, "retrieval_num_images": 8},
         **_base_files(root),
         threads=3,
+        mapping_threads=2,
     )
     assert colmap_threads == {
         "extract_features": [3],
-        "VocabTreePairGenerator": [3],
+        "VocabTreePairGenerator": [2],
         "match_image_pairs": [3],
-        "incremental_mapping": [3],
+        "incremental_mapping": [2],
     }
     assert rep["matching"]["pairs"] == "retrieval (vocabulary tree)"
     assert rep["matching"]["num_pairs"] < 16 * 15 // 2
@@ -194,9 +196,15 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
     for f in ("db_images.txt", "db_intrinsics.txt", "scale_reference.txt"):
         (root / f).unlink()
     rep = build_base(
-        root / "images", tmp_path / "base", tmp_path / "work", {"exhaustive_max_images": 8}, **_base_files(root), threads=3
+        root / "images",
+        tmp_path / "base",
+        tmp_path / "work",
+        {"exhaustive_max_images": 8},
+        **_base_files(root),
+        threads=3,
+        mapping_threads=2,
     )
-    assert colmap_threads == {"extract_features": [3], "match_image_pairs": [3], "triangulate_points": [3]}
+    assert colmap_threads == {"extract_features": [3], "match_image_pairs": [3], "triangulate_points": [2]}
     assert rep["retriangulation"]["pairs"] == "covisible in base_model/"
     assert rep["registered"] == made["registered"] and rep["stats"]["points"] > 0.8 * made["stats"]["points"]
     base = pycolmap.Reconstruction(str(tmp_path / "base"))
@@ -214,12 +222,13 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
         **_extend_files(root),
         threads=3,
         base_given=True,
+        mapping_threads=2,
     )
     assert colmap_threads == {
         "extract_features": [3],
-        "VocabTreePairGenerator": [3],
+        "VocabTreePairGenerator": [2],
         "match_image_pairs": [3],
-        "incremental_mapping": [3],
+        "incremental_mapping": [2],
     }
     assert ext["extra_registered_fraction"] == 1.0 and ext["sequence_registered"] >= 3
     assert ext["matching"]["pairs"] == "retrieval"
@@ -229,3 +238,37 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
     for im in given.images.values():
         e = extended.find_image_with_name(im.name)
         assert np.array_equal(np.asarray(im.cam_from_world().params), np.asarray(e.cam_from_world().params)), im.name
+
+
+def _database_tables(path) -> dict:
+    """{table: every row, in key order} of a COLMAP database (sqlite), for comparing two databases."""
+    import sqlite3
+
+    con = sqlite3.connect(path)
+    try:
+        tables = [r[0] for r in con.execute("select name from sqlite_master where type = 'table'") if r[0] != "sqlite_sequence"]
+        return {t: con.execute(f"select * from {t} order by 1").fetchall() for t in tables}
+    finally:
+        con.close()
+
+
+def test_extraction_and_matching_are_the_same_on_any_number_of_threads(tiny_dataset, tmp_path):
+    """COLMAP numbers images in the order its extraction threads finish, and verifies pairs with per-thread
+    random generators; features.extract numbers them first and matching seeds each pair's RANSAC, so the
+    database of 1 and of 3 threads is the same row for row (images, cameras, frames, keypoints,
+    descriptors, matches, two-view geometries), and the image ids follow the names' order."""
+    from refpose.sfm.features import SiftConf
+
+    root = _tiny_copy(tiny_dataset, tmp_path / "ds")
+    names = io.read_image_list(root / "db_images.txt")
+    cams = io.read_cameras(root / "db_intrinsics.txt")
+    dbs = {}
+    for threads in (1, 3):
+        db = tmp_path / f"t{threads}.db"
+        features.extract(db, root / "images", names, cams, SiftConf(max_num_features=1024, num_threads=threads))
+        matching.match_exhaustive(db, threads)
+        dbs[threads] = _database_tables(db)
+    assert dbs[1]["images"] and dbs[1]["two_view_geometries"] and dbs[1]["keypoints"]
+    for table, rows in dbs[1].items():
+        assert dbs[3][table] == rows, table
+    assert [r[1] for r in sorted(dbs[3]["images"])] == names  # (image_id, name, ...) in the list's order

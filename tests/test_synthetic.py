@@ -156,9 +156,10 @@ def _digest(root):
 
 @pytest.mark.slow
 def test_same_seed_gives_identical_files(tiny_dataset, tmp_path):
+    """The same seed gives the same files, also rendered by 2 processes (the fixture renders on 1)."""
     from refpose.synthetic.scene import synthesize
 
-    synthesize(tmp_path / "again", preset="tiny", seed=1, save_depth=True)
+    synthesize(tmp_path / "again", preset="tiny", seed=1, save_depth=True, threads=2)
     a, b = _digest(tiny_dataset), _digest(tmp_path / "again")
     assert a.keys() == b.keys()
     assert [k for k in a if a[k] != b[k]] == []

@@ -44,10 +44,13 @@ def _fresh(work: Path) -> None:
     work.mkdir(parents=True)
 
 
-def match_database_images(database: Path, names: list[str], work: Path, conf: SfmConf, threads: int, given=None) -> dict:
+def match_database_images(
+    database: Path, names: list[str], work: Path, conf: SfmConf, threads: int, given=None, tree_threads: int | None = None
+) -> dict:
     """Match the database images among themselves: all pairs up to ``sfm.exhaustive_max_images``;
     above it, the covisible pairs of a given model, or retrieval pairs (a vocabulary tree built from
-    these images' own descriptors, pycolmap.VisualIndex). Returns how the pairs were chosen."""
+    these images' own descriptors, pycolmap.VisualIndex, on ``tree_threads``, default ``threads``).
+    Returns how the pairs were chosen."""
     n_max = conf.exhaustive_max_images
     if len(names) <= n_max:
         log.info(f"exhaustive matching of {len(names) * (len(names) - 1) // 2} pairs")
@@ -58,7 +61,7 @@ def match_database_images(database: Path, names: list[str], work: Path, conf: Sf
         pairs = covisible_pairs(given, k)
         how = "covisible in base_model/"
     else:
-        pairs = retrieval.pairs(database, work / "vocab_tree.bin", names, names, k, threads)
+        pairs = retrieval.pairs(database, work / "vocab_tree.bin", names, names, k, tree_threads or threads)
         how = "retrieval (vocabulary tree)"
     log.info(f"matching {len(pairs)} {how} pairs ({len(names)} images > sfm.exhaustive_max_images={n_max})")
     matching.match_pairs(database, pairs, work / "pairs.txt", threads)
@@ -81,16 +84,18 @@ def covisible_pairs(rec, k: int) -> list[tuple[str, str]]:
     return sorted((rec.images[a].name, rec.images[b].name) for a, b in pairs)
 
 
-def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
+def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int, mapping_threads: int | None = None):
     """The given model with refpose's own SIFT features: extract them with the model's cameras, match,
     and triangulate with the model's poses held fixed (pycolmap.triangulate_points), so that new
-    images can later be matched against it and registered. Poses come out exactly as given."""
+    images can later be matched against it and registered. Poses come out exactly as given. Extraction and
+    matching run on ``threads``, the rest on ``mapping_threads`` (default ``threads``)."""
+    mapping_threads = mapping_threads or threads
     names = sorted(mapping.registered_names(given))
     cams = {im.name: given.cameras[im.camera_id] for im in given.images.values() if im.has_pose}
     db_path = work / "database.db"
     log.info(f"base_model/ given: extracting SIFT from its {len(names)} registered images")
     features.extract(db_path, images, names, cams, conf.sift(threads))
-    how = match_database_images(db_path, names, work, conf, threads, given=given)
+    how = match_database_images(db_path, names, work, conf, threads, given=given, tree_threads=mapping_threads)
     # a reconstruction with the database's ids (rig = camera, one frame per image) and the given poses
     rec = pycolmap.Reconstruction()
     db = pycolmap.Database.open(str(db_path))
@@ -105,7 +110,7 @@ def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int):
         db.close()
     log.info("triangulating with the given poses fixed")
     opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = threads
+    opts.num_threads = mapping_threads
     (work / "triangulated").mkdir(parents=True, exist_ok=True)
     tri = pycolmap.triangulate_points(rec, db_path, images, work / "triangulated", clear_points=True, options=opts)
     roundoff = mapping.restore_poses(tri, given)  # exactly the given poses
@@ -122,13 +127,17 @@ def build_base(
     scale_reference: Path | None = None,
     base_model: Path | None = None,
     threads: int = 1,
+    mapping_threads: int | None = None,
 ) -> dict:
     """Write the base model (COLMAP binary) to ``out`` and its SIFT features to ``work/database.db``;
     return the report written beside it. The model is ``base_model`` (a COLMAP model, re-triangulated
     with refpose's features) where given, else built from the images of ``db_list`` (db_images.txt) with
     the known ``cameras`` ({name: pycolmap.Camera}, from db_intrinsics.txt) and scaled onto the camera centres of ``scale_reference``. ``conf``:
-    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys); COLMAP runs on ``threads`` threads."""
+    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction and matching run on
+    ``threads`` threads (the same database on any number), its mapping, adjustments and vocabulary tree on
+    ``mapping_threads`` (default ``threads``; 1 in a reproducible run: :func:`refpose.reproducible.colmap_threads`)."""
     t0 = time.perf_counter()
+    mapping_threads = mapping_threads or threads
     conf = SfmConf.from_conf(conf)
     db = read_image_names(db_list) if db_list else []
     db_cameras = cameras or {}
@@ -137,7 +146,7 @@ def build_base(
     _fresh(work)
     if base_model:
         given = load_model(Path(base_model), images)
-        rec, report["retriangulation"] = retriangulate(given, images, work, conf, threads)
+        rec, report["retriangulation"] = retriangulate(given, images, work, conf, threads, mapping_threads)
         report["source"] = "base_model/ (poses as given, points re-triangulated from refpose's SIFT features)"
         unregistered = sorted(set(db) - mapping.registered_names(rec)) if db else []
     else:
@@ -145,7 +154,7 @@ def build_base(
             raise InputError("neither db_images.txt nor base_model/ is given; one of them is required", images.parent)
         log.info(f"extracting SIFT from {len(db)} database images")
         features.extract(work / "database.db", images, db, db_cameras or None, conf.sift(threads))
-        report["matching"] = match_database_images(work / "database.db", db, work, conf, threads)
+        report["matching"] = match_database_images(work / "database.db", db, work, conf, threads, tree_threads=mapping_threads)
         log.info("incremental mapping")
         refine_intrinsics = conf.refine_intrinsics or not db_cameras
         rec, sizes = mapping.incremental(
@@ -153,13 +162,13 @@ def build_base(
             images,
             work / "models",
             refine_intrinsics=refine_intrinsics,
-            num_threads=threads,
+            num_threads=mapping_threads,
             image_names=db,
         )
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
         report["final_adjustment"] = keypoints.final_adjustment(
-            rec, work / "database.db", images, conf, refine_intrinsics, threads
+            rec, work / "database.db", images, conf, refine_intrinsics, mapping_threads
         )
         if centres:
             report["alignment"] = align.align_to_centres(rec, centres, conf.align_max_error_m, source=str(scale_reference))

@@ -31,6 +31,7 @@ def extend(
     cameras: dict | None = None,
     threads: int = 1,
     base_given: bool = False,
+    mapping_threads: int | None = None,
 ) -> dict:
     """Register the images of ``extra`` (extra_day_images.txt) and ``sequences`` (sequences.txt) into
     the base model (COLMAP binary in ``base_dir``, built from ``base_db``): each new image is matched
@@ -42,8 +43,11 @@ def extend(
     maps the model back onto the base model's camera centres (:func:`align.realign_to_base`). Writes the
     model to ``out`` and its feature database (every model image's SIFT, for localizing further day
     photos against it) to ``work/database.db``, also when there is nothing to add; returns a report.
-    ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys); COLMAP runs on ``threads`` threads."""
+    ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction and
+    matching run on ``threads`` threads, its mapping, adjustments and vocabulary tree on ``mapping_threads``
+    (default ``threads``), as in :func:`refpose.sfm.base.build_base`."""
     t0 = time.perf_counter()
+    mapping_threads = mapping_threads or threads
     conf = SfmConf.from_conf(conf)
     extra_names = io.read_image_list(extra) if extra else []
     seq = io.read_image_list(sequences) if sequences else []
@@ -70,7 +74,7 @@ def extend(
             pairs = [(n, b) for n in new for b in base_names]
         else:  # retrieval: the most similar images (base or new) of each new image
             pairs = retrieval.pairs(
-                work / "database.db", work / "vocab_tree.bin", new, base_names + new, conf.retrieval_num_images, threads
+                work / "database.db", work / "vocab_tree.bin", new, base_names + new, conf.retrieval_num_images, mapping_threads
             )
         pairs += [(seq[i], seq[j]) for i in range(len(seq)) for j in range(i + 1, min(len(seq), i + 1 + k))]
         how = "new x base" if len(base_names) <= n_max else "retrieval"
@@ -84,7 +88,7 @@ def extend(
                 images,
                 work / "models",
                 refine_intrinsics=conf.refine_intrinsics,
-                num_threads=threads,
+                num_threads=mapping_threads,
                 seed=None,
                 input_path=base_dir,
                 # not the database images the base step left out (unregistered, or
@@ -98,7 +102,7 @@ def extend(
         held = set(base_names) if not adjust_base else set()
         base_frames = [im.frame_id for im in rec.images.values() if im.has_pose and im.name in held]
         report["final_adjustment"] = keypoints.final_adjustment(
-            rec, work / "database.db", images, conf, conf.refine_intrinsics, threads, constant_frames=base_frames
+            rec, work / "database.db", images, conf, conf.refine_intrinsics, mapping_threads, constant_frames=base_frames
         )
         if adjust_base and report["final_adjustment"] is not None:
             report["base_poses"] = "adjusted"

@@ -32,6 +32,11 @@ def extract(database: Path, images: Path, names: list[str], cameras: dict | None
     for n in names:
         if not (images / n).is_file():
             raise InputError(f"image {n!r} not found", images / n)
+    # the images first, on one thread and in the order of ``names``: the extraction threads then only fill in
+    # their features, so the image and camera ids do not depend on which thread finishes first, and the
+    # database is the same on any number of threads (docs/determinism.md)
+    pycolmap.Database.open(str(database)).close()
+    pycolmap.import_images(database, images, camera_mode=pycolmap.CameraMode.PER_IMAGE, image_names=list(names))
     opts = pycolmap.FeatureExtractionOptions()
     opts.num_threads = conf.num_threads
     opts.max_image_size = conf.max_image_size

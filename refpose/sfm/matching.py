@@ -1,4 +1,8 @@
-"""Matching image pairs with COLMAP's SIFT matcher and geometric verification."""
+"""Matching image pairs with COLMAP's SIFT matcher and geometric verification.
+
+The verification's RANSAC is seeded (:data:`refpose.reproducible.SEED`) for every pair, so the two-view
+geometries are the same on any number of threads (docs/determinism.md); unseeded, each thread draws from
+its own random generator."""
 
 from __future__ import annotations
 
@@ -10,7 +14,7 @@ import pycolmap
 def match_exhaustive(database: Path, num_threads: int = 2) -> None:
     opts = pycolmap.FeatureMatchingOptions()
     opts.num_threads = num_threads
-    pycolmap.match_exhaustive(database, matching_options=opts, device=pycolmap.Device.cpu)
+    pycolmap.match_exhaustive(database, matching_options=opts, verification_options=_verification(), device=pycolmap.Device.cpu)
 
 
 def match_pairs(database: Path, pairs: list[tuple[str, str]], pairs_file: Path, num_threads: int = 2) -> None:
@@ -20,4 +24,16 @@ def match_pairs(database: Path, pairs: list[tuple[str, str]], pairs_file: Path, 
     opts.num_threads = num_threads
     pairing = pycolmap.ImportedPairingOptions()
     pairing.match_list_path = str(pairs_file)
-    pycolmap.match_image_pairs(database, matching_options=opts, pairing_options=pairing, device=pycolmap.Device.cpu)
+    pycolmap.match_image_pairs(
+        database, matching_options=opts, pairing_options=pairing, verification_options=_verification(), device=pycolmap.Device.cpu
+    )
+
+
+def _verification() -> pycolmap.TwoViewGeometryOptions:
+    """COLMAP's geometric verification, its RANSAC seeded: each pair's result is independent of the thread
+    that verifies it."""
+    from ..reproducible import SEED
+
+    opts = pycolmap.TwoViewGeometryOptions()
+    opts.ransac.random_seed = SEED
+    return opts

@@ -9,8 +9,11 @@ assembled in a temporary folder beside ``out`` and moved into place only when co
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
+import contextlib
 import json
 import logging
+import multiprocessing
 import shutil
 import sys
 import time
@@ -39,19 +42,9 @@ def log(msg: str) -> None:
     _log.info(msg)
 
 
-def synthesize(
-    out: str | Path, preset: str = "default", seed: int = 0, save_depth: bool = False, overrides: dict | None = None
-) -> dict:
-    """Generate the dataset into ``out``; returns the summary written to ``out/scene.json``."""
-    t_start = time.perf_counter()
-    out = Path(out)
+def _scene(preset: str, seed: int, overrides: dict | None):
+    """(town, renderer, shots) of a preset and seed: the same in every process that builds them."""
     town_spec, shot_spec = specs(preset, overrides)
-    tmp = out.parent / f".{out.name}.tmp"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    (tmp / "images").mkdir(parents=True)
-    (tmp / "ground_truth").mkdir()
-
     t0 = time.perf_counter()
     town = build_town(town_spec, _rng(seed, "town"))
     log(
@@ -61,16 +54,16 @@ def synthesize(
     renderer = TruthRenderer(
         town, sun_elevation_deg=_rng(seed, "sun").uniform(35, 50), sun_azimuth_deg=_rng(seed, "sun-az").uniform(0, 360)
     )
-    shots = plan_shots(town, shot_spec, _rng(seed, "shots"), renderer.ray_scene)
-    log(
-        f"planned {len(shots)} images: "
-        + ", ".join(f"{k} {sum(s.kind == k for s in shots)}" for k in ("db", "sequence", "extra", "night"))
-    )
+    return town, renderer, plan_shots(town, shot_spec, _rng(seed, "shots"), renderer.ray_scene)
 
+
+def _render_shots(renderer, shots, seed: int, tmp: Path, save_depth: bool, which, total: int) -> dict:
+    """Render and write the images of ``shots`` numbered ``which`` (1-based); {"day": [s], "night": [s]}."""
     timings = {"day": [], "night": []}
-    for i, s in enumerate(shots, start=1):
+    for j, i in enumerate(which, start=1):
+        s = shots[i - 1]
         t1 = time.perf_counter()
-        rng = _rng(seed, "image", s.name)
+        rng = _rng(seed, "image", s.name)  # each image its own generator: the same in any process and order
         mode = "night" if s.kind == "night" else "day"
         radiance, depth, _ = renderer.render(s.camera, s.pose, mode, rng)
         img = sensor.night_image(radiance, rng) if mode == "night" else sensor.day_image(radiance, rng)
@@ -81,9 +74,70 @@ def synthesize(
             np.savez_compressed(p, depth=depth.astype(np.float32))
         dt = time.perf_counter() - t1
         timings[mode].append(dt)
-        if i == 1 or i % 10 == 0 or i == len(shots):
-            log(f"{i}/{len(shots)} {s.name} ({mode}, {s.camera.width}x{s.camera.height}, {dt:.2f} s)")
-    renderer.close()
+        if j == 1 or j % 10 == 0 or j == len(which):
+            log(
+                f"{i}/{total} {s.name} ({mode}, {s.camera.width}x{s.camera.height}, {dt:.2f} s; {j} of this process's {len(which)})"
+            )
+    return timings
+
+
+def _render_worker(preset, seed, overrides, names, tmp, save_depth, which) -> dict:
+    """A second process's share of the images (spawned: its own OpenGL context and scene)."""
+    from ..log import logging_to
+
+    with logging_to(sys.stderr):  # the job's log: a spawned process inherits its stderr
+        _town, renderer, shots = _scene(preset, seed, overrides)
+        if [s.name for s in shots] != names:  # cannot happen: the plan is deterministic
+            raise RuntimeError("a render worker planned other images than the main process")
+        try:
+            return _render_shots(renderer, shots, seed, Path(tmp), save_depth, which, len(shots))
+        finally:
+            renderer.close()
+
+
+def synthesize(
+    out: str | Path,
+    preset: str = "default",
+    seed: int = 0,
+    save_depth: bool = False,
+    overrides: dict | None = None,
+    threads: int = 1,
+) -> dict:
+    """Generate the dataset into ``out``; returns the summary written to ``out/scene.json``. The images are
+    rendered by ``threads`` processes, each every ``threads``-th image: the files are the same on any
+    number (each image has its own random generator)."""
+    t_start = time.perf_counter()
+    out = Path(out)
+    tmp = out.parent / f".{out.name}.tmp"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    (tmp / "images").mkdir(parents=True)
+    (tmp / "ground_truth").mkdir()
+
+    town, renderer, shots = _scene(preset, seed, overrides)
+    log(
+        f"planned {len(shots)} images: "
+        + ", ".join(f"{k} {sum(s.kind == k for s in shots)}" for k in ("db", "sequence", "extra", "night"))
+    )
+
+    n, k = len(shots), max(1, min(int(threads), len(shots)))
+    shares = [range(1 + j, n + 1, k) for j in range(k)]  # interleaved: day and night images in every share
+    with (
+        concurrent.futures.ProcessPoolExecutor(k - 1, mp_context=multiprocessing.get_context("spawn"))
+        if k > 1
+        else contextlib.nullcontext() as pool
+    ):
+        names = [s.name for s in shots]
+        futures = (
+            [pool.submit(_render_worker, preset, seed, overrides, names, str(tmp), save_depth, w) for w in shares[1:]]
+            if pool
+            else []
+        )
+        timings = _render_shots(renderer, shots, seed, tmp, save_depth, shares[0], n)
+        renderer.close()
+        for f in futures:  # a worker's error is raised here, and nothing is moved into place
+            for mode, ts in f.result().items():
+                timings[mode] += ts
 
     by = lambda k: [s for s in shots if s.kind == k]  # noqa: E731
     db, seq, extra, night = by("db"), by("sequence"), by("extra"), by("night")
@@ -133,7 +187,7 @@ def synthesize(
         "counts": {k: len(v) for k, v in (("db", db), ("sequence", seq), ("extra", extra), ("night", night))},
         "night_paired": sum(1 for s in night if s.pair),
         "night_with_initial_pose": sum(1 for s in night if s.initial is not None),
-        "sparse_street": town_spec.sparse_street,
+        "sparse_street": specs(preset, overrides)[0].sparse_street,
         "n_buildings": len(town.buildings),
         "n_lamps": len(town.lamps),
         "n_faces": int(sum(len(p.F) for p in town.parts)),
@@ -231,6 +285,7 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", default="default", choices=sorted(PRESETS))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--save-depth", action="store_true", help="also write ground_truth/depth/<image>.npz")
+    ap.add_argument("--threads", type=int, default=1, help="processes rendering the images (the same files on any number)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=JSON", help="override a preset field, e.g. n_db=40")
     a = ap.parse_args(argv)
     overrides = {}
@@ -241,7 +296,7 @@ def main(argv=None) -> int:
 
     try:
         with logging_to(sys.stdout):
-            synthesize(a.out, a.preset, a.seed, a.save_depth, overrides)
+            synthesize(a.out, a.preset, a.seed, a.save_depth, overrides, threads=a.threads)
     except (ValueError, RuntimeError) as e:
         print(f"[synthesize] error: {e}", file=sys.stderr)
         return 1

@@ -9,12 +9,11 @@ assembled in a temporary folder beside ``out`` and moved into place only when co
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
-import contextlib
 import json
 import logging
-import multiprocessing
+import os
 import shutil
+import subprocess
 import sys
 import time
 import zlib
@@ -81,18 +80,32 @@ def _render_shots(renderer, shots, seed: int, tmp: Path, save_depth: bool, which
     return timings
 
 
-def _render_worker(preset, seed, overrides, names, tmp, save_depth, which) -> dict:
-    """A second process's share of the images (spawned: its own OpenGL context and scene)."""
+def _render_worker() -> None:
+    """A further process's share of the images: its job (JSON) on stdin, its timings written to the job's
+    ``timings`` file. A fresh interpreter (not multiprocessing, whose children re-import the parent's main
+    script: a Snakemake script is not importable), with its own OpenGL context and scene."""
     from ..log import logging_to
 
-    with logging_to(sys.stderr):  # the job's log: a spawned process inherits its stderr
-        _town, renderer, shots = _scene(preset, seed, overrides)
-        if [s.name for s in shots] != names:  # cannot happen: the plan is deterministic
+    job = json.load(sys.stdin)
+    with logging_to(sys.stderr):  # the job's log: the process inherits its stderr
+        _town, renderer, shots = _scene(job["preset"], job["seed"], job["overrides"])
+        if [s.name for s in shots] != job["names"]:  # cannot happen: the plan is deterministic
             raise RuntimeError("a render worker planned other images than the main process")
         try:
-            return _render_shots(renderer, shots, seed, Path(tmp), save_depth, which, len(shots))
+            t = _render_shots(renderer, shots, job["seed"], Path(job["tmp"]), job["save_depth"], job["which"], len(shots))
         finally:
             renderer.close()
+    Path(job["timings"]).write_text(json.dumps(t))
+
+
+def _start_worker(job: dict) -> subprocess.Popen:
+    root = str(Path(__file__).resolve().parents[2])  # refpose importable where it is not installed (conda envs)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)}
+    cmd = [sys.executable, "-c", "from refpose.synthetic.scene import _render_worker; _render_worker()"]
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, env=env, text=True)
+    proc.stdin.write(json.dumps(job))
+    proc.stdin.close()
+    return proc
 
 
 def synthesize(
@@ -122,22 +135,24 @@ def synthesize(
 
     n, k = len(shots), max(1, min(int(threads), len(shots)))
     shares = [range(1 + j, n + 1, k) for j in range(k)]  # interleaved: day and night images in every share
-    with (
-        concurrent.futures.ProcessPoolExecutor(k - 1, mp_context=multiprocessing.get_context("spawn"))
-        if k > 1
-        else contextlib.nullcontext() as pool
-    ):
-        names = [s.name for s in shots]
-        futures = (
-            [pool.submit(_render_worker, preset, seed, overrides, names, str(tmp), save_depth, w) for w in shares[1:]]
-            if pool
-            else []
-        )
+    job = {"preset": preset, "seed": int(seed), "overrides": overrides, "names": [s.name for s in shots], "tmp": str(tmp)}
+    workers = [
+        (_start_worker({**job, "save_depth": save_depth, "which": list(w), "timings": str(t)}), t)
+        for j, w in enumerate(shares[1:], start=1)
+        for t in [tmp / f".render-worker-{j}.json"]
+    ]
+    try:
         timings = _render_shots(renderer, shots, seed, tmp, save_depth, shares[0], n)
+    finally:
         renderer.close()
-        for f in futures:  # a worker's error is raised here, and nothing is moved into place
-            for mode, ts in f.result().items():
-                timings[mode] += ts
+        for proc, _ in workers:
+            proc.wait()
+    for proc, t in workers:  # a worker's failure fails the dataset: nothing is moved into place
+        if proc.returncode != 0:
+            raise RuntimeError(f"a process rendering images exited with status {proc.returncode} (its messages are above)")
+        for mode, ts in json.loads(t.read_text()).items():
+            timings[mode] += ts
+        t.unlink()
 
     by = lambda k: [s for s in shots if s.kind == k]  # noqa: E731
     db, seq, extra, night = by("db"), by("sequence"), by("extra"), by("night")

@@ -68,7 +68,8 @@ rule mvs_mesh:
         SHADOW
     conda:
         "../envs/refpose.yaml"
-    threads: 2
+    # a reproducible run meshes on one thread (refpose.reproducible.colmap_threads): the other core is free
+    threads: lambda w: 1 if reproducible(w.ds) else 2
     resources:
         mem_mb=mem_mb("mvs_mesh"),
         runtime=runtime("mvs_mesh"),

@@ -15,6 +15,13 @@ with rule_log(snakemake):
     inp, out = snakemake.input, snakemake.output
     (conf,) = step_confs("texture", snakemake.params.conf)
     report = texture_mesh(
-        inp.mesh, Path(inp.extended), Path(snakemake.params.images), out.mesh, out.texture, conf, figure_path=out.figure
+        inp.mesh,
+        Path(inp.extended),
+        Path(snakemake.params.images),
+        out.mesh,
+        out.texture,
+        conf,
+        figure_path=out.figure,
+        threads=snakemake.threads,
     )
     io.write_json(out.report, report)

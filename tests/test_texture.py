@@ -270,6 +270,9 @@ def test_a_face_goes_to_the_view_with_most_pixels_times_its_weight():
     assert (two.count[only_a, 1] == 0).all() and (two.score[:, 0] >= two.score[:, 1]).all()
     with pytest.raises(ValueError, match="one weight > 0 per view"):
         face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.0, 1.0])
+    # the ray casting on the job's threads (rule mesh_texture passes its `threads`): the same views
+    one = face_views(V, F, [(cam, A), (cam, B)], 1, weights=[0.1, 1.0], k=2, threads=1)
+    assert np.array_equal(one.view, two.view) and np.array_equal(one.count, two.count)
 
 
 def test_blended_texels_are_the_score_weighted_mean_of_the_best_views():

@@ -161,7 +161,7 @@ def _insert_top(view, count, score, k: int, c: np.ndarray, sc: np.ndarray) -> No
         arr[rows] = np.take_along_axis(np.concatenate([arr[rows], new[:, None].astype(arr.dtype)], 1), src, 1)
 
 
-def face_views(V, F, views, stride: int, photos=None, weights=None, k: int = 1) -> FaceViews:
+def face_views(V, F, views, stride: int, photos=None, weights=None, k: int = 1, threads: int = 0) -> FaceViews:
     """The ``k`` best views of each face (:class:`FaceViews`): ``views`` is a list of (camera, pose)
     (pycolmap camera, refpose Pose); a view's score of a face is the pixels (at the ``stride`` grid) in
     which it sees the face, times its weight. With ``photos`` (view index -> image), a pixel counts only
@@ -176,7 +176,7 @@ def face_views(V, F, views, stride: int, photos=None, weights=None, k: int = 1) 
 
     if k < 1:
         raise ValueError(f"face_views: k must be at least 1, got {k}")
-    scene = o3d.t.geometry.RaycastingScene()
+    scene = o3d.t.geometry.RaycastingScene(nthreads=int(threads))  # 0: every core (Open3D's default)
     scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
     top = np.full((len(F), k), -1, np.int64)
     count = np.zeros((len(F), k), np.int64)
@@ -364,13 +364,13 @@ def _photo_colours(P, a, b, camera, pose, depth, img, conf: TextureConf):
     return rgb, seen, inside & ~seen
 
 
-def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=None):
+def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=None, threads: int = 0):
     """(atlas (H, W, 3) uint8, uv (M, 3, 2) float32, report) for the mesh (V, F, vertex colours C in
     0..1) from ``views`` (list of (name, camera, pose)) whose photos ``load_image(name)`` returns;
     ``weights``: one per view, as :func:`face_views` takes them (:func:`view_weights`). Each face's
     texels are the mean of its ``texture_blend_views`` best views' colours, each view weighted by its
     score of the face (pixels × weight), over the views that see the texel unoccluded; a texel none of
-    them sees keeps the vertex colours."""
+    them sees keeps the vertex colours. The ray casting runs on ``threads`` threads (0: every core)."""
     t0 = time.perf_counter()
     V, F, C = np.asarray(V, np.float64), np.asarray(F, np.int64), np.asarray(C, np.float64)
     fv = face_views(
@@ -381,6 +381,7 @@ def bake(V, F, C, views, load_image, conf: TextureConf = TextureConf(), weights=
         lambda k: load_image(views[k][0]),
         weights,
         k=conf.texture_blend_views,
+        threads=threads,
     )
     best = fv.best
     view_gains = exposure_gains(fv.samples, len(views))
@@ -587,11 +588,12 @@ def read_textured_ply(path):
 
 
 def texture_mesh(
-    mesh_path, model_path, images_dir, out_ply, out_png, conf: TextureConf = TextureConf(), figure_path=None
+    mesh_path, model_path, images_dir, out_ply, out_png, conf: TextureConf = TextureConf(), figure_path=None, threads: int = 0
 ) -> dict:
     """Rule mesh_texture: bake ``mesh_path``'s texture from the registered images of the COLMAP model
     ``model_path`` (photos under ``images_dir``) into ``out_ply`` and ``out_png``; with ``figure_path``
-    also the report's figure (:func:`texture_sheet`). Returns the bake's report."""
+    also the report's figure (:func:`texture_sheet`); the ray casting on ``threads`` threads (0: every core).
+    Returns the bake's report."""
     import pycolmap
 
     from .. import io
@@ -621,7 +623,7 @@ def texture_mesh(
             cache[name] = io.read_image(Path(images_dir) / name)
         return cache[name]
 
-    atlas, uv, report = bake(V, F, C, views, load, conf, weights)
+    atlas, uv, report = bake(V, F, C, views, load, conf, weights, threads)
     if weights is not None:
         # no estimate: null, as the uncertainty tables write it; weights to 3 significant digits (the floor is 1e-06)
         report["view_pose_sigma_m"] = {n: round(sigmas[n], 5) if math.isfinite(sigmas[n]) else None for n, _, _ in views}

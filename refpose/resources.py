@@ -59,8 +59,9 @@ def _render(s: Scale) -> float:
 
 # rule -> (memory MB, seconds) as functions of Scale; each line cites its measurement.
 MODELS = {
-    # synthesize_scene: default preset 2477 MB, 172 s
-    "synthesize_scene": (lambda s: 2500, lambda s: 175),
+    # synthesize_scene: default preset 2477 MB, 172 s on one process; 4330 MB, 216 s on the rule's 2 (each
+    # render process holds its own town: about 2.2 GB more per process beyond the first)
+    "synthesize_scene": (lambda s: 4400, lambda s: 220),
     # sfm_base: 82 database images 585 MB, 185 s; tiny (16) 308 MB, 15 s; with the final adjustment
     # (docs/sfm.md) 451 MB, 265 s on a shared machine (keypoints 33 s, bundle adjustment 19 s)
     "sfm_base": (lambda s: 300 + 3.5 * s.views, lambda s: 3.0 * s.views),

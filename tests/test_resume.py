@@ -11,9 +11,9 @@ while ``mvs_depth`` runs, resumed as ``make demo`` resumes (``python -m refpose.
 
 Compared: every file under ``results/resume/``, byte for byte; a JSON file after dropping
 :data:`TIME_FIELDS` at any depth, a Parquet table after dropping the columns of the same names and
-refpose.package.schema.TIME_COLUMNS. With ``reproducible: false`` the SfM models already differ (COLMAP
-numbers the images in the order its extraction threads finish, and its matcher and mapper are not
-deterministic on several threads), and the Poisson mesh with them (docs/determinism.md).
+refpose.package.schema.TIME_COLUMNS. With ``reproducible: false`` the SfM models already differ (COLMAP's
+mapper and bundle adjustment are not deterministic on several threads; its extraction and matching are,
+as refpose runs them), and the Poisson mesh with them (docs/determinism.md).
 
 A temporary file of an interrupted atomic write (refpose.io.atomic_path: ``.<name>.<random>.tmp<suffix>``
 beside its target, never read under any other name) is not an output; Snakemake deletes an incomplete

@@ -263,12 +263,15 @@ def test_extraction_and_matching_are_the_same_on_any_number_of_threads(tiny_data
     names = io.read_image_list(root / "db_images.txt")
     cams = io.read_cameras(root / "db_intrinsics.txt")
     dbs = {}
-    for threads in (1, 3):
-        db = tmp_path / f"t{threads}.db"
+    for run in ("1", "3", "3 again"):
+        db = tmp_path / f"t{run}.db"
+        threads = int(run[0])
         features.extract(db, root / "images", names, cams, SiftConf(max_num_features=1024, num_threads=threads))
         matching.match_exhaustive(db, threads)
-        dbs[threads] = _database_tables(db)
-    assert dbs[1]["images"] and dbs[1]["two_view_geometries"] and dbs[1]["keypoints"]
-    for table, rows in dbs[1].items():
-        assert dbs[3][table] == rows, table
-    assert [r[1] for r in sorted(dbs[3]["images"])] == names  # (image_id, name, ...) in the list's order
+        dbs[run] = _database_tables(db)
+    assert dbs["1"]["images"] and dbs["1"]["two_view_geometries"] and dbs["1"]["keypoints"]
+    for table, rows in dbs["1"].items():
+        assert dbs["3"][table] == rows, table
+    # the file itself is rewritten from its content (features.compact): two runs give the same bytes
+    assert (tmp_path / "t3.db").read_bytes() == (tmp_path / "t3 again.db").read_bytes()
+    assert [r[1] for r in sorted(dbs["3"]["images"])] == names  # (image_id, name, ...) in the list's order

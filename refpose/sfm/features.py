@@ -72,3 +72,17 @@ def extract(database: Path, images: Path, names: list[str], cameras: dict | None
                 db.update_camera(cam)
     finally:
         db.close()
+    compact(database)
+
+
+def compact(database: Path) -> None:
+    """Rewrite the SQLite file of ``database`` from its content (VACUUM): the threads wrote its rows in the
+    order they finished, which leaves the same tables in a different page layout; rewritten, the file
+    depends on the content only, so two runs give the same bytes (tests/test_resume.py)."""
+    import sqlite3
+
+    con = sqlite3.connect(str(database))
+    try:
+        con.execute("VACUUM")
+    finally:
+        con.close()

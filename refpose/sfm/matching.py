@@ -10,11 +10,14 @@ from pathlib import Path
 
 import pycolmap
 
+from .features import compact
+
 
 def match_exhaustive(database: Path, num_threads: int = 2) -> None:
     opts = pycolmap.FeatureMatchingOptions()
     opts.num_threads = num_threads
     pycolmap.match_exhaustive(database, matching_options=opts, verification_options=_verification(), device=pycolmap.Device.cpu)
+    compact(database)  # the pairs were written in the order the threads finished
 
 
 def match_pairs(database: Path, pairs: list[tuple[str, str]], pairs_file: Path, num_threads: int = 2) -> None:
@@ -27,6 +30,7 @@ def match_pairs(database: Path, pairs: list[tuple[str, str]], pairs_file: Path, 
     pycolmap.match_image_pairs(
         database, matching_options=opts, pairing_options=pairing, verification_options=_verification(), device=pycolmap.Device.cpu
     )
+    compact(database)
 
 
 def _verification() -> pycolmap.TwoViewGeometryOptions:

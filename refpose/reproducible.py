@@ -1,13 +1,14 @@
 """Reproducible runs (config ``reproducible``): the same inputs give byte-identical outputs.
 
 Measured on synthtown (docs/determinism.md): on several threads, COLMAP's incremental mapping and bundle
-adjustment and Open3D's screened Poisson reconstruction sum in the order their threads finish; each run
-then differs a little, and every file downstream with it. COLMAP's feature extraction and matching are
-made deterministic on any number of threads instead (``refpose.sfm.features.extract`` numbers the images
-before the extraction threads start; ``refpose.sfm.matching`` seeds each pair's verification RANSAC), as
-is the rest of the workflow (refpose's own stereo and fusion, the refinement, the uncertainty draws, the
-evaluation, the packaging). So a reproducible run seeds COLMAP's random generator and runs the mapping
-steps and Poisson on one thread; the jobs keep their ``threads`` for everything else.
+adjustment and Open3D's screened Poisson reconstruction sum in the order their threads finish, and
+COLMAP's matcher on several threads matched a pair differently from run to run (tests/test_resume.py);
+each run then differs a little, and every file downstream with it. COLMAP's feature extraction is made
+deterministic on any number of threads instead (``refpose.sfm.features.extract`` numbers the images
+before the extraction threads start; ``refpose.sfm.matching`` also seeds each pair's verification RANSAC),
+as is the rest of the workflow (refpose's own stereo and fusion, the refinement, the uncertainty draws, the
+evaluation, the packaging). So a reproducible run seeds COLMAP's random generator and runs the matching,
+the mapping steps and Poisson on one thread; the jobs keep their ``threads`` for everything else.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ def resolve(setting, synthetic: bool) -> bool:
 
 
 def colmap_threads(threads: int, reproducible: bool) -> int:
-    """The thread count for the steps that are deterministic on one thread only (COLMAP's mapping, bundle
-    adjustments, triangulation and vocabulary tree; Open3D's Poisson): 1 in a reproducible run, else
+    """The thread count for the steps that are deterministic on one thread only (COLMAP's matching, mapping,
+    bundle adjustments, triangulation and vocabulary tree; Open3D's Poisson): 1 in a reproducible run, else
     ``threads``. Also seeds
     COLMAP's random generator (always: a seeded run is never worse), so call it before those steps."""
     import pycolmap
@@ -43,6 +44,6 @@ def colmap_threads(threads: int, reproducible: bool) -> int:
     pycolmap.set_random_seed(SEED)
     if reproducible and threads > 1:
         log.info(
-            f"reproducible run: the steps that are deterministic on one thread only (mapping, adjustment, Poisson) run on 1 of the job's {threads} threads"
+            f"reproducible run: the steps that are deterministic on one thread only (matching, mapping, adjustment, Poisson) run on 1 of the job's {threads} threads"
         )
     return 1 if reproducible else max(1, int(threads))

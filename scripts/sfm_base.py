@@ -23,7 +23,7 @@ with rule_log(snakemake):
         cameras=known_cameras(snakemake),
         scale_reference=opt.get("scale_reference"),
         base_model=opt.get("base_model"),
-        threads=snakemake.threads,  # extraction and matching: the same database on any number of threads
+        threads=snakemake.threads,  # SIFT extraction: the same features on any number of threads
         mapping_threads=colmap_threads(snakemake.threads, snakemake.params.reproducible),
     )
     io.write_json(snakemake.output.report, report)

@@ -23,7 +23,7 @@ with rule_log(snakemake):
         snakemake.params.conf,
         **opt,
         cameras=known_cameras(snakemake),
-        threads=snakemake.threads,  # extraction and matching: the same database on any number of threads
+        threads=snakemake.threads,  # SIFT extraction: the same features on any number of threads
         mapping_threads=colmap_threads(snakemake.threads, snakemake.params.reproducible),
         base_given=snakemake.params.base_given,
     )

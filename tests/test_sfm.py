@@ -153,7 +153,7 @@ def colmap_threads(monkeypatch):
 
 def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads):
     """Above sfm.exhaustive_max_images the database images are matched by vocabulary-tree retrieval;
-    extraction and matching run on the ``threads`` given, the vocabulary tree and the mapping on the
+    extraction runs on the ``threads`` given, the vocabulary tree, the matching and the mapping on the
     ``mapping_threads`` (3 and 2: no function's default)."""
     from refpose.sfm.base import build_base
 
@@ -170,7 +170,7 @@ def test_base_model_with_retrieval_pairs(tiny_dataset, tmp_path, colmap_threads)
     assert colmap_threads == {
         "extract_features": [3],
         "VocabTreePairGenerator": [2],
-        "match_image_pairs": [3],
+        "match_image_pairs": [2],
         "incremental_mapping": [2],
     }
     assert rep["matching"]["pairs"] == "retrieval (vocabulary tree)"
@@ -204,7 +204,7 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
         threads=3,
         mapping_threads=2,
     )
-    assert colmap_threads == {"extract_features": [3], "match_image_pairs": [3], "triangulate_points": [2]}
+    assert colmap_threads == {"extract_features": [3], "match_image_pairs": [2], "triangulate_points": [2]}
     assert rep["retriangulation"]["pairs"] == "covisible in base_model/"
     assert rep["registered"] == made["registered"] and rep["stats"]["points"] > 0.8 * made["stats"]["points"]
     base = pycolmap.Reconstruction(str(tmp_path / "base"))
@@ -227,7 +227,7 @@ def test_given_base_model_is_kept_and_extended(tiny_dataset, tmp_path, colmap_th
     assert colmap_threads == {
         "extract_features": [3],
         "VocabTreePairGenerator": [2],
-        "match_image_pairs": [3],
+        "match_image_pairs": [2],
         "incremental_mapping": [2],
     }
     assert ext["extra_registered_fraction"] == 1.0 and ext["sequence_registered"] >= 3
@@ -252,11 +252,11 @@ def _database_tables(path) -> dict:
         con.close()
 
 
-def test_extraction_and_matching_are_the_same_on_any_number_of_threads(tiny_dataset, tmp_path):
-    """COLMAP numbers images in the order its extraction threads finish, and verifies pairs with per-thread
-    random generators; features.extract numbers them first and matching seeds each pair's RANSAC, so the
-    database of 1 and of 3 threads is the same row for row (images, cameras, frames, keypoints,
-    descriptors, matches, two-view geometries), and the image ids follow the names' order."""
+def test_extraction_is_the_same_on_any_number_of_threads(tiny_dataset, tmp_path):
+    """COLMAP numbers images in the order its extraction threads finish; features.extract numbers them
+    first, so the database extracted on 1 and on 3 threads (then matched on 1, as a reproducible run
+    matches) is the same row for row (images, cameras, frames, keypoints, descriptors, matches, two-view
+    geometries), and the image ids follow the names' order."""
     from refpose.sfm.features import SiftConf
 
     root = _tiny_copy(tiny_dataset, tmp_path / "ds")
@@ -267,7 +267,7 @@ def test_extraction_and_matching_are_the_same_on_any_number_of_threads(tiny_data
         db = tmp_path / f"t{run}.db"
         threads = int(run[0])
         features.extract(db, root / "images", names, cams, SiftConf(max_num_features=1024, num_threads=threads))
-        matching.match_exhaustive(db, threads)
+        matching.match_exhaustive(db, 1)
         dbs[run] = _database_tables(db)
     assert dbs["1"]["images"] and dbs["1"]["two_view_geometries"] and dbs["1"]["keypoints"]
     for table, rows in dbs["1"].items():

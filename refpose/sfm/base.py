@@ -87,15 +87,15 @@ def covisible_pairs(rec, k: int) -> list[tuple[str, str]]:
 def retriangulate(given, images: Path, work: Path, conf: SfmConf, threads: int, mapping_threads: int | None = None):
     """The given model with refpose's own SIFT features: extract them with the model's cameras, match,
     and triangulate with the model's poses held fixed (pycolmap.triangulate_points), so that new
-    images can later be matched against it and registered. Poses come out exactly as given. Extraction and
-    matching run on ``threads``, the rest on ``mapping_threads`` (default ``threads``)."""
+    images can later be matched against it and registered. Poses come out exactly as given. Extraction
+    runs on ``threads``, the rest on ``mapping_threads`` (default ``threads``)."""
     mapping_threads = mapping_threads or threads
     names = sorted(mapping.registered_names(given))
     cams = {im.name: given.cameras[im.camera_id] for im in given.images.values() if im.has_pose}
     db_path = work / "database.db"
     log.info(f"base_model/ given: extracting SIFT from its {len(names)} registered images")
     features.extract(db_path, images, names, cams, conf.sift(threads))
-    how = match_database_images(db_path, names, work, conf, threads, given=given, tree_threads=mapping_threads)
+    how = match_database_images(db_path, names, work, conf, mapping_threads, given=given)
     # a reconstruction with the database's ids (rig = camera, one frame per image) and the given poses
     rec = pycolmap.Reconstruction()
     db = pycolmap.Database.open(str(db_path))
@@ -133,8 +133,8 @@ def build_base(
     return the report written beside it. The model is ``base_model`` (a COLMAP model, re-triangulated
     with refpose's features) where given, else built from the images of ``db_list`` (db_images.txt) with
     the known ``cameras`` ({name: pycolmap.Camera}, from db_intrinsics.txt) and scaled onto the camera centres of ``scale_reference``. ``conf``:
-    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction and matching run on
-    ``threads`` threads (the same database on any number), its mapping, adjustments and vocabulary tree on
+    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction runs on ``threads``
+    threads (the same features on any number), its matching, mapping, adjustments and vocabulary tree on
     ``mapping_threads`` (default ``threads``; 1 in a reproducible run: :func:`refpose.reproducible.colmap_threads`)."""
     t0 = time.perf_counter()
     mapping_threads = mapping_threads or threads
@@ -154,7 +154,7 @@ def build_base(
             raise InputError("neither db_images.txt nor base_model/ is given; one of them is required", images.parent)
         log.info(f"extracting SIFT from {len(db)} database images")
         features.extract(work / "database.db", images, db, db_cameras or None, conf.sift(threads))
-        report["matching"] = match_database_images(work / "database.db", db, work, conf, threads, tree_threads=mapping_threads)
+        report["matching"] = match_database_images(work / "database.db", db, work, conf, mapping_threads)
         log.info("incremental mapping")
         refine_intrinsics = conf.refine_intrinsics or not db_cameras
         rec, sizes = mapping.incremental(

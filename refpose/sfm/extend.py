@@ -43,8 +43,8 @@ def extend(
     maps the model back onto the base model's camera centres (:func:`align.realign_to_base`). Writes the
     model to ``out`` and its feature database (every model image's SIFT, for localizing further day
     photos against it) to ``work/database.db``, also when there is nothing to add; returns a report.
-    ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction and
-    matching run on ``threads`` threads, its mapping, adjustments and vocabulary tree on ``mapping_threads``
+    ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction runs
+    on ``threads`` threads, its matching, mapping, adjustments and vocabulary tree on ``mapping_threads``
     (default ``threads``), as in :func:`refpose.sfm.base.build_base`."""
     t0 = time.perf_counter()
     mapping_threads = mapping_threads or threads
@@ -80,7 +80,7 @@ def extend(
         how = "new x base" if len(base_names) <= n_max else "retrieval"
         report["matching"] = {"pairs": how, "num_pairs": len(pairs)}
         log.info(f"matching {len(pairs)} pairs ({how}, sequence neighbours)")
-        matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", threads)
+        matching.match_pairs(work / "database.db", pairs, work / "pairs.txt", mapping_threads)
         log.info("registering new images into the base model (base frames fixed)")
         try:
             rec, _ = mapping.incremental(

@@ -1,8 +1,9 @@
 """Matching image pairs with COLMAP's SIFT matcher and geometric verification.
 
-The verification's RANSAC is seeded (:data:`refpose.reproducible.SEED`) for every pair, so the two-view
-geometries are the same on any number of threads (docs/determinism.md); unseeded, each thread draws from
-its own random generator."""
+The verification's RANSAC is seeded (:data:`refpose.reproducible.SEED`) for every pair: unseeded, each
+thread draws from its own random generator. The matching itself is not deterministic on several threads
+(tests/test_resume.py found one pair's matches different between two runs on 2), so a reproducible run
+matches on one (docs/determinism.md)."""
 
 from __future__ import annotations
 

@@ -87,8 +87,9 @@ def _homes():
     }
 
 
-# RefineConf.num_threads is set from the job's threads (scripts/refine_query.py), not from the config
-RUNTIME = {("refine",): {"num_threads"}}
+# RefineConf.num_threads is set from the job's threads (scripts/refine_query.py), not from the config; so is
+# synthesize's threads (scripts/synthesize_scene.py)
+RUNTIME = {("refine",): {"num_threads"}, ("datasets", "*", "synthetic"): {"threads"}}
 
 
 def _library_defaults(homes) -> dict:

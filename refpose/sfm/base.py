@@ -44,13 +44,10 @@ def _fresh(work: Path) -> None:
     work.mkdir(parents=True)
 
 
-def match_database_images(
-    database: Path, names: list[str], work: Path, conf: SfmConf, threads: int, given=None, tree_threads: int | None = None
-) -> dict:
+def match_database_images(database: Path, names: list[str], work: Path, conf: SfmConf, threads: int, given=None) -> dict:
     """Match the database images among themselves: all pairs up to ``sfm.exhaustive_max_images``;
     above it, the covisible pairs of a given model, or retrieval pairs (a vocabulary tree built from
-    these images' own descriptors, pycolmap.VisualIndex, on ``tree_threads``, default ``threads``).
-    Returns how the pairs were chosen."""
+    these images' own descriptors, pycolmap.VisualIndex). Returns how the pairs were chosen."""
     n_max = conf.exhaustive_max_images
     if len(names) <= n_max:
         log.info(f"exhaustive matching of {len(names) * (len(names) - 1) // 2} pairs")
@@ -61,7 +58,7 @@ def match_database_images(
         pairs = covisible_pairs(given, k)
         how = "covisible in base_model/"
     else:
-        pairs = retrieval.pairs(database, work / "vocab_tree.bin", names, names, k, tree_threads or threads)
+        pairs = retrieval.pairs(database, work / "vocab_tree.bin", names, names, k, threads)
         how = "retrieval (vocabulary tree)"
     log.info(f"matching {len(pairs)} {how} pairs ({len(names)} images > sfm.exhaustive_max_images={n_max})")
     matching.match_pairs(database, pairs, work / "pairs.txt", threads)

@@ -12,6 +12,5 @@ from refpose.synthetic.scene import synthesize
 with rule_log(snakemake):
     p = snakemake.params.synthetic
     out = Path(snakemake.output.gt_poses).parents[1]
-    synthesize(
-        out, **p, threads=snakemake.threads
-    )  # the schema filled in the defaults; refpose.synthetic.scene.synthesize holds them
+    # the schema filled in the defaults; refpose.synthetic.scene.synthesize holds them
+    synthesize(out, **p, threads=snakemake.threads)

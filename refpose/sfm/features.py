@@ -72,13 +72,13 @@ def extract(database: Path, images: Path, names: list[str], cameras: dict | None
                 db.update_camera(cam)
     finally:
         db.close()
-    compact(database)
 
 
 def compact(database: Path) -> None:
-    """Rewrite the SQLite file of ``database`` from its content (VACUUM): the threads wrote its rows in the
-    order they finished, which leaves the same tables in a different page layout; rewritten, the file
-    depends on the content only, so two runs give the same bytes (tests/test_resume.py)."""
+    """Rewrite the SQLite file of ``database`` from its content (VACUUM): the extraction threads wrote its
+    rows in the order they finished, which leaves the same tables in a different page layout; rewritten,
+    the file depends on the content only, so two runs give the same bytes (tests/test_resume.py). Run once
+    the file is final: :mod:`refpose.sfm.matching` does, after the last write of the SfM steps."""
     import sqlite3
 
     con = sqlite3.connect(str(database))

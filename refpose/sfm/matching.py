@@ -18,7 +18,7 @@ def match_exhaustive(database: Path, num_threads: int = 2) -> None:
     opts = pycolmap.FeatureMatchingOptions()
     opts.num_threads = num_threads
     pycolmap.match_exhaustive(database, matching_options=opts, verification_options=_verification(), device=pycolmap.Device.cpu)
-    compact(database)  # the pairs were written in the order the threads finished
+    compact(database)  # the database's last write: its file from its content (the extraction's thread order)
 
 
 def match_pairs(database: Path, pairs: list[tuple[str, str]], pairs_file: Path, num_threads: int = 2) -> None:
@@ -31,7 +31,7 @@ def match_pairs(database: Path, pairs: list[tuple[str, str]], pairs_file: Path, 
     pycolmap.match_image_pairs(
         database, matching_options=opts, pairing_options=pairing, verification_options=_verification(), device=pycolmap.Device.cpu
     )
-    compact(database)
+    compact(database)  # as in match_exhaustive
 
 
 def _verification() -> pycolmap.TwoViewGeometryOptions:

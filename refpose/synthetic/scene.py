@@ -41,9 +41,9 @@ def log(msg: str) -> None:
     _log.info(msg)
 
 
-def _scene(preset: str, seed: int, overrides: dict | None):
-    """(town, renderer, shots) of a preset and seed: the same in every process that builds them."""
-    town_spec, shot_spec = specs(preset, overrides)
+def _scene(town_spec, shot_spec, seed: int):
+    """(town, renderer, shots) of a preset's specs (:func:`specs`) and seed: the same in every process that
+    builds them."""
     t0 = time.perf_counter()
     town = build_town(town_spec, _rng(seed, "town"))
     log(
@@ -88,7 +88,7 @@ def _render_worker() -> None:
 
     job = json.load(sys.stdin)
     with logging_to(sys.stderr):  # the job's log: the process inherits its stderr
-        _town, renderer, shots = _scene(job["preset"], job["seed"], job["overrides"])
+        _town, renderer, shots = _scene(*specs(job["preset"], job["overrides"]), job["seed"])
         if [s.name for s in shots] != job["names"]:  # cannot happen: the plan is deterministic
             raise RuntimeError("a render worker planned other images than the main process")
         try:
@@ -127,7 +127,8 @@ def synthesize(
     (tmp / "images").mkdir(parents=True)
     (tmp / "ground_truth").mkdir()
 
-    town, renderer, shots = _scene(preset, seed, overrides)
+    town_spec, shot_spec = specs(preset, overrides)
+    town, renderer, shots = _scene(town_spec, shot_spec, seed)
     log(
         f"planned {len(shots)} images: "
         + ", ".join(f"{k} {sum(s.kind == k for s in shots)}" for k in ("db", "sequence", "extra", "night"))
@@ -202,7 +203,7 @@ def synthesize(
         "counts": {k: len(v) for k, v in (("db", db), ("sequence", seq), ("extra", extra), ("night", night))},
         "night_paired": sum(1 for s in night if s.pair),
         "night_with_initial_pose": sum(1 for s in night if s.initial is not None),
-        "sparse_street": specs(preset, overrides)[0].sparse_street,
+        "sparse_street": town_spec.sparse_street,
         "n_buildings": len(town.buildings),
         "n_lamps": len(town.lamps),
         "n_faces": int(sum(len(p.F) for p in town.parts)),

@@ -37,6 +37,10 @@ DS = config["dataset"]
 SYNTHETIC = [name for name, d in config["datasets"].items() if d and "synthetic" in d]
 # "minimal" in the tests: each job runs in a shadow directory holding only its declared inputs
 SHADOW = os.environ.get("REFPOSE_SHADOW") or None
+# The chain from the SfM to the textured mesh is the run's critical path: every refinement waits for it.
+# Snakemake starts ready jobs of higher priority first, so the per-query jobs that are ready before it
+# ends (initial poses, SIFT baselines) take the cores the chain leaves free instead of delaying it.
+CHAIN_PRIORITY = 10
 
 
 wildcard_constraints:

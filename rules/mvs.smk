@@ -13,6 +13,7 @@ rule mvs_depth:
         "logs/{ds}/mvs_depth.log",
     benchmark:
         "benchmarks/{ds}/mvs_depth.tsv"
+    priority: CHAIN_PRIORITY
     shadow:
         SHADOW
     conda:
@@ -39,6 +40,7 @@ rule mvs_fuse:
         "logs/{ds}/mvs_fuse.log",
     benchmark:
         "benchmarks/{ds}/mvs_fuse.tsv"
+    priority: CHAIN_PRIORITY
     shadow:
         SHADOW
     conda:
@@ -64,6 +66,7 @@ rule mvs_mesh:
         "logs/{ds}/mvs_mesh.log",
     benchmark:
         "benchmarks/{ds}/mvs_mesh.tsv"
+    priority: CHAIN_PRIORITY
     shadow:
         SHADOW
     conda:
@@ -102,6 +105,7 @@ rule mesh_texture:
         "logs/{ds}/mesh_texture.log",
     benchmark:
         "benchmarks/{ds}/mesh_texture.tsv"
+    priority: CHAIN_PRIORITY
     shadow:
         SHADOW
     conda:

@@ -16,6 +16,7 @@ rule sfm_base:
         "logs/{ds}/sfm_base.log",
     benchmark:
         "benchmarks/{ds}/sfm_base.tsv"
+    priority: CHAIN_PRIORITY
     shadow:
         SHADOW
     conda:
@@ -50,6 +51,7 @@ rule sfm_extend:
         "logs/{ds}/sfm_extend.log",
     benchmark:
         "benchmarks/{ds}/sfm_extend.tsv"
+    priority: CHAIN_PRIORITY
     shadow:
         SHADOW
     conda:

@@ -112,6 +112,29 @@ def test_bad_matches_keep_their_sift_positions(warped):
     assert np.linalg.norm(new[3] - q[1]) < 0.06
 
 
+def test_the_result_does_not_depend_on_the_threads(warped):
+    """Tracks over four images, each image's rows worked on in its own thread: the same moves and statuses
+    on 1 and 3 threads, and each thread reads only its image (the loads are counted)."""
+    src, dst, to_dst = warped
+    rng = np.random.default_rng(2)
+    n = 60
+    p = np.column_stack([rng.uniform(40, W - 40, n), rng.uniform(40, H - 40, n)])
+    q = to_dst(p)
+    track = np.repeat(np.arange(n), 4)
+    image = np.tile([0, 1, 2, 3], n)
+    xy = np.empty((4 * n, 2))
+    xy[0::4], xy[1::4], xy[2::4], xy[3::4] = p, q + 0.4, q - 0.3, p + rng.uniform(-0.5, 0.5, p.shape)
+    frames = np.array([frame(s) for s in rng.uniform(2.8, 3.4, 4 * n)])  # the references in every image
+    images = {0: src, 1: dst, 2: dst, 3: src}
+    out = {}
+    for threads in (1, 3):
+        loads = []
+        out[threads] = adjust_observations(track, image, xy, frames, lambda i: loads.append(i) or images[i], threads=threads)
+        assert sorted(loads) == [0, 0, 1, 1, 2, 2, 3, 3]  # each image twice: its references, its warps
+    assert (out[1][1] == out[3][1]).all() and (out[1][1] == ADJUSTED).sum() > n
+    assert np.array_equal(out[1][0], out[3][0])
+
+
 def _scene(seed=0, n_points=300, outlier_fraction=0.06):
     """Five cameras around a cloud of points; observations are the true projections plus 0.2 px of noise,
     a few of them 8 px off (mismatches). Returns (reconstruction at the true poses, true centres)."""

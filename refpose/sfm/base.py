@@ -130,8 +130,8 @@ def build_base(
     return the report written beside it. The model is ``base_model`` (a COLMAP model, re-triangulated
     with refpose's features) where given, else built from the images of ``db_list`` (db_images.txt) with
     the known ``cameras`` ({name: pycolmap.Camera}, from db_intrinsics.txt) and scaled onto the camera centres of ``scale_reference``. ``conf``:
-    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction runs on ``threads``
-    threads (the same features on any number), its matching, mapping, adjustments and vocabulary tree on
+    the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction and the keypoint
+    adjustment run on ``threads`` threads (the same result on any number), COLMAP's matching, mapping, adjustments and vocabulary tree on
     ``mapping_threads`` (default ``threads``; 1 in a reproducible run: :func:`refpose.reproducible.colmap_threads`)."""
     t0 = time.perf_counter()
     mapping_threads = mapping_threads or threads
@@ -165,7 +165,7 @@ def build_base(
         report["source"] = "built from db_images.txt"
         report["models"] = sizes
         report["final_adjustment"] = keypoints.final_adjustment(
-            rec, work / "database.db", images, conf, refine_intrinsics, mapping_threads
+            rec, work / "database.db", images, conf, refine_intrinsics, mapping_threads, keypoint_threads=threads
         )
         if centres:
             report["alignment"] = align.align_to_centres(rec, centres, conf.align_max_error_m, source=str(scale_reference))

@@ -43,8 +43,8 @@ def extend(
     maps the model back onto the base model's camera centres (:func:`align.realign_to_base`). Writes the
     model to ``out`` and its feature database (every model image's SIFT, for localizing further day
     photos against it) to ``work/database.db``, also when there is nothing to add; returns a report.
-    ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction runs
-    on ``threads`` threads, its matching, mapping, adjustments and vocabulary tree on ``mapping_threads``
+    ``conf``: the ``sfm`` settings (:class:`refpose.sfm.conf.SfmConf`'s keys). COLMAP's extraction and the
+    keypoint adjustment run on ``threads`` threads, COLMAP's matching, mapping, adjustments and vocabulary tree on ``mapping_threads``
     (default ``threads``), as in :func:`refpose.sfm.base.build_base`."""
     t0 = time.perf_counter()
     mapping_threads = mapping_threads or threads
@@ -102,7 +102,7 @@ def extend(
         held = set(base_names) if not adjust_base else set()
         base_frames = [im.frame_id for im in rec.images.values() if im.has_pose and im.name in held]
         report["final_adjustment"] = keypoints.final_adjustment(
-            rec, work / "database.db", images, conf, conf.refine_intrinsics, mapping_threads, constant_frames=base_frames
+            rec, work / "database.db", images, conf, conf.refine_intrinsics, mapping_threads, base_frames, threads
         )
         if adjust_base and report["final_adjustment"] is not None:
             report["base_poses"] = "adjusted"

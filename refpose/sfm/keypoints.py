@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -86,11 +87,12 @@ def _keypoint_frames(rec, database: Path) -> dict[int, np.ndarray]:
     return frames
 
 
-def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = KeypointConf()) -> dict:
+def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = KeypointConf(), threads: int = 1) -> dict:
     """Move the observations of ``rec`` (a pycolmap.Reconstruction, changed in place) onto their track's
     reference patch (module doc); ``database`` holds the SIFT keypoints the model was built from (their
-    scale and orientation start each warp), ``images`` the image folder. An observation whose move is not
-    made keeps the position it has in ``rec``. Returns a report."""
+    scale and orientation start each warp), ``images`` the image folder, ``threads`` the images worked on
+    at once (the result does not depend on it). An observation whose move is not made keeps the position
+    it has in ``rec``. Returns a report."""
     t0 = time.perf_counter()
     obs = _observations(rec)
     report = {"observations": int(len(obs)), "tracks": int(rec.num_points3D())}
@@ -101,7 +103,7 @@ def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = Key
     frames = np.array([kps[i][j, 2:6] for _, i, j in obs]).reshape(-1, 2, 2)
     names = {int(iid): rec.images[int(iid)].name for iid in np.unique(obs[:, 1])}
     new_xy, status = adjust_observations(
-        obs[:, 0], obs[:, 1], xy, frames, lambda iid: _load(images / names[iid], conf.blur_sigma), conf
+        obs[:, 0], obs[:, 1], xy, frames, lambda iid: _load(images / names[iid], conf.blur_sigma), conf, threads
     )
     for k in np.flatnonzero(status == ADJUSTED):
         rec.images[int(obs[k, 1])].points2D[int(obs[k, 2])].xy = new_xy[k]
@@ -114,12 +116,13 @@ def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = Key
             "move_px_median": float(np.median(moved)) if len(moved) else 0.0,
             "move_px_p90": float(np.percentile(moved, 90)) if len(moved) else 0.0,
             "settings": dict(conf.__dict__),
+            "threads": int(threads),
             "seconds": round(time.perf_counter() - t0, 1),
         }
     )
     log.info(
         f"keypoint adjustment: {report['adjusted']} of {len(obs) - report['references']} observations moved "
-        f"(median {report['move_px_median']:.2f} px) in {report['seconds']} s"
+        f"(median {report['move_px_median']:.2f} px) in {report['seconds']} s on {threads} thread(s)"
     )
     return report
 
@@ -134,13 +137,15 @@ KEPT = {
 }
 
 
-def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = KeypointConf()):
+def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = KeypointConf(), threads: int = 1):
     """The array form of :func:`adjust_keypoints`. Observation k is of track ``track[k]`` in image
     ``image[k]`` at ``xy[k]`` (COLMAP pixel coordinates) with the SIFT frame ``frames[k]`` (2×2: the
     keypoint's scale and orientation, a unit patch offset -> pixels); ``load(image id)`` gives that
     image as float32 grey levels in [0, 1] (blurred as wanted). Returns (new xy, status): per
     observation REFERENCE (its track's reference, not moved), ADJUSTED, or a KEPT code (not moved).
-    Images are loaded one at a time, each twice at most."""
+    Each image is loaded twice at most, ``threads`` images at a time (threads, not processes: the
+    sampling and the solves release the GIL); every image's rows are computed from that image and the
+    reference patches alone, so the result is the same on any number of threads."""
     track, image = np.asarray(track), np.asarray(image)
     xy, frames = np.asarray(xy, np.float64), np.asarray(frames, np.float64)
     n = len(track)
@@ -155,16 +160,23 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
     U, V = (a.ravel() for a in np.meshgrid(u, u))
     step = np.clip(scale / 2.0, 1.0, conf.max_step_px)  # sample spacing, used at the reference rows
 
+    pool = ThreadPoolExecutor(max(1, int(threads)))
+
     # pass 1: the reference patches (normalised), image by image
     patch = np.zeros((n, len(U)), np.float32)  # filled at the reference rows only
     contrast = np.zeros(n)
-    for iid in np.unique(image[ref]):
+
+    def reference_patches(iid):
         rows = ref[image[ref] == iid]
         g = load(int(iid))
         X = xy[rows, :1] + step[rows, None] * U
         Y = xy[rows, 1:] + step[rows, None] * V
-        patch[rows], sd = _normalise(_sample(g, X, Y))
+        patch[rows], sd = _normalise(_sample(g, X, Y))  # rows of this image only
         contrast[rows] = sd[:, 0]
+
+    with pool:
+        list(pool.map(reference_patches, np.unique(image[ref])))
+    pool = ThreadPoolExecutor(max(1, int(threads)))
 
     # pass 2: each other observation's warp, image by image
     is_ref = np.zeros(n, bool)
@@ -172,7 +184,8 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
     targets = np.flatnonzero(~is_ref)
     new_xy = xy.copy()
     status = np.full(n, REFERENCE, np.int8)
-    for done, iid in enumerate(np.unique(image[targets]), 1):
+
+    def warp_image(iid):
         rows = targets[image[targets] == iid]
         rr = ref_of[rows]
         g = load(int(iid))
@@ -186,10 +199,13 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
         st[~(move <= conf.max_move_px)] = MOVED_TOO_FAR
         st[~(zncc >= conf.min_zncc)] = POOR_MATCH
         st[contrast[rr] < conf.min_contrast] = FLAT_REFERENCE
-        status[rows] = st
+        status[rows] = st  # rows of this image only
         new_xy[rows[st == ADJUSTED]] = t[st == ADJUSTED]
-        if done % 25 == 0:
-            log.info(f"keypoint adjustment: {done} images done")
+
+    with pool:
+        for done, _ in enumerate(pool.map(warp_image, np.unique(image[targets])), 1):
+            if done % 25 == 0:
+                log.info(f"keypoint adjustment: {done} images done")
     return new_xy, status
 
 
@@ -224,15 +240,17 @@ def _align(g, t, M, Ir, du, dv, iterations: int):
     return t, (In * Ir).mean(1), inside
 
 
-def final_adjustment(rec, database: Path, images: Path, conf, refine_intrinsics: bool, threads: int, constant_frames=()):
+def final_adjustment(
+    rec, database: Path, images: Path, conf, refine_intrinsics: bool, threads: int, constant_frames=(), keypoint_threads: int = 1
+):
     """The mapper's model made more accurate (docs/sfm.md), in place: its keypoints adjusted
-    (``conf.keypoint_adjustment``), then one global bundle adjustment with a Cauchy loss of
-    ``conf.final_ba_cauchy_px`` (least squares at 0), run to convergence, the frames of
-    ``constant_frames`` held. ``conf``: the ``sfm`` settings (refpose.sfm.conf.SfmConf). Returns the
-    report, or None when neither is asked for."""
+    (``conf.keypoint_adjustment``, on ``keypoint_threads``), then one global bundle adjustment with a
+    Cauchy loss of ``conf.final_ba_cauchy_px`` (least squares at 0), run to convergence on ``threads``,
+    the frames of ``constant_frames`` held. ``conf``: the ``sfm`` settings (refpose.sfm.conf.SfmConf).
+    Returns the report, or None when neither is asked for."""
     if not conf.keypoint_adjustment and conf.final_ba_cauchy_px <= 0:
         return None
-    out = {"keypoints": adjust_keypoints(rec, database, images) if conf.keypoint_adjustment else None}
+    out = {"keypoints": adjust_keypoints(rec, database, images, threads=keypoint_threads) if conf.keypoint_adjustment else None}
     out["bundle_adjustment"] = bundle_adjustment(rec, conf.final_ba_cauchy_px, refine_intrinsics, threads, constant_frames)
     return out
 

@@ -77,6 +77,16 @@ properties:
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}
       stride: {type: integer, minimum: 1, default: 1, description: fusion uses every stride-th pixel (row and column) of each depth map}
       voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}
+      plane_fill: {type: boolean, default: true, description: "fill the holes of the scene's large planes (weakly textured walls, the street) with points on the plane where the views' confirmed depths allow a surface there (refpose.mvs.planes, docs/mvs.md)"}
+      plane_min_points: {type: integer, minimum: 3, default: 5000, description: "fused points a plane of the fill needs (at 3 cm voxels about 5 m²)"}
+      plane_distance_m: {type: number, exclusiveMinimum: 0, default: 0.04, description: "metres; a fused point this close to a plane (and its normal within plane_normal_deg) is on it"}
+      plane_normal_deg: {type: number, minimum: 0, maximum: 90, default: 30.0, description: "a point's normal within this angle of a plane's is on it"}
+      plane_close_m: {type: number, exclusiveMinimum: 0, default: 1.0, description: "metres; gaps up to twice this between a plane's points are inside its region (morphological closing)"}
+      plane_tolerance: {type: number, exclusiveMinimum: 0, default: 0.03, description: "relative depth by which a fused point lies behind a fill point on a view's ray for that view to see through it"}
+      plane_max_violations: {type: number, minimum: 0, maximum: 1, default: 0.1, description: "a fill point is dropped where more than this fraction of the views that see it see through it"}
+      plane_min_views: {type: integer, minimum: 1, default: 2, description: "a fill point is dropped where fewer views than this see it"}
+      plane_min_support: {type: integer, minimum: 0, default: 1, description: "a fill point is dropped where fewer views than this have a depth within plane_tolerance of it in their own depth maps (0: no such test)"}
+      plane_max_facades: {type: integer, minimum: 0, default: 4, description: "horizontal plane orientations (facade normals) the fill looks for besides the up direction"}
       poisson_depth: {type: integer, minimum: 6, maximum: 13, default: 11}
       density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}
       trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}

@@ -106,9 +106,27 @@ class TextureConf(Section):
     texture_blend_views: int = 1  # a face's texels: the score-weighted mean of its this many best views
 
 
+@dataclass(frozen=True)
+class PlaneConf(Section):
+    """The planar fill of the fused cloud (:mod:`refpose.mvs.planes`; ``mvs`` settings of the fusion step)."""
+
+    plane_fill: bool = True  # fill the holes of the scene's large planes where the views allow a surface
+    plane_min_points: int = 5000  # fused points a plane needs (at 3 cm voxels about 5 m²)
+    plane_distance_m: float = 0.04  # a point this close to a plane is on it
+    plane_normal_deg: float = 30.0  # ... where its normal is within this of the plane's
+    plane_close_m: float = 1.0  # gaps up to twice this in a plane's points are inside its region
+    plane_tolerance: float = 0.03  # relative depth by which a confirmed point lies behind a fill point that a view sees through
+    plane_max_violations: float = (
+        0.1  # a fill point is dropped where more than this fraction of the views that see it see through it
+    )
+    plane_min_views: int = 2  # ... or where fewer views than this see it
+    plane_min_support: int = 1  # ... or where fewer views' own depth maps than this have a depth there (within plane_tolerance)
+    plane_max_facades: int = 4  # horizontal plane orientations besides the up direction
+
+
 STEP_CONFS = {
     "depth": (BackendConf, WorkspaceConf, StereoConf),
-    "fuse": (BackendConf, FusionConf),
+    "fuse": (BackendConf, FusionConf, PlaneConf),
     "mesh": (MeshConf,),
     "texture": (TextureConf,),
 }

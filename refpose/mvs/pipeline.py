@@ -191,7 +191,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int
     import open3d as o3d
 
     t0 = time.perf_counter()
-    bconf, fconf = step_confs("fuse", conf)
+    bconf, fconf, pconf = step_confs("fuse", conf)
     if backend(bconf.backend) == "colmap":  # pragma: no cover - needs CUDA
         opts = pycolmap.StereoFusionOptions()
         opts.num_threads = threads
@@ -214,17 +214,45 @@ def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int
         before = len(pcd.points)
         pcd = pcd.crop(box)
         log.info(f"cropped to the sparse model's extent: {before - len(pcd.points)} of {before} points outside")
+    n_fused = len(pcd.points)
+    plane_report = None
+    if pconf.plane_fill:
+        pcd, plane_report = _fill_planes(pcd, views, depth, pconf, fconf.voxel)
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_point_cloud(str(tmp), pcd)
     report = {
         "consistent_points": n_raw,
+        "fused_points": n_fused,
         "points": len(pcd.points),
+        "plane_fill": plane_report,
         "voxel_m": fconf.voxel,
         "points_per_view": per_view,
         "seconds": round(time.perf_counter() - t0, 1),
     }
     log.info(f"fused cloud: {n_raw} consistent points, {len(pcd.points)} after {fconf.voxel} m voxels")
     return report
+
+
+def _fill_planes(pcd, views: dict, depth: dict, pconf, cell: float):
+    """(the cloud with the planar fill's points added, the fill's report): refpose.mvs.planes on the
+    dominant orientations of the fused points and the views' image y axes."""
+    import open3d as o3d
+
+    from .planes import fill_planes
+
+    P, N, C = (np.asarray(a) for a in (pcd.points, pcd.normals, pcd.colors))
+    rng = np.random.default_rng(0)  # the orientations from a fixed sample: the local PCA of every point would take minutes
+    sample = P[rng.choice(len(P), min(len(P), 200_000), replace=False)]
+    dirs = ws.plane_directions(sample, np.array([views[n].R[1] for n in depth]), pconf.plane_max_facades)
+    Xa, Na, Ca, report = fill_planes(P, N, C, views, depth, dirs, pconf, cell)
+    report["directions"] = [[round(float(x), 4) for x in d] for d in dirs]
+    log.info(f"plane fill: {len(Xa)} points added to {len(P)} on {len(report['planes'])} planes")
+    if not len(Xa):
+        return pcd, report
+    out = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate([P, Xa])))
+    out.normals = o3d.utility.Vector3dVector(np.concatenate([N, Na]))
+    out.colors = o3d.utility.Vector3dVector(np.concatenate([C, Ca]))
+    return out, report
 
 
 def load_depth_maps(folder: Path, views: dict) -> dict:

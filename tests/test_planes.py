@@ -1,0 +1,116 @@
+"""Planar fill of the fused cloud (refpose.mvs.planes) on scenes built in closed form: a wall whose
+middle has no fused points is filled on the wall's true plane, and a real opening in a wall, through which
+the views see a surface behind, is not."""
+
+import numpy as np
+
+from refpose.mvs.conf import PlaneConf
+from refpose.mvs.planes import detect_planes, fill_planes
+from refpose.mvs.workspace import View
+from refpose.poses import Pose
+
+CELL = 0.05
+CONF = PlaneConf(plane_min_points=500, plane_close_m=0.5)
+
+
+def _view(name, center, target, f=300.0, w=320, h=240):
+    p = Pose.look_at(center, target, up=(0.0, 0.0, 1.0))
+    K = np.array([[f, 0, w / 2], [0, f, h / 2], [0, 0, 1.0]])
+    return View(name, K, p.R, p.t, w, h)
+
+
+def _wall(y, x0, x1, z0, z1, tilt=0.0, step=CELL, keep=lambda x, z: np.ones_like(x, bool)):
+    """Points (and normals, towards -y) of the wall y = y0 + tilt·x between x0..x1, z0..z1 where ``keep``."""
+    x, z = np.meshgrid(np.arange(x0, x1, step), np.arange(z0, z1, step))
+    x, z = x.ravel(), z.ravel()
+    k = keep(x, z)
+    P = np.stack([x[k], y + tilt * x[k], z[k]], 1)
+    n = np.array([-tilt, 1.0, 0.0]) / np.hypot(1.0, tilt)
+    return P, np.repeat(-n[None], len(P), 0)
+
+
+def _outside_the_hole(x, z):
+    return ~((np.abs(x) < 1.5) & (np.abs(z - 2.0) < 0.75))
+
+
+def _wall_depth(v, y=0.0, h=240, w=320):
+    """The z-depth map of the plane y = ``y`` seen by view ``v`` (what stereo finds on a weak wall, roughly)."""
+    xs, ys = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    rays = np.stack([xs, ys, np.ones_like(xs)], -1) @ np.linalg.inv(v.K).T  # camera frame, z = 1
+    dirs = rays @ v.R  # world frame
+    z = (y - v.center[1]) / dirs[..., 1]
+    return np.where(z > 0, z, np.nan)
+
+
+def _views():
+    # four cameras 6 m in front of the wall (y = 0), looking at it from the street (y = -6)
+    return {f"v{i}": _view(f"v{i}", [x, -6.0, 1.6], [x * 0.5, 0.0, 2.0]) for i, x in enumerate((-3.0, -1.0, 1.0, 3.0))}
+
+
+def test_a_tilted_wall_is_detected_on_its_own_plane():
+    """The wall is tilted 1.5° from the given orientation (y): its plane is refitted from its points."""
+    tilt = np.tan(np.radians(1.5))
+    P, N = _wall(0.0, -5, 5, 0, 4, tilt=tilt)
+    planes = detect_planes(P, N, np.array([[0.0, 1.0, 0.0]]), CONF)
+    assert len(planes) == 1
+    n, d, idx = planes[0]
+    true_n = np.array([-tilt, 1.0, 0.0]) / np.hypot(1.0, tilt)
+    assert abs(abs(n @ true_n) - 1) < 1e-6 and len(idx) == len(P)
+    assert np.abs(P @ n + d).max() < 1e-6
+
+
+def test_the_hole_of_a_wall_is_filled_on_its_plane():
+    """A 3 m × 1.5 m hole in the middle of a wall (a weakly textured patch: no fused points) and the street;
+    the views see the hole with nothing behind it: filled, every added point on the wall's plane and in the
+    hole."""
+    Pw, Nw = _wall(0.0, -5, 5, 0, 4, keep=_outside_the_hole)
+    views = _views()
+    depth = {n: _wall_depth(v) for n, v in views.items()}  # the views' own maps have the wall's depth
+    X, Nx, Cx, report = fill_planes(Pw, Nw, np.full((len(Pw), 3), 0.5), views, depth, np.array([[0.0, 1.0, 0.0]]), CONF, CELL)
+    inside = (np.abs(X[:, 0]) < 1.5 + CELL) & (np.abs(X[:, 2] - 2.0) < 0.75 + CELL)
+    assert np.abs(X[:, 1]).max() < 1e-6 and inside.all()
+    assert len(X) > 0.8 * (3.0 / CELL - 2) * (1.5 / CELL - 2)  # the hole, less the one-cell margin by its points
+    assert np.allclose(Nx, [0.0, -1.0, 0.0]) and np.allclose(Cx, 0.5)  # normals as the wall's points, colour of the nearest
+    assert report["added_points"] == len(X) and report["planes"][0]["added"] == len(X)
+
+
+def test_an_opening_that_the_views_see_through_is_not_filled():
+    """The same hole is a doorway: the views see a wall 3 m behind it (y = 3) through it. Every candidate
+    in the opening is seen through, so nothing is added there."""
+    Pw, Nw = _wall(0.0, -5, 5, 0, 4, keep=_outside_the_hole)
+    Pb, Nb = _wall(3.0, -4, 4, 0.5, 3.5, step=0.03)
+    P, N = np.concatenate([Pw, Pb]), np.concatenate([Nw, Nb])
+    views = _views()
+    conf = PlaneConf(plane_min_points=500, plane_close_m=0.5, plane_max_facades=1)
+    X, _, _, report = fill_planes(
+        P,
+        N,
+        np.full((len(P), 3), 0.5),
+        views,
+        {n: np.full((240, 320), np.nan) for n in views},
+        np.array([[0.0, 1.0, 0.0]]),
+        conf,
+        CELL,
+    )
+    in_opening = (np.abs(X[:, 1]) < 0.05) & (np.abs(X[:, 0]) < 1.4) & (np.abs(X[:, 2] - 2.0) < 0.65)
+    assert not in_opening.any()
+    assert len(report["planes"]) == 2  # both walls are planes; neither adds surface in the opening
+
+
+def test_a_hole_without_depths_in_any_view_is_not_filled():
+    """The hole of the first test, but no view's depth map has a depth there (the empty space between two
+    buildings whose facades line up, with the sky behind): no view sees through it, yet nothing supports
+    a surface there, so nothing is added in the hole."""
+    Pw, Nw = _wall(0.0, -5, 5, 0, 4, keep=_outside_the_hole)
+    views = _views()
+    depth = {n: _wall_depth(v) for n, v in views.items()}
+    for n, v in views.items():  # blank the hole in each view's map: the hole's corners projected, a box
+        corners = np.array([[x, 0.0, z] for x in (-1.5, 1.5) for z in (1.25, 2.75)])
+        uv = (corners @ v.R.T + v.t) @ v.K.T
+        uv = uv[:, :2] / uv[:, 2:]
+        x0, y0 = np.floor(uv.min(0)).astype(int) - 1
+        x1, y1 = np.ceil(uv.max(0)).astype(int) + 1
+        depth[n][max(0, y0) : y1, max(0, x0) : x1] = np.nan
+    X, _, _, report = fill_planes(Pw, Nw, np.full((len(Pw), 3), 0.5), views, depth, np.array([[0.0, 1.0, 0.0]]), CONF, CELL)
+    in_hole = (np.abs(X[:, 0]) < 1.4) & (np.abs(X[:, 2] - 2.0) < 0.65)
+    assert not in_hole.any()

@@ -56,7 +56,7 @@ mvs:
   min_consistent: 1      # views that must confirm a depth in fusion ...
   max_rel_depth: 0.01    # ... within this relative depth difference
   voxel: 0.03            # metres
-  plane_fill: true       # fill the holes of large planes (weak walls, the street) where the views allow a surface: completeness 0.858 -> 0.906 on synthtown (docs/mvs.md)
+  plane_fill: false      # true: fill the holes of large planes (weak walls, the street): completeness 0.858 -> 0.907 on synthtown, but the refinement's floor 0.79 -> 1.13 cm (docs/mvs.md)
   poisson_depth: 11
   trim_distance: 0.10    # metres
   outlier_neighbours: 0  # 8: drop fused points with no 8 others within outlier_radius_m (0.12 m) before Poisson: accuracy p90 0.19 -> 0.09 m, completeness 0.86 -> 0.81 (docs/mvs.md)

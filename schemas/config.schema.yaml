@@ -77,7 +77,7 @@ properties:
       max_reproj_px: {type: number, exclusiveMinimum: 0, default: 2.0, description: "forward-backward reprojection error (pixels) within which a view confirms a depth (COLMAP's default)"}
       stride: {type: integer, minimum: 1, default: 1, description: fusion uses every stride-th pixel (row and column) of each depth map}
       voxel: {type: number, exclusiveMinimum: 0, default: 0.03, description: metres; resolution of the fused cloud}
-      plane_fill: {type: boolean, default: true, description: "fill the holes of the scene's large planes (weakly textured walls, the street) with points on the plane where the views' confirmed depths allow a surface there (refpose.mvs.planes, docs/mvs.md)"}
+      plane_fill: {type: boolean, default: false, description: "fill the holes of the scene's large planes (weakly textured walls, the street) with points on the plane where the views' confirmed depths allow a surface there (refpose.mvs.planes, docs/mvs.md)"}
       plane_min_points: {type: integer, minimum: 3, default: 5000, description: "fused points a plane of the fill needs (at 3 cm voxels about 5 m²)"}
       plane_distance_m: {type: number, exclusiveMinimum: 0, default: 0.04, description: "metres; a fused point this close to a plane (and its normal within plane_normal_deg) is on it"}
       plane_normal_deg: {type: number, minimum: 0, maximum: 90, default: 30.0, description: "a point's normal within this angle of a plane's is on it"}

@@ -114,3 +114,24 @@ def test_a_hole_without_depths_in_any_view_is_not_filled():
     X, _, _, report = fill_planes(Pw, Nw, np.full((len(Pw), 3), 0.5), views, depth, np.array([[0.0, 1.0, 0.0]]), CONF, CELL)
     in_hole = (np.abs(X[:, 0]) < 1.4) & (np.abs(X[:, 2] - 2.0) < 0.65)
     assert not in_hole.any()
+
+
+def test_the_fusion_step_adds_the_fill_to_the_cloud():
+    """run_fusion's step (refpose.mvs.pipeline._fill_planes): the orientations found from the cloud and the
+    views (up, and the wall's normal), the hole filled, the cloud's own points kept first and unchanged."""
+    import open3d as o3d
+
+    from refpose.mvs.pipeline import _fill_planes
+
+    Pw, Nw = _wall(0.0, -5, 5, 0, 4, keep=_outside_the_hole)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(Pw))
+    pcd.normals = o3d.utility.Vector3dVector(Nw)
+    pcd.colors = o3d.utility.Vector3dVector(np.full((len(Pw), 3), 0.25))
+    views = _views()
+    depth = {n: _wall_depth(v) for n, v in views.items()}
+    out, report = _fill_planes(pcd, views, depth, PlaneConf(plane_fill=True, plane_min_points=500, plane_close_m=0.5), CELL)
+    P = np.asarray(out.points)
+    assert np.array_equal(P[: len(Pw)], Pw) and len(P) == len(Pw) + report["added_points"] > len(Pw)
+    assert np.abs(P[len(Pw) :, 1]).max() < 1e-6  # on the wall
+    assert any(abs(d[1]) > 0.99 for d in report["directions"])  # the wall's normal among the orientations
+    assert np.allclose(np.asarray(out.colors)[len(Pw) :], 0.25)

@@ -110,7 +110,7 @@ class TextureConf(Section):
 class PlaneConf(Section):
     """The planar fill of the fused cloud (:mod:`refpose.mvs.planes`; ``mvs`` settings of the fusion step)."""
 
-    plane_fill: bool = True  # fill the holes of the scene's large planes where the views allow a surface
+    plane_fill: bool = False  # fill the holes of the scene's large planes where the views allow a surface
     plane_min_points: int = 5000  # fused points a plane needs (at 3 cm voxels about 5 m²)
     plane_distance_m: float = 0.04  # a point this close to a plane is on it
     plane_normal_deg: float = 30.0  # ... where its normal is within this of the plane's

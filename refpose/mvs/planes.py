@@ -30,7 +30,8 @@ and signs give fused points on its plane. Here:
 
 The kept points take the colour of the nearest fused point and the plane's normal, oriented as its own
 points'. They are added to the fused cloud before Poisson; ``fusion_report.json`` (``plane_fill``) lists
-each plane with its points, candidates and added points.
+each plane with its points, candidates and added points. Off by default (``mvs.plane_fill``): on synthtown
+it raised the mesh's completeness and lowered the refinement's accuracy (docs/mvs.md).
 """
 
 from __future__ import annotations
@@ -229,7 +230,8 @@ def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf:
             f"plane {j + 1}/{len(planes)} (normal {np.round(n, 3).tolist()}, {len(idx)} points): "
             f"{int(keep.sum())} of {len(X)} candidates added"
         )
-    Xa = np.concatenate(add_p)
+    Xa = np.concatenate(add_p) if add_p else np.zeros((0, 3))
+    Na = np.concatenate(add_n) if add_n else np.zeros((0, 3))
     Ca = C[tree.query(Xa, k=1)[1]] if len(Xa) else np.zeros((0, 3))
     report = {"planes": rows, "added_points": int(len(Xa)), "seconds": round(time.perf_counter() - t0, 1)}
-    return Xa, np.concatenate(add_n), Ca, report
+    return Xa, Na, Ca, report

@@ -116,7 +116,6 @@ def adjust_keypoints(rec, database: Path, images: Path, conf: KeypointConf = Key
             "move_px_median": float(np.median(moved)) if len(moved) else 0.0,
             "move_px_p90": float(np.percentile(moved, 90)) if len(moved) else 0.0,
             "settings": dict(conf.__dict__),
-            "threads": int(threads),
             "seconds": round(time.perf_counter() - t0, 1),
         }
     )

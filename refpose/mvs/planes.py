@@ -98,7 +98,7 @@ def detect_planes(P: np.ndarray, N: np.ndarray, directions: np.ndarray, conf: Pl
             seeds.append(s.min() + i * conf.plane_distance_m)
             pairs[max(0, i - 3) : i + 4] = 0  # the next seed at least 3 bins away
         for off in seeds:
-            idx = np.flatnonzero(~owner & (np.abs(P @ n0 - off) < 2 * conf.plane_distance_m) & (np.abs(N @ n0) > cos))
+            idx = np.flatnonzero(~owner & along & (np.abs(P @ n0 - off) < 2 * conf.plane_distance_m))
             if len(idx) < conf.plane_min_points:
                 continue
             u, v = _basis(n0)
@@ -113,20 +113,19 @@ def detect_planes(P: np.ndarray, N: np.ndarray, directions: np.ndarray, conf: Pl
                 n, d = _fit(P[pi])
                 near = pi
                 # the free points near the first fit (within 4 plane_distance_m): a tilted wall leaves the seed's slab
-                free = np.flatnonzero(~owner & (np.abs(N @ n0) > cos) & (np.abs(P @ n + d) < 4 * conf.plane_distance_m))
+                free = np.flatnonzero(~owner & along & (np.abs(P @ n + d) < 4 * conf.plane_distance_m))
                 for _ in range(100):  # refit on those near the plane, within the part's box grown by plane_close_m:
                     # the box keeps the part from taking in other buildings' walls
                     lo_, hi_ = P[near].min(0) - conf.plane_close_m, P[near].max(0) + conf.plane_close_m
                     box = free[(P[free] >= lo_).all(1) & (P[free] <= hi_).all(1)]
                     grown = box[np.abs(P[box] @ n + d) < conf.plane_distance_m]
-                    if len(grown) < conf.plane_min_points // 2:
-                        near = grown
-                        break
-                    n, d = _fit(P[grown])
-                    if len(grown) == len(near):
-                        near = grown
-                        break
+                    settled = len(grown) == len(near)
                     near = grown
+                    if len(near) < conf.plane_min_points // 2:
+                        break
+                    n, d = _fit(P[near])
+                    if settled:
+                        break
                 if len(near) < conf.plane_min_points // 2:
                     continue
                 owner[near] = True

@@ -159,8 +159,6 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
     U, V = (a.ravel() for a in np.meshgrid(u, u))
     step = np.clip(scale / 2.0, 1.0, conf.max_step_px)  # sample spacing, used at the reference rows
 
-    pool = ThreadPoolExecutor(max(1, int(threads)))
-
     # pass 1: the reference patches (normalised), image by image
     patch = np.zeros((n, len(U)), np.float32)  # filled at the reference rows only
     contrast = np.zeros(n)
@@ -172,10 +170,6 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
         Y = xy[rows, 1:] + step[rows, None] * V
         patch[rows], sd = _normalise(_sample(g, X, Y))  # rows of this image only
         contrast[rows] = sd[:, 0]
-
-    with pool:
-        list(pool.map(reference_patches, np.unique(image[ref])))
-    pool = ThreadPoolExecutor(max(1, int(threads)))
 
     # pass 2: each other observation's warp, image by image
     is_ref = np.zeros(n, bool)
@@ -201,7 +195,8 @@ def adjust_observations(track, image, xy, frames, load, conf: KeypointConf = Key
         status[rows] = st  # rows of this image only
         new_xy[rows[st == ADJUSTED]] = t[st == ADJUSTED]
 
-    with pool:
+    with ThreadPoolExecutor(max(1, int(threads))) as pool:
+        list(pool.map(reference_patches, np.unique(image[ref])))  # every reference patch before any warp
         for done, _ in enumerate(pool.map(warp_image, np.unique(image[targets])), 1):
             if done % 25 == 0:
                 log.info(f"keypoint adjustment: {done} images done")

@@ -53,6 +53,15 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
+def copy_file(src: str | Path, dst: str | Path) -> None:
+    """Copy ``src`` to ``dst`` whole or not at all (:func:`atomic_path`): a batch's outputs copied to
+    their per-query files (rules refine_query, refine_compare, dcre_points, sensitivity_cell)."""
+    import shutil
+
+    with atomic_path(dst) as tmp:
+        shutil.copyfile(src, tmp)
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | Path) -> Iterator[Path]:
     """Yield a new empty folder beside ``path``; on success it replaces ``path`` (a folder output, whole

@@ -527,6 +527,21 @@ def twin_rows(ds):
     return rows
 
 
+def dcre_batch_inputs(w):
+    """A DCRE batch's initial-pose records (each query's camera) and its reference poses (w.ref): the
+    refinement records, the initial ones or the true poses."""
+    qs = batch_queries(w)
+    initial = [f"results/{w.ds}/initial/{q}.json" for q in qs]
+    if w.ref == "truth":
+        return {"initial": initial, "gt_poses": f"data/{w.ds}/ground_truth/poses.txt"}
+    return {"initial": initial, "pose": [f"results/{w.ds}/refine/{q}.json" for q in qs] if w.ref == "refined" else initial}
+
+
+def dcre_query_batch(w, ref):
+    """The folder of the batch (rule dcre_batch) with query ``w.query``'s DCRE points at reference ``ref``."""
+    return _batch_of(w, f"evaluation/dcre_batches/{ref}")
+
+
 def twin_pose_input(w):
     """The reference pose a twin DCRE job renders at: the truth, or the initial pose (initial/<query>.json)."""
     if w.ref == "truth":
@@ -646,10 +661,12 @@ def all_targets(ds, exclude=()):
         t += rule_outputs("mesh_tiles", ds=ds)
     if texture_on():
         t += rule_outputs("mesh_texture", ds=ds)
-    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, compare_batch)
+    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, compare_batch, dcre_batch)
         t += [f for b in query_batches(ds) for f in rule_outputs("refine_batch", ds=ds, batch=b)]
         if compare_features():
             t += [f for b in query_batches(ds) for f in rule_outputs("compare_batch", ds=ds, batch=b)]
+        refs = ("refined", *TWIN_REFERENCES) if has_ground_truth(ds) else ("refined",)
+        t += [f for r in refs for b in query_batches(ds) for f in rule_outputs("dcre_batch", ds=ds, ref=r, batch=b)]
     if invsfm_on():
         t += [f for name in INVSFM_RULES for f in rule_outputs(name, ds=ds)]
     if compare_features():

@@ -1,57 +1,121 @@
 # Scoring localization results (refpose.evaluate; docs/evaluate.md): the DCRE points of each reference
-# pose (one job per query), the submissions of config `evaluate.submissions` against the refined poses, and
-# on a dataset with ground truth the paper's Table 1 on the twin.
+# pose (one job per query, or one per batch of refine.group_size queries: rule dcre_batch), the
+# submissions of config `evaluate.submissions` against the refined poses, and on a dataset with ground
+# truth the paper's Table 1 on the twin.
 
 
-rule dcre_points:
-    input:
-        pose="results/{ds}/refine/{query}.json",
-        initial="results/{ds}/initial/{query}.json",
-        mesh="results/{ds}/mesh/mesh.ply",
-    output:
-        "results/{ds}/evaluation/dcre/{query}.parquet",
-    log:
-        "logs/{ds}/evaluation/dcre/{query}.log",
-    benchmark:
-        "benchmarks/{ds}/evaluation/dcre/{query}.tsv"
-    wildcard_constraints:
-        query="[^/]+",
-    shadow:
-        SHADOW
-    conda:
-        "../envs/refpose.yaml"
-    threads: 1
-    params:
-        stride=lambda w: evaluate_conf()["dcre_stride"],
-        renderer=lambda w: evaluate_conf()["renderer"],
-    script:
-        "../scripts/dcre_points.py"
+if SCALE.group_size > 1:
 
+    rule dcre_batch:
+        """The DCRE points of a batch's queries (refine.group_size) at one reference: the refined poses, the
+        initial ones or the truth (ref), the mesh loaded once; dcre_points and twin_dcre_points copy out."""
+        input:
+            unpack(dcre_batch_inputs),
+            mesh="results/{ds}/mesh/mesh.ply",
+        output:
+            batch=directory("results/{ds}/evaluation/dcre_batches/{ref}/{batch}"),
+        log:
+            "logs/{ds}/evaluation/dcre_batches/{ref}/{batch}.log",
+        benchmark:
+            "benchmarks/{ds}/evaluation/dcre_batches/{ref}/{batch}.tsv"
+        wildcard_constraints:
+            ref="refined|initial|truth",
+            batch="b[0-9]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            queries=batch_queries,
+            stride=lambda w: evaluate_conf()["dcre_stride"],
+            renderer=lambda w: evaluate_conf()["renderer"],
+        script:
+            "../scripts/dcre_points.py"
 
-rule twin_dcre_points:
-    input:
-        unpack(twin_pose_input),
-        initial="results/{ds}/initial/{query}.json",
-        mesh="results/{ds}/mesh/mesh.ply",
-    output:
-        "results/{ds}/evaluation/twin/dcre_{ref}/{query}.parquet",
-    log:
-        "logs/{ds}/evaluation/twin/dcre_{ref}/{query}.log",
-    benchmark:
-        "benchmarks/{ds}/evaluation/twin/dcre_{ref}/{query}.tsv"
-    wildcard_constraints:
-        query="[^/]+",
-        ref="initial|truth",
-    shadow:
-        SHADOW
-    conda:
-        "../envs/refpose.yaml"
-    threads: 1
-    params:
-        stride=lambda w: evaluate_conf()["dcre_stride"],
-        renderer=lambda w: evaluate_conf()["renderer"],
-    script:
-        "../scripts/dcre_points.py"
+    rule dcre_points:
+        input:
+            batch=lambda w: dcre_query_batch(w, "refined"),
+        output:
+            "results/{ds}/evaluation/dcre/{query}.parquet",
+        log:
+            "logs/{ds}/evaluation/dcre/{query}.log",
+        wildcard_constraints:
+            query="[^/]+",
+        localrule: True
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        script:
+            "../scripts/dcre_unbatch.py"
+
+    rule twin_dcre_points:
+        input:
+            batch=lambda w: dcre_query_batch(w, w.ref),
+        output:
+            "results/{ds}/evaluation/twin/dcre_{ref}/{query}.parquet",
+        log:
+            "logs/{ds}/evaluation/twin/dcre_{ref}/{query}.log",
+        wildcard_constraints:
+            query="[^/]+",
+            ref="initial|truth",
+        localrule: True
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        script:
+            "../scripts/dcre_unbatch.py"
+
+else:
+
+    rule dcre_points:
+        input:
+            pose="results/{ds}/refine/{query}.json",
+            initial="results/{ds}/initial/{query}.json",
+            mesh="results/{ds}/mesh/mesh.ply",
+        output:
+            "results/{ds}/evaluation/dcre/{query}.parquet",
+        log:
+            "logs/{ds}/evaluation/dcre/{query}.log",
+        benchmark:
+            "benchmarks/{ds}/evaluation/dcre/{query}.tsv"
+        wildcard_constraints:
+            query="[^/]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            stride=lambda w: evaluate_conf()["dcre_stride"],
+            renderer=lambda w: evaluate_conf()["renderer"],
+        script:
+            "../scripts/dcre_points.py"
+
+    rule twin_dcre_points:
+        input:
+            unpack(twin_pose_input),
+            initial="results/{ds}/initial/{query}.json",
+            mesh="results/{ds}/mesh/mesh.ply",
+        output:
+            "results/{ds}/evaluation/twin/dcre_{ref}/{query}.parquet",
+        log:
+            "logs/{ds}/evaluation/twin/dcre_{ref}/{query}.log",
+        benchmark:
+            "benchmarks/{ds}/evaluation/twin/dcre_{ref}/{query}.tsv"
+        wildcard_constraints:
+            query="[^/]+",
+            ref="initial|truth",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            stride=lambda w: evaluate_conf()["dcre_stride"],
+            renderer=lambda w: evaluate_conf()["renderer"],
+        script:
+            "../scripts/dcre_points.py"
 
 
 rule evaluate:

@@ -2,7 +2,6 @@
 the query's outputs copied from its batch's folder (rule refine_batch) to where every later rule reads them."""
 
 import logging
-import shutil
 import sys
 from pathlib import Path
 
@@ -19,5 +18,4 @@ with rule_log(snakemake):
         f"{snakemake.wildcards.query}: refined in {snakemake.input.batch} (rule refine_batch; its log under logs/)"
     )
     for src, dst in ((inliers, out.inliers), (figure, out.figure), (record, out.json)):  # the record last
-        with io.atomic_path(dst) as tmp:
-            shutil.copyfile(src, tmp)
+        io.copy_file(src, dst)

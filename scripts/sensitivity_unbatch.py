@@ -2,7 +2,6 @@
 the cell's record copied from its batch's folder (rule sensitivity_batch)."""
 
 import logging
-import shutil
 import sys
 from pathlib import Path
 
@@ -16,5 +15,4 @@ with rule_log(snakemake):
     logging.getLogger("refpose.sensitivity").info(
         f"{cell}: run in {snakemake.input.batch} (rule sensitivity_batch; its log under logs/)"
     )
-    with io.atomic_path(snakemake.output[0]) as tmp:
-        shutil.copyfile(Path(snakemake.input.batch) / f"{cell}.json", tmp)
+    io.copy_file(Path(snakemake.input.batch) / f"{cell}.json", snakemake.output[0])

@@ -121,6 +121,32 @@ def test_batches_of_two_give_the_outputs_of_one_job_per_query(wall_queries, smal
     assert broken["query"] == "q/broken.jpg" and len(_read_outputs(batched, "q__broken.jpg")[1]) == 0
 
 
+def test_a_dcre_batch_writes_the_tables_of_one_job_per_query(small_mesh, tmp_path):
+    """rule dcre_batch (one renderer for the batch) and dcre_points (one per query) write the same tables;
+    the points lie on the wall (z = 6) on the ray of their pixel, and a query without a pose gets none."""
+    from refpose.evaluate.dcre import write_points
+
+    cam = make_camera("PINHOLE", 320, 240, [260, 260, 160, 120])
+    poses = [Pose.look_at([0.3 * i - 0.3, 0.1, 0.0], [0.2 * i, 0.0, 6.0], up=(0, -1, 0)) for i in range(2)] + [None]
+    jobs = [(f"q/{i}.jpg", cam, p, "test", tmp_path / "batch" / f"{i}.parquet") for i, p in enumerate(poses)]
+    write_points(jobs, small_mesh, "raycast", 8)
+    for q, c, p, src, out in jobs:
+        write_points([(q, c, p, src, tmp_path / "single" / out.name)], small_mesh, "raycast", 8)
+        a, b = pd.read_parquet(out), pd.read_parquet(tmp_path / "single" / out.name)
+        pd.testing.assert_frame_equal(a, b)
+        if p is None:
+            assert len(a) == 0
+            continue
+        assert len(a) > 0.9 * 40 * 30  # the wall fills the view: nearly every 8th pixel of 320 x 240
+        X = a[["X", "Y", "Z"]].to_numpy()
+        assert np.allclose(X[:, 2], 6.0, atol=1e-3)
+        uv = a[["u", "v"]].to_numpy()
+        assert set(np.unique(uv[:, 0] - 0.5)) <= set(range(4, 320, 8))  # the middle of each 8 x 8 block
+        # each point projects to its pixel (COLMAP's pinhole: u = f x / z + c, pixel centres at +0.5)
+        Xc = X @ p.R.T + p.t
+        assert np.allclose(260 * Xc[:, :2] / Xc[:, 2:] + [160, 120], uv, atol=1e-3)
+
+
 def test_a_mesh_that_does_not_load_fails_each_query_of_the_batch_as_its_own_job(wall_queries, tmp_path):
     broken = tmp_path / "broken.ply"
     broken.write_text("ply\nthis is not a mesh\n")
@@ -170,6 +196,8 @@ def test_dry_run_plans_batch_jobs_with_group_size(tmp_path):
     assert counts.get("refine_query") == 24, counts  # the copies to the per-query files
     assert counts.get("compare_batch") == 5 and counts.get("refine_compare") == 24, counts  # the comparison alike
     assert counts.get("mesh_tiles") == 1, counts
+    # the DCRE points alike, at the refined poses and at the twin's two other references
+    assert counts.get("dcre_batch") == 15 and counts.get("dcre_points") == 24 and counts.get("twin_dcre_points") == 48, counts
     assert counts.get("refined_poses") == 1 and counts.get("uncertainty_query") == 24, counts
     json.dumps(counts)
 

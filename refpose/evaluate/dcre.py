@@ -37,3 +37,32 @@ def points_table(uv, X):
     import pandas as pd
 
     return pd.DataFrame({"u": uv[:, 0], "v": uv[:, 1], "X": X[:, 0], "Y": X[:, 1], "Z": X[:, 2]})
+
+
+def write_points(jobs, mesh_path, backend: str = "pyrender", stride: int = 8) -> None:
+    """Each job's DCRE points table: ``jobs`` is a list of (query, its camera, its reference pose or None,
+    where the pose came from (for the log), output path), all rendered from the mesh ``mesh_path`` with
+    one ``backend`` renderer (refpose.render), made at the first pose: rule dcre_points writes one query's
+    table, rule dcre_batch those of a batch (refine.group_size). A query without a pose gets an empty table."""
+    import logging
+
+    from ..io import atomic_path
+    from ..render import make_renderer
+
+    log = logging.getLogger("refpose.evaluate")
+    renderer = None
+    for i, (query, camera, pose, source, out) in enumerate(jobs, 1):
+        if pose is None:
+            log.info(f"{query}: no pose in {source}: no DCRE points")
+            uv, X = np.zeros((0, 2)), np.zeros((0, 3))
+        else:
+            if renderer is None:
+                renderer = make_renderer(backend, mesh_path)
+            uv, X = render_points(renderer, camera, pose, stride)
+            n = len(range(stride // 2, camera.width, stride)) * len(range(stride // 2, camera.height, stride))
+            log.info(
+                f"{query}: {len(X)} of {n} grid pixels (every {stride}th) see the mesh at {source}"
+                + (f" ({i}/{len(jobs)})" if len(jobs) > 1 else "")
+            )
+        with atomic_path(out) as tmp:
+            points_table(uv, X).to_parquet(tmp, index=False)

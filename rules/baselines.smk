@@ -128,35 +128,92 @@ rule baseline_differences:
         "../scripts/baseline_differences.py"
 
 
-rule baseline_figure:
-    input:
-        unpack(query_image),
-        unpack(render_mesh),
-        initial="results/{ds}/initial/{query}.json",
-        refined="results/{ds}/refine/{query}.json",
-        sift="results/{ds}/baselines/sift/{query}.json",
-        learned="results/{ds}/baselines/learned/{query}.json",
-    output:
-        report(
-            "results/{ds}/figures/baselines/{query}.jpg",
-            caption="../report/baselines_review.rst",
-            category=BASELINE_FIGURE_CATEGORY,
-            labels={"dataset": "{ds}", "query": "{query}"},
-        ),
-    log:
-        "logs/{ds}/baselines/figure/{query}.log",
-    wildcard_constraints:
-        query="[^/]+",
-    shadow:
-        SHADOW
-    conda:
-        "../envs/refpose.yaml"
-    threads: 1
-    params:
-        image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
-        refine=lambda w: refine_settings(),
-    script:
-        "../scripts/baseline_figure.py"
+if SCALE.group_size > 1:
+
+    rule baseline_figure_batch:
+        """The review sheets of a batch's queries (refine.group_size) with one renderer and one set of
+        networks (the mesh and the weights loaded once); baseline_figure copies each sheet out."""
+        input:
+            unpack(batch_inputs),
+            unpack(render_mesh),
+            refined=lambda w: batch_files(w, "results/{ds}/refine/{query}.json"),
+            sift=lambda w: batch_files(w, "results/{ds}/baselines/sift/{query}.json"),
+            learned=lambda w: batch_files(w, "results/{ds}/baselines/learned/{query}.json"),
+        output:
+            batch=directory("results/{ds}/baselines/figure_batches/{batch}"),
+        log:
+            "logs/{ds}/baselines/figure_batches/{batch}.log",
+        benchmark:
+            "benchmarks/{ds}/baselines/figure_batches/{batch}.tsv"
+        wildcard_constraints:
+            batch="b[0-9]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            queries=batch_queries,
+            # as in baseline_figure: a missing image gives its query a sheet saying so
+            image=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)],
+            refine=lambda w: refine_settings(),
+        script:
+            "../scripts/baseline_figure.py"
+
+    rule baseline_figure:
+        input:
+            batch=lambda w: batch_of(w, "baselines/figure_batches"),
+        output:
+            report(
+                "results/{ds}/figures/baselines/{query}.jpg",
+                caption="../report/baselines_review.rst",
+                category=BASELINE_FIGURE_CATEGORY,
+                labels={"dataset": "{ds}", "query": "{query}"},
+            ),
+        log:
+            "logs/{ds}/baselines/figure/{query}.log",
+        wildcard_constraints:
+            query="[^/]+",
+        localrule: True
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            name=lambda w: f"{w.query}.jpg",
+        script:
+            "../scripts/batch_copy.py"
+
+else:
+
+    rule baseline_figure:
+        input:
+            unpack(query_image),
+            unpack(render_mesh),
+            initial="results/{ds}/initial/{query}.json",
+            refined="results/{ds}/refine/{query}.json",
+            sift="results/{ds}/baselines/sift/{query}.json",
+            learned="results/{ds}/baselines/learned/{query}.json",
+        output:
+            report(
+                "results/{ds}/figures/baselines/{query}.jpg",
+                caption="../report/baselines_review.rst",
+                category=BASELINE_FIGURE_CATEGORY,
+                labels={"dataset": "{ds}", "query": "{query}"},
+            ),
+        log:
+            "logs/{ds}/baselines/figure/{query}.log",
+        wildcard_constraints:
+            query="[^/]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            image=lambda w: f"{image_root(w.ds)}/{from_wildcard(w.query)}",
+            refine=lambda w: refine_settings(),
+        script:
+            "../scripts/baseline_figure.py"
 
 
 # results/{ds}/baselines/learned/report.json is the learned model's report, not a query's record

@@ -242,7 +242,8 @@ def batch_queries(w):
     return b[w.batch]
 
 
-def _batch_of(w, folder):
+def batch_of(w, folder):
+    """results/<ds>/<folder>/<batch>: the folder of the batch holding query ``w.query``."""
     for b, qs in query_batches(w.ds).items():
         if w.query in qs:
             return f"results/{w.ds}/{folder}/{b}"
@@ -251,12 +252,12 @@ def _batch_of(w, folder):
 
 def query_batch(w):
     """The folder of the batch that refines query ``w.query`` (rule refine_batch)."""
-    return _batch_of(w, "refine_batches")
+    return batch_of(w, "refine_batches")
 
 
 def compare_query_batch(w):
     """The folder of the batch that refines query ``w.query`` with the comparison features (rule compare_batch)."""
-    return _batch_of(w, "compare/refine_batches")
+    return batch_of(w, "compare/refine_batches")
 
 
 def texture_on():
@@ -292,8 +293,13 @@ def batch_inputs(w):
     qs = batch_queries(w)
     return {
         **image_files(w.ds, [from_wildcard(q) for q in qs]),
-        "initial": [f"results/{w.ds}/initial/{q}.json" for q in qs],
+        "initial": batch_files(w, "results/{ds}/initial/{query}.json"),
     }
+
+
+def batch_files(w, pattern):
+    """``pattern`` (with {ds} and {query}) for each query of batch ``w.batch``, in the batch's order."""
+    return [pattern.format(ds=w.ds, query=q) for q in batch_queries(w)]
 
 
 def batch_runtime(rule="refine_query"):
@@ -530,16 +536,10 @@ def twin_rows(ds):
 def dcre_batch_inputs(w):
     """A DCRE batch's initial-pose records (each query's camera) and its reference poses (w.ref): the
     refinement records, the initial ones or the true poses."""
-    qs = batch_queries(w)
-    initial = [f"results/{w.ds}/initial/{q}.json" for q in qs]
+    initial = batch_files(w, "results/{ds}/initial/{query}.json")
     if w.ref == "truth":
         return {"initial": initial, "gt_poses": f"data/{w.ds}/ground_truth/poses.txt"}
-    return {"initial": initial, "pose": [f"results/{w.ds}/refine/{q}.json" for q in qs] if w.ref == "refined" else initial}
-
-
-def dcre_query_batch(w, ref):
-    """The folder of the batch (rule dcre_batch) with query ``w.query``'s DCRE points at reference ``ref``."""
-    return _batch_of(w, f"evaluation/dcre_batches/{ref}")
+    return {"initial": initial, "pose": batch_files(w, "results/{ds}/refine/{query}.json") if w.ref == "refined" else initial}
 
 
 def twin_pose_input(w):
@@ -661,8 +661,13 @@ def all_targets(ds, exclude=()):
         t += rule_outputs("mesh_tiles", ds=ds)
     if texture_on():
         t += rule_outputs("mesh_texture", ds=ds)
-    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, compare_batch, dcre_batch)
-        t += [f for b in query_batches(ds) for f in rule_outputs("refine_batch", ds=ds, batch=b)]
+    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, compare_batch, dcre_batch, baseline_figure_batch)
+        t += [
+            f
+            for b in query_batches(ds)
+            for r in ("refine_batch", "baseline_figure_batch")
+            for f in rule_outputs(r, ds=ds, batch=b)
+        ]
         if compare_features():
             t += [f for b in query_batches(ds) for f in rule_outputs("compare_batch", ds=ds, batch=b)]
         refs = ("refined", *TWIN_REFERENCES) if has_ground_truth(ds) else ("refined",)

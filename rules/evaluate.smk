@@ -35,7 +35,7 @@ if SCALE.group_size > 1:
 
     rule dcre_points:
         input:
-            batch=lambda w: dcre_query_batch(w, "refined"),
+            batch=lambda w: batch_of(w, "evaluation/dcre_batches/refined"),
         output:
             "results/{ds}/evaluation/dcre/{query}.parquet",
         log:
@@ -46,12 +46,14 @@ if SCALE.group_size > 1:
         conda:
             "../envs/refpose.yaml"
         threads: 1
+        params:
+            name=lambda w: f"{w.query}.parquet",
         script:
-            "../scripts/dcre_unbatch.py"
+            "../scripts/batch_copy.py"
 
     rule twin_dcre_points:
         input:
-            batch=lambda w: dcre_query_batch(w, w.ref),
+            batch=lambda w: batch_of(w, f"evaluation/dcre_batches/{w.ref}"),
         output:
             "results/{ds}/evaluation/twin/dcre_{ref}/{query}.parquet",
         log:
@@ -63,8 +65,10 @@ if SCALE.group_size > 1:
         conda:
             "../envs/refpose.yaml"
         threads: 1
+        params:
+            name=lambda w: f"{w.query}.parquet",
         script:
-            "../scripts/dcre_unbatch.py"
+            "../scripts/batch_copy.py"
 
 else:
 

@@ -147,6 +147,26 @@ def test_a_dcre_batch_writes_the_tables_of_one_job_per_query(small_mesh, tmp_pat
         assert np.allclose(260 * Xc[:, :2] / Xc[:, 2:] + [160, 120], uv, atol=1e-3)
 
 
+def test_review_sheets_with_a_batch_refiner_are_those_of_one_job_per_query(wall_queries, small_mesh):
+    """rule baseline_figure_batch draws each query's review sheet with one refiner (one mesh load); rule
+    baseline_figure (one job per query) makes its own: the sheets are the same images (the refined and
+    SIFT rows at the initial pose, the learned row without a pose: a row saying why)."""
+    from refpose.baselines.review import review_sheet
+    from refpose.refine import make_refiner
+
+    refine = {"renderer": "raycast"}
+    shared = make_refiner(small_mesh, RefineConf.from_conf(refine))
+    for q in wall_queries[:2]:
+        init = io.read_json(q["initial"])
+        refined = {"status": "accepted", "pose": init["pose"]}
+        baselines = {"sift": {"pose": init["pose"]}, "learned": {"pose": None, "reason": "not registered"}}
+        own = review_sheet(q["image"], init, refined, baselines, small_mesh, refine)
+        batch = review_sheet(q["image"], init, refined, baselines, small_mesh, refiner=shared)
+        assert own.shape == batch.shape and own.dtype == np.uint8
+        assert np.array_equal(own, batch)
+        assert own.shape[0] > 240 and own.std() > 10  # a sheet with the rows drawn, not a blank
+
+
 def test_a_mesh_that_does_not_load_fails_each_query_of_the_batch_as_its_own_job(wall_queries, tmp_path):
     broken = tmp_path / "broken.ply"
     broken.write_text("ply\nthis is not a mesh\n")
@@ -198,6 +218,7 @@ def test_dry_run_plans_batch_jobs_with_group_size(tmp_path):
     assert counts.get("mesh_tiles") == 1, counts
     # the DCRE points alike, at the refined poses and at the twin's two other references
     assert counts.get("dcre_batch") == 15 and counts.get("dcre_points") == 24 and counts.get("twin_dcre_points") == 48, counts
+    assert counts.get("baseline_figure_batch") == 5 and counts.get("baseline_figure") == 24, counts  # the review sheets
     assert counts.get("refined_poses") == 1 and counts.get("uncertainty_query") == 24, counts
     json.dumps(counts)
 

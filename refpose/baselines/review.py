@@ -15,12 +15,23 @@ from ..poses import Pose
 log = logging.getLogger(__name__)
 
 
-def review_sheet(image_path, initial: dict, refined: dict, baselines: dict[str, dict], mesh_path, refine: dict | None = None):
+def error_sheet(name: str, why: str):
+    """The sheet of a query that has none, saying why."""
+    from ..figures import refinement_figure
+
+    return refinement_figure(np.zeros((480, 640, 3), np.uint8), None, None, None, None, f"{name}: {why}"[:90])
+
+
+def review_sheet(
+    image_path, initial: dict, refined: dict, baselines: dict[str, dict], mesh_path, refine: dict | None = None, refiner=None
+):
     """The sheet (RGB uint8) of one query from its records: initial/<query>.json (camera), refine/<query>.json
     and baselines/<method>/<query>.json. A pose that is missing gets a row saying why; a query whose image
-    or camera is unusable gets a sheet saying so."""
+    or camera is unusable gets a sheet saying so. ``refiner``: one shared by the sheets of a batch (rule
+    baseline_figure_batch; :func:`refpose.refine.make_refiner` of ``mesh_path`` and ``refine``), else
+    this call makes its own."""
     from .. import io
-    from ..figures import baseline_sheet, refinement_figure
+    from ..figures import baseline_sheet
     from ..refine import RefineConf, make_refiner
 
     name = initial["query"]
@@ -29,9 +40,9 @@ def review_sheet(image_path, initial: dict, refined: dict, baselines: dict[str, 
         camera = io.camera_from_record(initial["camera"])
     except Exception as e:
         log.warning(f"{name}: no review sheet: {e}")
-        return refinement_figure(np.zeros((480, 640, 3), np.uint8), None, None, None, None, f"{name}: {e}"[:90])
-    conf = RefineConf.from_conf(refine)
-    refiner = make_refiner(mesh_path, conf)
+        return error_sheet(name, str(e))
+    if refiner is None:
+        refiner = make_refiner(mesh_path, RefineConf.from_conf(refine))
     feats = refiner.extractor(real)
     rows = []
     poses = [("refined", refined.get("pose") if refined.get("status") == "accepted" else None, refined.get("reason", ""))]

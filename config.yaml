@@ -94,7 +94,7 @@ refine:
   select: best                # final pose: the iteration with the most effective inliers (best) or the last
   refine_focal_length: false
   refine_extra_params: false
-  group_size: 1               # queries per refinement job (1: one job per query; more: one mesh load per batch, docs/scaling.md)
+  group_size: 4               # queries per job of the per-query stages, in list order (1: one job per query; more: one mesh and network load per batch, docs/scaling.md)
   tiles: false                # render from the mesh's tiles the view reaches (results/<ds>/mesh/tiles/, docs/scaling.md)
   views: [mesh]               # renderings matched each iteration: [mesh], [invsfm] or [mesh, invsfm] (docs/invsfm.md)
 

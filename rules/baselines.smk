@@ -51,37 +51,92 @@ rule baseline_learned_model:
         "../scripts/baseline_learned_model.py"
 
 
-rule baseline_query:
-    input:
-        unpack(query_image),
-        unpack(baseline_inputs),
-    output:
-        "results/{ds}/baselines/{method}/{query}.json",
-    log:
-        "logs/{ds}/baselines/{method}/{query}.log",
-    benchmark:
-        "benchmarks/{ds}/baselines/{method}/{query}.tsv"
-    wildcard_constraints:
-        method="sift|learned",
-        query="[^/]+",
-    shadow:
-        SHADOW
-    conda:
-        "../envs/refpose.yaml"
-    threads: 1
-    resources:
-        mem_mb=mem_mb("baseline_query"),
-        runtime=runtime("baseline_query"),
-    params:
-        # the image is a param as in refine_query: a missing one fails this query only
-        images=lambda w: image_root(w.ds),
-        conf=lambda w: baseline_conf(w.method),
-        refine=lambda w: refine_acceptance(),
-        # each method's own settings only: a change of the other's re-runs nothing here
-        sfm=lambda w: config["sfm"] if w.method == "sift" else None,
-        d2net_weights=lambda w: config["refine"]["d2net_weights"] if w.method == "learned" else None,
-    script:
-        "../scripts/baseline_query.py"
+if SCALE.group_size > 1:
+
+    rule baseline_batch:
+        """A batch's queries (refine.group_size) registered with one method, the model, the features and
+        the networks loaded once; baseline_query copies each record out."""
+        input:
+            unpack(batch_inputs),
+            unpack(baseline_sources),
+        output:
+            batch=directory("results/{ds}/baselines/batches/{method}/{batch}"),
+        log:
+            "logs/{ds}/baselines/batches/{method}/{batch}.log",
+        benchmark:
+            "benchmarks/{ds}/baselines/batches/{method}/{batch}.tsv"
+        wildcard_constraints:
+            method="sift|learned",
+            batch="b[0-9]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        resources:
+            mem_mb=mem_mb("baseline_query"),
+            runtime=batch_runtime("baseline_query"),
+        params:
+            queries=batch_queries,
+            images=lambda w: image_root(w.ds),
+            conf=lambda w: baseline_conf(w.method),
+            refine=lambda w: refine_acceptance(),
+            sfm=baseline_sfm,  # each method's own settings only: a change of the other's re-runs nothing here
+            d2net_weights=baseline_d2net_weights,
+        script:
+            "../scripts/baseline_query.py"
+
+    rule baseline_query:
+        input:
+            batch=lambda w: batch_of(w, f"baselines/batches/{w.method}"),
+        output:
+            "results/{ds}/baselines/{method}/{query}.json",
+        log:
+            "logs/{ds}/baselines/{method}/{query}.log",
+        wildcard_constraints:
+            method="sift|learned",
+            query="[^/]+",
+        localrule: True
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        params:
+            name=lambda w: f"{w.query}.json",
+        script:
+            "../scripts/batch_copy.py"
+
+else:
+
+    rule baseline_query:
+        input:
+            unpack(query_image),
+            unpack(baseline_inputs),
+        output:
+            "results/{ds}/baselines/{method}/{query}.json",
+        log:
+            "logs/{ds}/baselines/{method}/{query}.log",
+        benchmark:
+            "benchmarks/{ds}/baselines/{method}/{query}.tsv"
+        wildcard_constraints:
+            method="sift|learned",
+            query="[^/]+",
+        shadow:
+            SHADOW
+        conda:
+            "../envs/refpose.yaml"
+        threads: 1
+        resources:
+            mem_mb=mem_mb("baseline_query"),
+            runtime=runtime("baseline_query"),
+        params:
+            # the image is a param as in refine_query: a missing one fails this query only
+            images=lambda w: image_root(w.ds),
+            conf=lambda w: baseline_conf(w.method),
+            refine=lambda w: refine_acceptance(),
+            sfm=baseline_sfm,  # each method's own settings only: a change of the other's re-runs nothing here
+            d2net_weights=baseline_d2net_weights,
+        script:
+            "../scripts/baseline_query.py"
 
 
 rule baseline_poses:

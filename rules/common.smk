@@ -360,14 +360,29 @@ def localization(ds, q):
     return None
 
 
-def baseline_inputs(w):
-    """What one query's baseline job reads: the model the candidates are chosen in, and the method's
-    features and 3D points (SIFT: the SfM database; learned: the re-triangulated model)."""
+def baseline_sources(w):
+    """What a baseline job of method ``w.method`` reads besides its queries: the model the candidates are
+    chosen in, and the method's features and 3D points (SIFT: the SfM database; learned: the
+    re-triangulated model)."""
     b = f"results/{w.ds}/baselines"
-    out = {"model": f"{b}/model", "initial": f"results/{w.ds}/initial/{w.query}.json"}
     if w.method == "sift":
-        return {**out, "database": f"results/{w.ds}/sfm/work_extended/database.db"}
-    return {**out, "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
+        return {"model": f"{b}/model", "database": f"results/{w.ds}/sfm/work_extended/database.db"}
+    return {"model": f"{b}/model", "learned": f"{b}/learned/model", "features": f"{b}/learned/features.npz"}
+
+
+def baseline_inputs(w):
+    """What one query's baseline job reads: :func:`baseline_sources` and the query's initial-pose record."""
+    return {**baseline_sources(w), "initial": f"results/{w.ds}/initial/{w.query}.json"}
+
+
+def baseline_sfm(w):
+    """The SfM settings a baseline job of method ``w.method`` reads (SIFT's extraction; none for learned)."""
+    return config["sfm"] if w.method == "sift" else None
+
+
+def baseline_d2net_weights(w):
+    """The D2-Net weights setting a baseline job of method ``w.method`` reads (learned only)."""
+    return config["refine"]["d2net_weights"] if w.method == "learned" else None
 
 
 def baseline_conf(job):
@@ -661,13 +676,10 @@ def all_targets(ds, exclude=()):
         t += rule_outputs("mesh_tiles", ds=ds)
     if texture_on():
         t += rule_outputs("mesh_texture", ds=ds)
-    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, compare_batch, dcre_batch, baseline_figure_batch)
-        t += [
-            f
-            for b in query_batches(ds)
-            for r in ("refine_batch", "baseline_figure_batch")
-            for f in rule_outputs(r, ds=ds, batch=b)
-        ]
+    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, baseline_*batch, compare_batch, dcre_batch)
+        bs = query_batches(ds)
+        t += [f for b in bs for r in ("refine_batch", "baseline_figure_batch") for f in rule_outputs(r, ds=ds, batch=b)]
+        t += [f for m in ("sift", "learned") for b in bs for f in rule_outputs("baseline_batch", ds=ds, method=m, batch=b)]
         if compare_features():
             t += [f for b in query_batches(ds) for f in rule_outputs("compare_batch", ds=ds, batch=b)]
         refs = ("refined", *TWIN_REFERENCES) if has_ground_truth(ds) else ("refined",)

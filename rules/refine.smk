@@ -1,6 +1,6 @@
 # Per-query iterative refinement by view synthesis (refpose.refine): one job per night query, then the
 # collected refined poses. Each job reads the mesh, its query's initial-pose record (camera and pose) and
-# its image: adding a query runs only that query's jobs.
+# its image: adding a query runs only that query's jobs (with batches, its batch's).
 #
 # refine.group_size > 1 (refpose.scale): a job of rule refine_batch refines that many queries with one
 # renderer and one set of networks (the mesh and the weights loaded once) into its folder

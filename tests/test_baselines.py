@@ -8,7 +8,7 @@ import pycolmap
 import pytest
 
 from refpose.baselines import BaselineConf, acceptance, select
-from refpose.baselines.register import register, run_query
+from refpose.baselines.register import failed_record, register, run_query
 from refpose.cameras import make_camera
 from refpose.errors import ConfigError
 from refpose.poses import Pose, axis_angle_to_rotmat, pose_difference
@@ -270,6 +270,9 @@ def test_a_query_that_cannot_be_registered_is_a_failed_record():
     )
     assert out["status"] == "failed" and "queries_with_intrinsics" in out["reason"]
     assert all(k in out for k in ("num_matches", "num_correspondences", "num_inliers", "num_effective_inliers", "seconds"))
+    # a batch job's record of a query whose job raised has a record's fields (rule baseline_batch)
+    failed = failed_record(src, "night/q.jpg", "error in the batch job: OSError: x")
+    assert set(failed) | {"seconds"} == set(out) and failed["status"] == "failed" and failed["pose"] is None
 
 
 # --- comparisons --------------------------------------------------------------------------------------

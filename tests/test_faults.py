@@ -789,7 +789,8 @@ def test_a_deleted_output_is_rebuilt_with_what_reads_it(checkout, tiny_dataset, 
         tiny_dataset, checkout / "data" / name, ignore=shutil.ignore_patterns("ground_truth", "scene.json", "preview.jpg")
     )
     cfg = tmp_path / "config.yaml"
-    cfg.write_text(yaml.safe_dump({"dataset": name, "datasets": {name: {}}}))
+    # one job per query, as the real run's check (the jobs a deleted output plans are each query's own)
+    cfg.write_text(yaml.safe_dump({"dataset": name, "datasets": {name: {}}, "refine": {"group_size": 1}}))
     rc, out = snakemake(checkout, "-n", "--configfile", str(cfg))
     assert rc == 0, out[-3000:]
     fresh = Counter(_rules_run(out))
@@ -898,8 +899,10 @@ def test_a_bad_mesh_fails_what_reads_it_naming_the_file(damage, checkout, tiny_d
     for q in (Q1, "query/night/0002.jpg"):  # one query: Q3, with its given initial pose (no day photo)
         remove_line(ds, Q, q)
         remove_line(ds, "day_night_pairs.txt", q)
-    cfg = tmp_path / "config.yaml"  # the vertex-coloured mesh.ply is what the refinement renders
-    cfg.write_text(yaml.safe_dump({"dataset": name, "datasets": {name: {}}, "mvs": {"texture": False}}))
+    cfg = tmp_path / "config.yaml"  # the vertex-coloured mesh.ply is what the refinement renders, one job per query
+    cfg.write_text(
+        yaml.safe_dump({"dataset": name, "datasets": {name: {}}, "mvs": {"texture": False}, "refine": {"group_size": 1}})
+    )
     res, q = checkout / "results" / name, to_wildcard(Q3)
     targets = [
         f"results/{name}/refined_poses.txt",

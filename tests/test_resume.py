@@ -53,7 +53,7 @@ TARGETS = [f"results/{DS}/refined_poses.txt"] + [
 CHEAP = {
     "reproducible": True,
     "mvs": {"max_image_size": 256, "coarse_planes": 48, "poisson_depth": 8},
-    "refine": {"num_iterations": 2, "fallback_features": None},
+    "refine": {"num_iterations": 2, "fallback_features": None, "group_size": 1},  # killed between two queries' jobs
     "uncertainty": {"draws": 5, "first_order_samples": 100, "monte_carlo_runs": 5, "compare_features": None},
 }
 # the JSON keys that hold measured times (seconds), at any depth, and the table columns of these names:

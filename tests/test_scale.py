@@ -219,6 +219,7 @@ def test_dry_run_plans_batch_jobs_with_group_size(tmp_path):
     # the DCRE points alike, at the refined poses and at the twin's two other references
     assert counts.get("dcre_batch") == 15 and counts.get("dcre_points") == 24 and counts.get("twin_dcre_points") == 48, counts
     assert counts.get("baseline_figure_batch") == 5 and counts.get("baseline_figure") == 24, counts  # the review sheets
+    assert counts.get("baseline_batch") == 10 and counts.get("baseline_query") == 48, counts  # each method's batches
     assert counts.get("refined_poses") == 1 and counts.get("uncertainty_query") == 24, counts
     json.dumps(counts)
 

@@ -20,11 +20,11 @@ REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "slurm-test-cluster.sh"
 DS = "tinyslurm"
 # cheap: small stereo views without propagation, a coarse mesh, two refinement iterations, one feature
-# configuration (the benchmarked jobs: 44 s of CPU time in all, measured on 2 shared cores)
+# configuration (the benchmarked jobs: 44 s of CPU time in all, measured on 2 shared cores), one job per query
 CHEAP = f"""dataset: {DS}
 datasets: {{{DS}: {{}}}}
 mvs: {{max_image_size: 192, coarse_planes: 48, propagation: false, poisson_depth: 8}}
-refine: {{num_iterations: 2, fallback_features: null}}
+refine: {{num_iterations: 2, fallback_features: null, group_size: 1}}
 uncertainty: {{compare_features: null, draws: 5}}
 reproducible: true
 """

@@ -163,6 +163,11 @@ def test_tiny_preset_end_to_end(checkout):
     cfg.write_text(text.replace("  propagation_passes: 1 ", "  propagation_passes: 2 "))
     r = snakemake(checkout, "--config", "dataset=synthtown_tiny", shadow=True)  # every job reads only what it declares
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    # the default refine.group_size (4): the 3 queries' per-query stages in one batch job each, then copied
+    ran = _rules_run(r.stdout + r.stderr)
+    batch_rules = ("refine_batch", "compare_batch", "baseline_figure_batch")
+    assert all(ran.count(b) == 1 for b in batch_rules) and ran.count("baseline_batch") == 2, ran  # sift, learned
+    assert ran.count("dcre_batch") == 3 and ran.count("dcre_points") == 3 and ran.count("twin_dcre_points") == 6, ran
     res = checkout / "results" / "synthtown_tiny"
     check = json.loads((res / "dataset_check.json").read_text())
     assert check["queries"] == 3 and check["db_images"] == 16
@@ -239,7 +244,7 @@ def test_tiny_preset_end_to_end(checkout):
     assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
     assert set(gt_mesh["completeness_10cm_by_class"]) <= {"ground", "facade", "facade_weak", "other"}
     assert abs(sum(gt_mesh["seen_share_by_class"].values()) - 1) < 1e-6
-    # the refinement: one job per query, its record, inliers and figure; all queries in refined_poses.txt
+    # the refinement: each query's record, inliers and figure; all queries in refined_poses.txt
     queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
     refined = io.read_poses(res / "refined_poses.txt")
     assert sorted(refined) == sorted(queries)
@@ -260,7 +265,12 @@ def test_tiny_preset_end_to_end(checkout):
             sel = its[rec["selected_iteration"] - 1]
             assert len(table) == sel["inliers"] and sel["effective_inliers"] > 10
         assert (res / "figures" / f"{w}.jpg").stat().st_size > 20_000
-        assert "iteration 1:" in (checkout / "logs" / "synthtown_tiny" / "refine" / f"{w}.log").read_text()
+        log = (checkout / "logs" / "synthtown_tiny" / "refine" / f"{w}.log").read_text()
+        if "rule refine_batch" in log:  # refine.group_size > 1 (the default): the iterations are in the batch's log
+            batch = Path(log.split(" refined in ")[1].split()[0])  # results/<ds>/refine_batches/<batch>
+            log = Path(checkout, "logs", *batch.parts[1:-1], f"{batch.name}.log").read_text()
+            assert rec["query"] in log, log[-2000:]
+        assert "iteration 1:" in log, log[-2000:]
     gt_ref = json.loads((res / "gt" / "refine.json").read_text())
     for key in (
         "n_queries",
@@ -487,7 +497,9 @@ def test_pipeline_never_needs_ground_truth(checkout, tiny_dataset, tmp_path):
     # preset's own test runs the default settings)
     cheap = {
         "mvs": {"max_image_size": 256, "coarse_planes": 48, "poisson_depth": 9},
-        "refine": {"num_iterations": 2},
+        # one job per query: the DAG asserted below is each query's own (with batches, the default, a query
+        # appended to the list re-runs the last batch's jobs: docs/scaling.md)
+        "refine": {"num_iterations": 2, "group_size": 1},
         "uncertainty": {"draws": 10, "first_order_samples": 200, "monte_carlo_runs": 10},
     }
     cfg.write_text(yaml.safe_dump({"dataset": "tinycopy", "datasets": {"tinycopy": {}}, **cheap}))

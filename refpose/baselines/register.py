@@ -81,6 +81,27 @@ class Source:
         raise NotImplementedError
 
 
+def failed_record(source: Source, name: str, reason: str | None, day: str | None = None) -> dict:
+    """A query's baseline record before its registration (status failed, ``reason``): the fields of
+    :func:`run_query`'s records; a batch job (rule baseline_batch) writes it for a query whose job raised."""
+    return {
+        "query": name,
+        "method": source.method,
+        "features": source.features,
+        "status": "failed",
+        "reason": reason,
+        "pose": None,
+        "day": day,
+        "candidates": [],
+        "selection": None,
+        "num_matches": 0,
+        "num_correspondences": 0,
+        "num_inliers": 0,
+        "num_effective_inliers": 0,
+        "mean_reprojection_error_px": None,
+    }
+
+
 def run_query(source: Source, initial: dict, images, selection_model, conf: BaselineConf, accept) -> dict:
     """The baseline record of one query from its initial-pose record (initial/<query>.json: name, camera,
     day photo, initial pose): {query, method, features, status, reason, pose, candidates, selection,
@@ -92,22 +113,7 @@ def run_query(source: Source, initial: dict, images, selection_model, conf: Base
 
     t0 = time.perf_counter()
     name = initial["query"]
-    out = {
-        "query": name,
-        "method": source.method,
-        "features": source.features,
-        "status": "failed",
-        "reason": None,
-        "pose": None,
-        "day": initial.get("day"),
-        "candidates": [],
-        "selection": None,
-        "num_matches": 0,
-        "num_correspondences": 0,
-        "num_inliers": 0,
-        "num_effective_inliers": 0,
-        "mean_reprojection_error_px": None,
-    }
+    out = failed_record(source, name, None, initial.get("day"))
 
     def done(reason=None):
         if reason:

@@ -38,7 +38,8 @@ rule baseline_learned_model:
         SHADOW
     conda:
         "../envs/refpose.yaml"
-    threads: 2
+    # one thread: a 2-thread job on 2 cores waited for the run's end (docs/scaling.md), with its 24 query jobs
+    threads: 1
     resources:
         mem_mb=mem_mb("baseline_learned_model"),
         runtime=runtime("baseline_learned_model"),

@@ -243,11 +243,14 @@ def batch_queries(w):
 
 
 def batch_of(w, folder):
-    """results/<ds>/<folder>/<batch>: the folder of the batch holding query ``w.query``."""
+    """results/<ds>/<folder>/<batch>: the folder of the batch holding query ``w.query``. A name that is no
+    query's (another rule's file that the copy rule's pattern also matches, e.g. the learned model's
+    baselines/learned/report.json) gets a folder that nothing writes: that rule then is no candidate,
+    and a target of no query fails with this name among its missing inputs."""
     for b, qs in query_batches(w.ds).items():
         if w.query in qs:
             return f"results/{w.ds}/{folder}/{b}"
-    raise WorkflowError(f"dataset '{w.ds}' has no query {from_wildcard(w.query)!r}")
+    return f"results/{w.ds}/{folder}/no-batch-holds-query-{w.query}"
 
 
 def query_batch(w):

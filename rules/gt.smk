@@ -39,7 +39,7 @@ rule gt_mesh:
         SHADOW
     conda:
         "../envs/refpose.yaml"
-    threads: 2
+    threads: 1  # its script takes no thread count; a 2-thread job on 2 cores waited for the run's end
     resources:
         mem_mb=mem_mb("gt_mesh"),
         runtime=runtime("gt_mesh"),

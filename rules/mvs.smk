@@ -110,7 +110,9 @@ rule mesh_texture:
         SHADOW
     conda:
         "../envs/refpose.yaml"
-    threads: 2
+    # one thread: on 2 cores a 2-thread job waits until two jobs end together (2.4 min after mvs_mesh in the
+    # 2026-12-25 demo), and its second thread saved 2.6 of 44 s (the same texture: docs/scaling.md)
+    threads: 1
     resources:
         mem_mb=mem_mb("mesh_texture"),
         runtime=runtime("mesh_texture"),

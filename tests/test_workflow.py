@@ -393,6 +393,7 @@ def test_tiny_preset_end_to_end(checkout):
         "gt_baselines",
         "gt_uncertainty",
         "twin_dcre_points",
+        "dcre_batch",  # in batches, the twin's DCRE points at the true poses (ref=truth)
         "table1_twin",
     }, readers
     # the figures are in the Snakemake report

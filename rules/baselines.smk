@@ -1,6 +1,7 @@
 # Registration baselines (the paper's Sect. 5.3; refpose.baselines): every night query registered directly
 # against the model with COLMAP SIFT and with learned features (on the model re-triangulated with them),
-# one job per query and method, compared with the refined poses.
+# one job per query and method (or per batch of refine.group_size queries: rule baseline_batch), compared
+# with the refined poses.
 
 
 rule baseline_model:

@@ -55,7 +55,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 def copy_file(src: str | Path, dst: str | Path) -> None:
     """Copy ``src`` to ``dst`` whole or not at all (:func:`atomic_path`): a batch's outputs copied to
-    their per-query files (rules refine_query, refine_compare, dcre_points, sensitivity_cell)."""
+    their per-query files (the copy rules of the batches: refine_query, refine_compare, sensitivity_cell and
+    scripts/batch_copy.py's)."""
     import shutil
 
     with atomic_path(dst) as tmp:

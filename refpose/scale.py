@@ -16,9 +16,7 @@ from dataclasses import dataclass, fields
 
 @dataclass(frozen=True)
 class ScaleConf:
-    group_size: int = (
-        4  # queries per job of the per-query stages (1: one job per query; more: rule refine_batch and the other *_batch rules)
-    )
+    group_size: int = 4  # queries per job of the per-query stages (1: one job per query; more: the *_batch rules)
     tiles: bool = False  # render from the mesh's tiles (rule mesh_tiles) that the query's view reaches
     tile_size_m: float = 20.0  # side of a tile's grid cell (metres, in the mesh's x and y)
     tile_margin_m: float = 5.0  # the tiles loaded cover the view from anywhere this close to the pose ...

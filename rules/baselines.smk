@@ -211,8 +211,7 @@ if SCALE.group_size > 1:
         threads: 1
         params:
             queries=batch_queries,
-            # as in baseline_figure: a missing image gives its query a sheet saying so
-            image=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)],
+            image=batch_images,  # as in baseline_figure: a missing image gives its query a sheet saying so
             refine=lambda w: refine_settings(),
         script:
             "../scripts/baseline_figure.py"

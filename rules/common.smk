@@ -300,6 +300,12 @@ def batch_inputs(w):
     }
 
 
+def batch_images(w):
+    """The image paths of batch ``w.batch``'s queries, in its order (a param, as one query's ``image``:
+    a missing or broken image fails its query only)."""
+    return [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)]
+
+
 def batch_files(w, pattern):
     """``pattern`` (with {ds} and {query}) for each query of batch ``w.batch``, in the batch's order."""
     return [pattern.format(ds=w.ds, query=q) for q in batch_queries(w)]
@@ -679,14 +685,12 @@ def all_targets(ds, exclude=()):
         t += rule_outputs("mesh_tiles", ds=ds)
     if texture_on():
         t += rule_outputs("mesh_texture", ds=ds)
-    if SCALE.group_size > 1:  # the batches' folders (rules refine_batch, baseline_*batch, compare_batch, dcre_batch)
-        bs = query_batches(ds)
-        t += [f for b in bs for r in ("refine_batch", "baseline_figure_batch") for f in rule_outputs(r, ds=ds, batch=b)]
-        t += [f for m in ("sift", "learned") for b in bs for f in rule_outputs("baseline_batch", ds=ds, method=m, batch=b)]
-        if compare_features():
-            t += [f for b in query_batches(ds) for f in rule_outputs("compare_batch", ds=ds, batch=b)]
+    if SCALE.group_size > 1:  # the batches' folders: each batch rule with its other wildcards
         refs = ("refined", *TWIN_REFERENCES) if has_ground_truth(ds) else ("refined",)
-        t += [f for r in refs for b in query_batches(ds) for f in rule_outputs("dcre_batch", ds=ds, ref=r, batch=b)]
+        per_batch = [("refine_batch", {}), ("baseline_figure_batch", {})]
+        per_batch += [("baseline_batch", {"method": m}) for m in METHODS] + [("dcre_batch", {"ref": r}) for r in refs]
+        per_batch += [("compare_batch", {})] if compare_features() else []
+        t += [f for b in query_batches(ds) for name, wc in per_batch for f in rule_outputs(name, ds=ds, batch=b, **wc)]
     if invsfm_on():
         t += [f for name in INVSFM_RULES for f in rule_outputs(name, ds=ds)]
     if compare_features():

@@ -33,8 +33,7 @@ if SCALE.group_size > 1:
             runtime=batch_runtime(),
         params:
             queries=batch_queries,
-            # as in refine_query: a missing or broken image fails its query only
-            images=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in batch_queries(w)],
+            images=batch_images,
             refine=lambda w: refine_settings(),
             tiles=tile_settings(),
             invsfm=lambda w: invsfm_settings(),

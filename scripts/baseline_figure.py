@@ -14,6 +14,7 @@ import torch
 
 from refpose import io
 from refpose.baselines.review import error_sheet, review_sheet
+from refpose.names import from_wildcard
 from refpose.refine import RefineConf, make_refiner
 from refpose.smk import rule_log
 
@@ -29,8 +30,10 @@ with rule_log(snakemake):
     with io.atomic_dir(out.batch) if batch else contextlib.nullcontext() as folder:
         outs = [Path(folder) / f"{q}.jpg" for q in p.queries] if batch else [out[0]]
         for i, (image, out_file) in enumerate(zip(images, outs, strict=True)):
-            initial = io.read_json(lists["initial"][i])
+            name = from_wildcard(p.queries[i] if batch else snakemake.wildcards.query)
             try:
+                initial = io.read_json(lists["initial"][i])
+                name = initial["query"]
                 sheet = review_sheet(
                     image,
                     initial,
@@ -42,7 +45,7 @@ with rule_log(snakemake):
             except Exception as e:
                 if not batch:
                     raise
-                log.warning(f"{initial['query']}: no review sheet ({type(e).__name__}: {e})", exc_info=True)
-                sheet = error_sheet(initial["query"], f"error in the batch job: {type(e).__name__}: {e}")
+                log.warning(f"{name}: no review sheet ({type(e).__name__}: {e})", exc_info=True)
+                sheet = error_sheet(name, f"error in the batch job: {type(e).__name__}: {e}")
             io.write_image(out_file, sheet, quality=88)
-            log.info(f"{initial['query']}: review sheet ({i + 1}/{len(outs)})")
+            log.info(f"{name}: review sheet ({i + 1}/{len(outs)})")

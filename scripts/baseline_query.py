@@ -36,12 +36,12 @@ with rule_log(snakemake):
 
         source = LearnedSource(Path(inp.learned), Path(inp.features), conf, p.d2net_weights)
         selection = read_model(Path(inp.model))  # the images are chosen in the SIFT model, the same for both
-    initials = list(inp.initial) if batch else [inp.initial]
+    initials, accept = (list(inp.initial) if batch else [inp.initial]), acceptance(p.refine)
     with io.atomic_dir(out.batch) if batch else contextlib.nullcontext() as folder:
         outs = [Path(folder) / f"{q}.json" for q in p.queries] if batch else [out[0]]
         for i, (initial, out_file) in enumerate(zip(initials, outs, strict=True)):
             try:
-                record = run_query(source, io.read_json(initial), Path(p.images), selection, conf, acceptance(p.refine))
+                record = run_query(source, io.read_json(initial), Path(p.images), selection, conf, accept)
             except Exception as e:  # in a batch this query only
                 if not batch:
                     raise

@@ -1,6 +1,7 @@
 """Snakemake entry point of the rules that copy one query's file out of its batch's folder when queries
-run in batches (refine.group_size > 1): dcre_points and twin_dcre_points (rule dcre_batch's tables) and
-baseline_figure (rule baseline_figure_batch's sheets); params.name is the file in the folder."""
+run in batches (refine.group_size > 1): dcre_points and twin_dcre_points (rule dcre_batch's tables),
+baseline_query (rule baseline_batch's records) and baseline_figure (rule baseline_figure_batch's sheets);
+params.name is the file in the folder."""
 
 import logging
 import sys

@@ -336,3 +336,80 @@ def texture_figure(
             panels.append(_label(p, text + (" (middle, full resolution)" if crop else "")))
         rows.append(np.concatenate(panels, 1))
     return np.concatenate(rows, 0)
+
+
+def mesh_error_map(samples: dict, path, title: str, tolerance_m: float = 0.10, cell_m: float = 1.0) -> None:
+    """Where a mesh is wrong and what it misses, against the true surface (rule gt_mesh), in three panels:
+    a plan view (x, y; z up) of the share of the mesh's samples farther than ``tolerance_m`` from the true
+    surface, per ``cell_m`` cell; the same of the true surface that two database images see and the mesh
+    misses by more than ``tolerance_m``; and, per 0.5 m of height, the share of the mesh's samples beyond
+    the tolerance (surface floating above the roofs shows at the buildings' height and above).
+    ``samples``: :func:`refpose.gt.mesh.evaluate`'s (``mesh``, ``accuracy``, ``true``, ``distance``)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    S, acc = np.asarray(samples["mesh"], float), np.asarray(samples["accuracy"], float)
+    T, dist = np.asarray(samples["true"], float), np.asarray(samples["distance"], float)
+    both = np.concatenate([S[:, :2], T[:, :2]]) if len(T) else S[:, :2]
+    lo = np.floor(both.min(0) / cell_m) * cell_m
+    hi = np.ceil(both.max(0) / cell_m) * cell_m + cell_m
+    edges = [np.arange(lo[k], hi[k] + cell_m / 2, cell_m) for k in (0, 1)]
+
+    def share_map(X, bad):
+        n, _, _ = np.histogram2d(X[:, 0], X[:, 1], bins=edges)
+        b, _, _ = np.histogram2d(X[:, 0], X[:, 1], bins=edges, weights=bad.astype(float))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, b / n, np.nan).T  # rows: y
+
+    fig = Figure(figsize=(15, 5.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 3, width_ratios=[1, 1, 0.7])
+    cm = f"{tolerance_m * 100:g} cm"
+    panels = (
+        (S, acc > tolerance_m, f"mesh farther than {cm} from the true surface: {np.mean(acc > tolerance_m):.1%}"),
+        (
+            T,
+            dist > tolerance_m,
+            f"seen true surface the mesh misses by {cm}: {np.mean(dist > tolerance_m):.1%}" if len(T) else "no true surface seen",
+        ),
+    )
+    for ax, (X, bad, label) in zip(axes[:2], panels):
+        ax.set_facecolor("0.85")  # no samples
+        if len(X):
+            im = ax.imshow(
+                share_map(X, bad),
+                origin="lower",
+                extent=(lo[0], hi[0], lo[1], hi[1]),
+                cmap="magma_r",
+                vmin=0,
+                vmax=1,
+                interpolation="nearest",
+            )
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(label, fontsize=10)
+    if len(S) or len(T):
+        fig.colorbar(im, ax=axes[:2], shrink=0.8, label=f"share of the {cell_m:g} m cell's samples (grey: none)")
+    ax = axes[2]
+    z = S[:, 2]
+    edges_z = np.arange(np.floor(z.min()), np.ceil(z.max()) + 0.5, 0.5)
+    n, _ = np.histogram(z, edges_z)
+    b, _ = np.histogram(z[acc > tolerance_m], edges_z)
+    mid = (edges_z[:-1] + edges_z[1:]) / 2
+    keep = n > 0
+    ax.barh(
+        mid[keep],
+        (n / n.sum())[keep] / max((n / n.sum()).max(), 1e-12),
+        height=0.45,
+        color="0.8",
+        label="the mesh's area (largest = 1)",
+    )
+    ax.barh(mid[keep], (b / np.maximum(n, 1))[keep], height=0.25, color="#c0392b", label=f"share beyond {cm}")
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("share")
+    ax.set_ylabel("height z [m]")
+    ax.set_title("the mesh by height (0.5 m bins)", fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.suptitle(title)
+    fig.savefig(path, format="png", dpi=100)

@@ -30,7 +30,13 @@ rule gt_mesh:
         gt_poses="data/{ds}/ground_truth/poses.txt",
         mesh="results/{ds}/mesh/mesh.ply",
     output:
-        "results/{ds}/gt/mesh.json",
+        report="results/{ds}/gt/mesh.json",
+        figure=report(
+            "results/{ds}/figures/mesh_errors.png",
+            caption="../report/mesh_errors.rst",
+            category="Mesh",
+            labels={"dataset": "{ds}", "figure": "where the mesh is wrong or missing"},
+        ),
     log:
         "logs/{ds}/gt_mesh.log",
     benchmark:

@@ -244,6 +244,11 @@ def test_tiny_preset_end_to_end(checkout):
     assert gt_mesh["accuracy_median_m"] < 0.06 and gt_mesh["completeness_10cm"] > 0.4
     assert set(gt_mesh["completeness_10cm_by_class"]) <= {"ground", "facade", "facade_weak", "other"}
     assert abs(sum(gt_mesh["seen_share_by_class"].values()) - 1) < 1e-6
+    # where the tail lies: each class's share of the mesh, and of its samples beyond 10 cm, sum to 1
+    by_class = gt_mesh["accuracy_by_class"].values()
+    assert abs(sum(c["mesh_share"] for c in by_class) - 1) < 1e-6
+    assert gt_mesh["accuracy_beyond_10cm"] == 0 or abs(sum(c["share_of_beyond_10cm"] for c in by_class) - 1) < 1e-6
+    assert (res / "figures" / "mesh_errors.png").stat().st_size > 10_000
     # the refinement: each query's record, inliers and figure; all queries in refined_poses.txt
     queries = io.read_cameras(checkout / "data" / "synthtown_tiny" / "queries_with_intrinsics.txt")
     refined = io.read_poses(res / "refined_poses.txt")
@@ -407,6 +412,7 @@ def test_tiny_preset_end_to_end(checkout):
         assert sum(n.endswith(q.replace("/", "__") + ".jpg") for n in names) == 2, q
     assert any(n.endswith("baselines_cumulative.png") for n in names)
     assert any(n.endswith("uncertainty_calibration.png") for n in names)
+    assert any(n.endswith("mesh_errors.png") for n in names)
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr

@@ -6,6 +6,10 @@ import numpy as np
 
 from ..poses import Pose, pose_difference
 
+# metres: "within 10 cm of the true surface", the tolerance of gt/mesh.json (completeness_10cm,
+# accuracy_beyond_10cm, the error map) and of gt/refine.json's mesh in each query's view
+MESH_TOLERANCE_M = 0.10
+
 
 def errors(est: dict[str, Pose], truth: dict[str, Pose], names) -> dict[str, tuple[float, float]]:
     """{name: (position error m, rotation error deg)} for the ``names`` that have an estimate."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..poses import Pose
-from .common import errors, fraction, median, p90, within
+from .common import MESH_TOLERANCE_M, errors, fraction, median, p90, within
 
 THRESHOLDS = ((0.25, 1.0), (0.25, 2.0), (0.5, 5.0), (5.0, 10.0))
 
@@ -44,9 +44,6 @@ def evaluate(summary: dict, refined: dict[str, Pose], truth: dict[str, Pose]) ->
     # accepted poses that are wrong (false accepts) and failed queries whose pose was right
     out["accepted_but_outside_0.5m_5deg"] = sorted(q for q in accepted if q in e1 and not (e1[q][0] <= 0.5 and e1[q][1] <= 5))
     return out
-
-
-MESH_TOLERANCE_M = 0.10  # "within 10 cm of the true surface", as gt/mesh.json's completeness
 
 
 def mesh_in_view(mesh_renderer, truth_renderer, camera, pose: Pose, tolerance: float = MESH_TOLERANCE_M) -> dict:

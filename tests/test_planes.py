@@ -135,3 +135,50 @@ def test_the_fusion_step_adds_the_fill_to_the_cloud():
     assert np.abs(P[len(Pw) :, 1]).max() < 1e-6  # on the wall
     assert any(abs(d[1]) > 0.99 for d in report["directions"])  # the wall's normal among the orientations
     assert np.allclose(np.asarray(out.colors)[len(Pw) :], 0.25)
+
+
+def _hole_box(v, pad=1):
+    """The pixel box (x0, y0, x1, y1) of the hole of :func:`_outside_the_hole` in view ``v``."""
+    corners = np.array([[x, 0.0, z] for x in (-1.5, 1.5) for z in (1.25, 2.75)])
+    uv = (corners @ v.R.T + v.t) @ v.K.T
+    uv = uv[:, :2] / uv[:, 2:]
+    x0, y0 = np.floor(uv.min(0)).astype(int) - pad
+    x1, y1 = np.ceil(uv.max(0)).astype(int) + pad
+    return max(0, x0), max(0, y0), x1, y1
+
+
+def test_texture_map_is_the_windowed_standard_deviation():
+    """On a checkerboard of grey 0 and 1 (0 and 255 levels), the map inside the border equals NumPy's
+    standard deviation of each 7 × 7 window, in grey levels (about 127); a flat image has none."""
+    from refpose.mvs.planes import texture_map
+
+    img = (np.indices((40, 40)).sum(0) % 2).astype(np.float32)
+    tex = texture_map(img, window=7)
+    ref = np.array([[img[y - 3 : y + 4, x - 3 : x + 4].std() * 255 for x in range(3, 37)] for y in range(3, 37)])
+    np.testing.assert_allclose(tex[3:37, 3:37], ref, rtol=1e-4)
+    assert np.abs(texture_map(np.full((20, 20), 0.4, np.float32))).max() < 1e-2
+
+
+def test_the_texture_gate_fills_a_flat_hole_and_not_a_textured_one():
+    """plane_max_texture: the hole of the first test, where the views' images are flat (a weak wall that
+    stereo cannot match) is filled as without the gate; where they are textured (stereo could have found
+    the depth there, and a hole means something else) nothing is added in the hole."""
+    Pw, Nw = _wall(0.0, -5, 5, 0, 4, keep=_outside_the_hole)
+    views = _views()
+    depth = {n: _wall_depth(v) for n, v in views.items()}
+    rng = np.random.default_rng(0)
+    flat = {n: np.full((240, 320), 0.5, np.float32) for n in views}
+    textured = {}
+    for n, v in views.items():
+        img = np.full((240, 320), 0.5, np.float32)
+        x0, y0, x1, y1 = _hole_box(v, pad=4)
+        img[y0:y1, x0:x1] = rng.uniform(0.2, 0.8, (y1 - y0, x1 - x0))  # texture over the hole in every view
+        textured[n] = img
+    conf = PlaneConf(plane_min_points=500, plane_close_m=0.5, plane_max_texture=2.0)
+    args = (Pw, Nw, np.full((len(Pw), 3), 0.5), views, depth, np.array([[0.0, 1.0, 0.0]]))
+    X_open, *_ = fill_planes(*args, CONF, CELL)
+    X_flat, *_ = fill_planes(*args, conf, CELL, read_gray=flat.__getitem__)
+    X_tex, *_ = fill_planes(*args, conf, CELL, read_gray=textured.__getitem__)
+    assert len(X_open) > 0 and np.array_equal(X_flat, X_open)
+    in_hole = (np.abs(X_tex[:, 0]) < 1.4) & (np.abs(X_tex[:, 2] - 2.0) < 0.65)
+    assert not in_hole.any()

@@ -122,6 +122,9 @@ class PlaneConf(Section):
     plane_min_views: int = 2  # ... or where fewer views than this see it
     plane_min_support: int = 1  # ... or where fewer views' own depth maps than this have a depth there (within plane_tolerance)
     plane_max_facades: int = 4  # horizontal plane orientations besides the up direction
+    # fill only where the views see a flat image: the median, over the views that see a candidate, of the
+    # standard deviation of the grey levels (0..255) in a 7 x 7 window at it, at most this (0: any texture)
+    plane_max_texture: float = 0.0
 
 
 STEP_CONFS = {

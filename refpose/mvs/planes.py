@@ -47,6 +47,18 @@ log = logging.getLogger(__name__)
 
 PART_CELL_M = 0.2  # the grid on which a plane's points are split into connected parts
 SPLAT = 4  # the fused points are splatted into each view at 1/SPLAT of its resolution
+TEXTURE_WINDOW = 7  # pixels: the window of the image texture that plane_max_texture bounds (the stereo's NCC window)
+
+
+def texture_map(gray: np.ndarray, window: int = TEXTURE_WINDOW) -> np.ndarray:
+    """The standard deviation of the grey levels ``gray`` (H×W, 0..1) in a ``window`` × ``window`` window
+    around each pixel, in grey levels (0..255), float32."""
+    import cv2
+
+    g = gray.astype(np.float32) * 255.0
+    k = (window, window)
+    mu = cv2.boxFilter(g, -1, k)
+    return np.sqrt(np.maximum(cv2.boxFilter(g * g, -1, k) - mu * mu, 0))
 
 
 def _fit(Q: np.ndarray) -> tuple[np.ndarray, float]:
@@ -155,16 +167,23 @@ def splat_depths(P: np.ndarray, views: dict, shapes: dict) -> dict:
     return out
 
 
-def check_candidates(X: np.ndarray, n: np.ndarray, views: dict, confirmed: dict, depth: dict, conf: PlaneConf) -> np.ndarray:
+def check_candidates(
+    X: np.ndarray, n: np.ndarray, views: dict, confirmed: dict, depth: dict, conf: PlaneConf, texture: dict | None = None
+) -> np.ndarray:
     """Which of the points ``X`` on the plane of normal ``n`` to keep (module doc, step 3): seen by at least
     ``plane_min_views`` views, seen through by at most ``plane_max_violations`` of them (by the
     ``confirmed`` depths), and where ``plane_min_support`` views' own depth maps (``depth``) have a depth
-    within ``plane_tolerance`` of it."""
+    within ``plane_tolerance`` of it. With ``texture`` ({name: :func:`texture_map`}) and
+    ``plane_max_texture`` > 0, also where at least half of the views that see it see a flat image there
+    (texture at most ``plane_max_texture``): stereo fails there, not where an occlusion or a wrong depth
+    left the hole."""
     from .fusion import _project, sample_depth
 
     seen = np.zeros(len(X), np.int64)
     through = np.zeros(len(X), np.int64)
     support = np.zeros(len(X), np.int64)
+    flat = np.zeros(len(X), np.int64)
+    flat_test = texture is not None and conf.plane_max_texture > 0
     for name, D in confirmed.items():
         v = views[name]
         uv, z = _project(v, X)
@@ -183,17 +202,23 @@ def check_candidates(X: np.ndarray, n: np.ndarray, views: dict, confirmed: dict,
             occluded = d < zz * (1 - conf.plane_tolerance)
         seen[inside] += ~occluded
         through[inside] += behind
+        if flat_test:
+            tex, _ = sample_depth(texture[name], uv[inside])  # the window's texture at the nearest pixel
+            with np.errstate(invalid="ignore"):
+                flat[inside] += ~occluded & (tex <= conf.plane_max_texture)
         if conf.plane_min_support > 0:
             own, _ = sample_depth(depth[name], uv[inside])
             with np.errstate(invalid="ignore"):
                 support[inside] += np.abs(own - zz) <= conf.plane_tolerance * zz
-    return (seen >= conf.plane_min_views) & (through <= conf.plane_max_violations * seen) & (support >= conf.plane_min_support)
+    keep = (seen >= conf.plane_min_views) & (through <= conf.plane_max_violations * seen) & (support >= conf.plane_min_support)
+    return keep & (2 * flat >= seen) if flat_test else keep
 
 
-def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf: PlaneConf, cell: float):
+def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf: PlaneConf, cell: float, read_gray=None):
     """(points (M, 3), normals, colours) to add to the fused cloud ``P`` (normals ``N``, colours ``C`` in
     0..1), and the report: the planes of ``directions`` filled at ``cell`` metres (module doc). ``views``:
-    the workspace's views (refpose.mvs.workspace.View), ``depth`` their depth maps ({name: H×W})."""
+    the workspace's views (refpose.mvs.workspace.View), ``depth`` their depth maps ({name: H×W});
+    ``read_gray``: name -> the view's grey image (0..1), which ``plane_max_texture`` > 0 needs."""
     from scipy import ndimage
     from scipy.spatial import cKDTree
 
@@ -203,6 +228,11 @@ def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf:
     if not planes:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), {"planes": [], "added_points": 0}
     confirmed = splat_depths(P, views, {name: D.shape for name, D in depth.items()})
+    texture = None
+    if conf.plane_max_texture > 0:
+        if read_gray is None:
+            raise ValueError("plane_max_texture needs the views' images (read_gray)")
+        texture = {name: texture_map(read_gray(name)) for name in depth}
     tree = cKDTree(P)
     st = ndimage.generate_binary_structure(2, 1)
     close = max(1, int(round(conf.plane_close_m / cell)))
@@ -220,7 +250,7 @@ def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf:
         region = ndimage.binary_fill_holes(padded)
         cand = np.argwhere(region & ~ndimage.binary_dilation(occ, st))
         X = o + ((cand + 0.5) * cell + lo) @ np.stack([u, v])
-        keep = check_candidates(X, n, views, confirmed, depth, conf) if len(X) else np.zeros(0, bool)
+        keep = check_candidates(X, n, views, confirmed, depth, conf, texture) if len(X) else np.zeros(0, bool)
         sign = 1.0 if np.mean(N[idx] @ n) >= 0 else -1.0
         add_p.append(X[keep])
         add_n.append(np.repeat((sign * n)[None], int(keep.sum()), 0))

@@ -88,6 +88,7 @@ properties:
       plane_min_support: {type: integer, minimum: 0, default: 1, description: "a fill point is dropped where fewer views than this have a depth within plane_tolerance of it in their own depth maps (0: no such test)"}
       plane_max_facades: {type: integer, minimum: 0, default: 4, description: "horizontal plane orientations (facade normals) the fill looks for besides the up direction"}
       plane_max_texture: {type: number, minimum: 0, default: 0.0, description: "fill only where at least half of the views that see a candidate see a flat image there: the standard deviation of the grey levels (0..255) in a 7 x 7 window at most this (0: any texture)"}
+      plane_max_colour_spread: {type: number, minimum: 0, default: 0.0, description: "fill only where the views that see a candidate agree on its colour: the robust standard deviation across them of the chromaticity (r, g)/(r+g+b) of the 7 x 7 mean colour there, x 255, at most this (0: no such test)"}
       poisson_depth: {type: integer, minimum: 6, maximum: 13, default: 11}
       density_quantile: {type: number, minimum: 0, maximum: 1, default: 0.02}
       trim_distance: {type: number, exclusiveMinimum: 0, default: 0.1, description: metres; mesh farther from every fused point is removed}

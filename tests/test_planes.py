@@ -182,3 +182,53 @@ def test_the_texture_gate_fills_a_flat_hole_and_not_a_textured_one():
     assert len(X_open) > 0 and np.array_equal(X_flat, X_open)
     in_hole = (np.abs(X_tex[:, 0]) < 1.4) & (np.abs(X_tex[:, 2] - 2.0) < 0.65)
     assert not in_hole.any()
+
+
+def test_colour_spread_is_the_robust_spread_of_the_views_chromaticity():
+    """colour_spread against NumPy: three views that see a point, whose chromaticity maps are constant
+    with known values; the fourth view is behind a confirmed depth (occluded) and does not count."""
+    from refpose.mvs.planes import chromaticity_map, colour_spread
+
+    views = _views()
+    names = list(views)[:4]
+    X = np.array([[0.0, 0.0, 2.0]])
+    confirmed, chroma, values = {}, {}, [0.30, 0.34, 0.35]
+    for j, n in enumerate(names):
+        v = views[n]
+        z = float((v.R @ X[0] + v.t)[2])
+        confirmed[n] = np.full((240, 320), 0.5 * z if j == 3 else np.nan, np.float32)  # view 4: a surface in front
+        rgb = np.zeros((240, 320, 3), np.float32)
+        r = values[j] if j < 3 else 0.9
+        rgb[..., 0], rgb[..., 1], rgb[..., 2] = 300 * r, 300 * 0.3, 300 * (0.7 - r)
+        chroma[n] = chromaticity_map(rgb)
+    got = colour_spread(X, {n: views[n] for n in names}, confirmed, chroma, tolerance=0.05)
+    r = np.array(values)
+    ref = 1.4826 * 255 * np.median(np.abs(r - np.median(r)))  # the r channel; g is the same in every view
+    np.testing.assert_allclose(got, [ref], rtol=1e-3)
+    lone = {n: confirmed[n] if n == names[0] else np.full((240, 320), 0.1, np.float32) for n in names}
+    assert np.isnan(colour_spread(X, views, lone, chroma, 0.05))[0]  # one view sees it: no spread
+
+
+def test_the_colour_gate_fills_a_hole_the_views_agree_on_and_not_one_they_do_not():
+    """plane_max_colour_spread: the hole of the first test, where every view sees the same colour (one
+    wall, whatever each view's exposure) is filled as without the gate; where each view sees another colour
+    there (the sky, or what lies behind a gap) nothing is added in the hole."""
+    Pw, Nw = _wall(0.0, -5, 5, 0, 4, keep=_outside_the_hole)
+    views = _views()
+    depth = {n: _wall_depth(v) for n, v in views.items()}
+    wall = np.array([120.0, 100.0, 80.0])
+    same, other = {}, {}
+    for j, (n, v) in enumerate(views.items()):
+        same[n] = np.broadcast_to(wall * (0.7 + 0.2 * j), (240, 320, 3)).copy()  # another exposure in each view
+        img = np.broadcast_to(wall, (240, 320, 3)).copy()
+        x0, y0, x1, y1 = _hole_box(v, pad=4)
+        img[y0:y1, x0:x1] = [[90.0, 110.0, 130.0], [130.0, 100.0, 60.0], [70.0, 120.0, 100.0], [100.0, 90.0, 140.0]][j]
+        other[n] = img
+    conf = PlaneConf(plane_min_points=500, plane_close_m=0.5, plane_max_colour_spread=1.0)
+    args = (Pw, Nw, np.full((len(Pw), 3), 0.5), views, depth, np.array([[0.0, 1.0, 0.0]]))
+    X_open, *_ = fill_planes(*args, CONF, CELL)
+    X_same, *_ = fill_planes(*args, conf, CELL, read_rgb=same.__getitem__)
+    X_other, *_ = fill_planes(*args, conf, CELL, read_rgb=other.__getitem__)
+    assert len(X_open) > 0 and np.array_equal(X_same, X_open)
+    in_hole = (np.abs(X_other[:, 0]) < 1.4) & (np.abs(X_other[:, 2] - 2.0) < 0.65)
+    assert not in_hole.any()

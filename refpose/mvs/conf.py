@@ -125,6 +125,9 @@ class PlaneConf(Section):
     # fill only where the views see a flat image: the median, over the views that see a candidate, of the
     # standard deviation of the grey levels (0..255) in a 7 x 7 window at it, at most this (0: any texture)
     plane_max_texture: float = 0.0
+    # fill only where the views agree on the colour: the robust std (1.4826 x MAD) over the views that see a
+    # candidate of the chromaticity of the 7 x 7 mean colour there, x 255, at most this (0: no such test)
+    plane_max_colour_spread: float = 0.0
 
 
 STEP_CONFS = {

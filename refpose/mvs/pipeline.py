@@ -217,7 +217,9 @@ def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int
     n_fused = len(pcd.points)
     plane_report = None
     if pconf.plane_fill:
-        pcd, plane_report = _fill_planes(pcd, views, depth, pconf, fconf.voxel, lambda n: ws.read_gray(work, n))
+        pcd, plane_report = _fill_planes(
+            pcd, views, depth, pconf, fconf.voxel, lambda n: ws.read_gray(work, n), lambda n: ws.read_rgb(work, n)
+        )
     with io.atomic_path(out_ply) as tmp:
         o3d.io.write_point_cloud(str(tmp), pcd)
     report = {
@@ -233,7 +235,7 @@ def run_fusion(work: Path, out_ply: Path, conf: dict | None = None, threads: int
     return report
 
 
-def _fill_planes(pcd, views: dict, depth: dict, pconf, cell: float, read_gray=None):
+def _fill_planes(pcd, views: dict, depth: dict, pconf, cell: float, read_gray=None, read_rgb=None):
     """(the cloud with the planar fill's points added, the fill's report): refpose.mvs.planes on the
     dominant orientations of the fused points and the views' image y axes."""
     import open3d as o3d
@@ -244,7 +246,7 @@ def _fill_planes(pcd, views: dict, depth: dict, pconf, cell: float, read_gray=No
     rng = np.random.default_rng(0)  # the orientations from a fixed sample: the local PCA of every point would take minutes
     sample = P[rng.choice(len(P), min(len(P), 200_000), replace=False)]
     dirs = ws.plane_directions(sample, np.array([views[n].R[1] for n in depth]), pconf.plane_max_facades)
-    Xa, Na, Ca, report = fill_planes(P, N, C, views, depth, dirs, pconf, cell, read_gray)
+    Xa, Na, Ca, report = fill_planes(P, N, C, views, depth, dirs, pconf, cell, read_gray, read_rgb)
     report["directions"] = [[round(float(x), 4) for x in d] for d in dirs]
     log.info(f"plane fill: {len(Xa)} points added to {len(P)} on {len(report['planes'])} planes")
     if not len(Xa):

@@ -27,6 +27,12 @@ and signs give fused points on its plane. Here:
    the walls to be filled, and they would veto them. But a candidate also needs ``plane_min_support``
    views whose own depth map has a depth within ``plane_tolerance`` of it: stereo finds some depths on a
    weak wall, right or wrong, and none in the empty space between two buildings whose facades line up.
+4. **Image gates** (both off by default). ``plane_max_texture``: the views must see a flat image there
+   (the median over them of the 7×7 grey-level std) — stereo misses flat walls, while a textured hole is
+   more likely open space or a surface off the plane. ``plane_max_colour_spread``: the views must agree on
+   the colour there (the robust spread across them of the 7×7 mean colour's chromaticity, which exposure
+   does not change) — a point on the true surface looks the same from every view, one in front of or
+   behind it projects onto different things.
 
 The kept points take the colour of the nearest fused point and the plane's normal, oriented as its own
 points'. They are added to the fused cloud before Poisson; ``fusion_report.json`` (``plane_fill``) lists
@@ -59,6 +65,49 @@ def texture_map(gray: np.ndarray, window: int = TEXTURE_WINDOW) -> np.ndarray:
     k = (window, window)
     mu = cv2.boxFilter(g, -1, k)
     return np.sqrt(np.maximum(cv2.boxFilter(g * g, -1, k) - mu * mu, 0))
+
+
+def chromaticity_map(rgb: np.ndarray, window: int = TEXTURE_WINDOW) -> np.ndarray:
+    """The chromaticity (r, g) / (r + g + b) of the mean colour in a ``window`` × ``window`` window around each
+    pixel of ``rgb`` (H×W×3), H×W×2 float32. It does not change with the exposure: a gain on linear light
+    is a gain on the gamma-encoded values too, and the ratios cancel it."""
+    import cv2
+
+    m = cv2.blur(rgb.astype(np.float32), (window, window))
+    return (m[..., :2] / (m.sum(2, keepdims=True) + 1e-3)).astype(np.float32)
+
+
+def colour_spread(X: np.ndarray, views: dict, confirmed: dict, chroma: dict, tolerance: float, chunk: int = 20_000) -> np.ndarray:
+    """The spread of the colour in which the views see each point of ``X``: over the views that see it (in
+    the image, not behind a ``confirmed`` depth by more than ``tolerance``), the robust standard deviation
+    (1.4826 × the median absolute deviation) of its chromaticity (``chroma``: {name:
+    :func:`chromaticity_map`}), the larger of the two channels, × 255; NaN where fewer than two views see it.
+    A surface there looks the same from every view; the sky, or what lies behind a gap, does not."""
+    from .fusion import _project, sample_depth
+
+    names = list(confirmed)
+    out = np.full(len(X), np.nan)
+    for a in range(0, len(X), chunk):
+        Y = X[a : a + chunk]
+        c = np.full((len(Y), len(names), 2), np.nan, np.float32)
+        for j, name in enumerate(names):
+            uv, z = _project(views[name], Y)
+            D = confirmed[name]
+            H, W = D.shape
+            inside = np.flatnonzero((z > 0.1) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < W) & (uv[:, 1] < H))
+            if not len(inside):
+                continue
+            d, _ = sample_depth(D, uv[inside])
+            with np.errstate(invalid="ignore"):
+                inside = inside[~(d < z[inside] * (1 - tolerance))]
+            for k in range(2):
+                c[inside, j, k], _ = sample_depth(chroma[name][..., k], uv[inside])
+        enough = np.isfinite(c[..., 0]).sum(1) >= 2
+        if enough.any():
+            ce = c[enough]
+            mad = np.nanmedian(np.abs(ce - np.nanmedian(ce, axis=1, keepdims=True)), axis=1)
+            out[a : a + chunk][enough] = 1.4826 * 255 * mad.max(1)
+    return out
 
 
 def _fit(Q: np.ndarray) -> tuple[np.ndarray, float]:
@@ -214,11 +263,14 @@ def check_candidates(
     return keep & (2 * flat >= seen) if flat_test else keep
 
 
-def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf: PlaneConf, cell: float, read_gray=None):
+def fill_planes(
+    P, N, C, views: dict, depth: dict, directions: np.ndarray, conf: PlaneConf, cell: float, read_gray=None, read_rgb=None
+):
     """(points (M, 3), normals, colours) to add to the fused cloud ``P`` (normals ``N``, colours ``C`` in
     0..1), and the report: the planes of ``directions`` filled at ``cell`` metres (module doc). ``views``:
     the workspace's views (refpose.mvs.workspace.View), ``depth`` their depth maps ({name: H×W});
-    ``read_gray``: name -> the view's grey image (0..1), which ``plane_max_texture`` > 0 needs."""
+    ``read_gray``: name -> the view's grey image (0..1), which ``plane_max_texture`` > 0 needs;
+    ``read_rgb``: name -> its colour image (H×W×3), which ``plane_max_colour_spread`` > 0 needs."""
     from scipy import ndimage
     from scipy.spatial import cKDTree
 
@@ -233,6 +285,11 @@ def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf:
         if read_gray is None:
             raise ValueError("plane_max_texture needs the views' images (read_gray)")
         texture = {name: texture_map(read_gray(name)) for name in depth}
+    chroma = None
+    if conf.plane_max_colour_spread > 0:
+        if read_rgb is None:
+            raise ValueError("plane_max_colour_spread needs the views' images (read_rgb)")
+        chroma = {name: chromaticity_map(read_rgb(name)) for name in depth}
     tree = cKDTree(P)
     st = ndimage.generate_binary_structure(2, 1)
     close = max(1, int(round(conf.plane_close_m / cell)))
@@ -251,6 +308,14 @@ def fill_planes(P, N, C, views: dict, depth: dict, directions: np.ndarray, conf:
         cand = np.argwhere(region & ~ndimage.binary_dilation(occ, st))
         X = o + ((cand + 0.5) * cell + lo) @ np.stack([u, v])
         keep = check_candidates(X, n, views, confirmed, depth, conf, texture) if len(X) else np.zeros(0, bool)
+        if chroma is not None and keep.any():
+            kept = np.flatnonzero(keep)
+            with np.errstate(invalid="ignore"):
+                keep[
+                    kept[
+                        ~(colour_spread(X[kept], views, confirmed, chroma, conf.plane_tolerance) <= conf.plane_max_colour_spread)
+                    ]
+                ] = False
         sign = 1.0 if np.mean(N[idx] @ n) >= 0 else -1.0
         add_p.append(X[keep])
         add_n.append(np.repeat((sign * n)[None], int(keep.sum()), 0))

@@ -320,6 +320,16 @@ def batch_runtime(rule="refine_query"):
     )
 
 
+def all_queries_runtime(rule="refine_query"):
+    """The ``runtime`` of a job that refines every query of the dataset once (rule gt_floor)."""
+    from refpose.resources import estimate
+
+    return (
+        lambda wildcards, attempt: len(query_wildcards(wildcards.ds))
+        * estimate(rule, job_scale(rule, wildcards), attempt)["runtime"]
+    )
+
+
 REFINE_FIGURE_CATEGORY = "Refinement"
 BASELINE_FIGURE_CATEGORY = "Registration baselines"
 EVALUATION_FIGURE_CATEGORY = "Evaluation"
@@ -654,7 +664,7 @@ DATASET_RULES = (
 QUERY_RULES = ("initial_pose", "refine_query", "baseline_figure", "uncertainty_query", "dcre_points")  # {query}
 METHOD_RULES = ("baseline_poses",)  # {method}
 QUERY_METHOD_RULES = ("baseline_query",)  # {query} and {method}
-GROUND_TRUTH_RULES = ("gt_sfm", "gt_mesh", "gt_refine", "gt_baselines", "gt_uncertainty", "table1_twin")
+GROUND_TRUTH_RULES = ("gt_sfm", "gt_mesh", "gt_refine", "gt_floor", "gt_baselines", "gt_uncertainty", "table1_twin")
 GROUND_TRUTH_QUERY_RULES = ("twin_dcre_points",)  # {query} and {ref} (TWIN_REFERENCES)
 TWIN_REFERENCES = ("initial", "truth")  # the Table-1 twin's references besides the refined poses (their DCRE points)
 SUBMISSION_RULES = ("evaluate",)  # where config evaluate.submissions names any

@@ -79,6 +79,44 @@ rule gt_refine:
         "../scripts/gt_refine.py"
 
 
+rule gt_floor:
+    # the loop's noise floor: every query refined once more from its true pose (refpose.gt.floor)
+    input:
+        unpack(lambda w: image_files(w.ds, [from_wildcard(q) for q in query_wildcards(w.ds)])),
+        unpack(refine_mesh),
+        unpack(invsfm_inputs),
+        initial=lambda w: per_query(w.ds, "results/{ds}/initial/{query}.json"),
+        gt_poses="data/{ds}/ground_truth/poses.txt",
+        gt_refine="results/{ds}/gt/refine.json",
+    output:
+        report="results/{ds}/gt/floor.json",
+        figure=report(
+            "results/{ds}/figures/floor.png",
+            caption="../report/floor.rst",
+            category=REFINE_FIGURE_CATEGORY,
+            labels={"dataset": "{ds}", "figure": "the loop's noise floor"},
+        ),
+    log:
+        "logs/{ds}/gt_floor.log",
+    benchmark:
+        "benchmarks/{ds}/gt_floor.tsv"
+    shadow:
+        SHADOW
+    conda:
+        "../envs/refpose.yaml"
+    threads: 1  # as a refinement job: one thread per query
+    resources:
+        mem_mb=mem_mb("refine_query"),
+        runtime=all_queries_runtime(),
+    params:
+        images=lambda w: [f"{image_root(w.ds)}/{from_wildcard(q)}" for q in query_wildcards(w.ds)],
+        refine=lambda w: refine_settings(),
+        tiles=tile_settings(),
+        invsfm=lambda w: invsfm_settings(),
+    script:
+        "../scripts/gt_floor.py"
+
+
 rule gt_baselines:
     input:
         gt_poses="data/{ds}/ground_truth/poses.txt",

@@ -80,6 +80,7 @@ def test_dry_run_lists_jobs(checkout):
         "refine_query",
         "refined_poses",
         "gt_refine",
+        "gt_floor",
         "baseline_model",
         "baseline_learned_model",
         "baseline_query",
@@ -294,6 +295,13 @@ def test_tiny_preset_end_to_end(checkout):
         assert key in gt_ref, key
     assert gt_ref["n_queries"] == 3 and gt_ref["accepted_fraction"] >= 2 / 3
     assert gt_ref["position_error_median_m"] < gt_ref["initial_position_error_median_m"]
+    # the loop's noise floor: every query refined once more from its true pose, beside the refinement
+    floor = json.loads((res / "gt" / "floor.json").read_text())
+    assert floor["n_queries"] == 3 and floor["n_accepted"] >= 2, floor["per_query"]
+    assert floor["position_error_median_m"] < 0.1 and floor["rotation_error_median_deg"] < 0.5
+    assert set(floor["per_query"]) == set(gt_ref["per_query"])
+    assert "[3/3]" in (checkout / "logs" / "synthtown_tiny" / "gt_floor.log").read_text()  # progress per query
+    assert (res / "figures" / "floor.png").stat().st_size > 10_000
     # the registration baselines: a record per query and method, the poses files, the comparison
     base = res / "baselines"
     learned = json.loads((base / "learned" / "report.json").read_text())
@@ -395,6 +403,7 @@ def test_tiny_preset_end_to_end(checkout):
         "gt_sfm",
         "gt_mesh",
         "gt_refine",
+        "gt_floor",
         "gt_baselines",
         "gt_uncertainty",
         "twin_dcre_points",
@@ -413,6 +422,7 @@ def test_tiny_preset_end_to_end(checkout):
     assert any(n.endswith("baselines_cumulative.png") for n in names)
     assert any(n.endswith("uncertainty_calibration.png") for n in names)
     assert any(n.endswith("mesh_errors.png") for n in names)
+    assert any(n.endswith("floor.png") for n in names)
     # a second run has nothing to do
     r2 = snakemake(checkout, "-n", "--config", "dataset=synthtown_tiny")
     assert r2.returncode == 0 and "Nothing to be done" in r2.stdout + r2.stderr

@@ -58,6 +58,7 @@ mvs:
   voxel: 0.03            # metres
   plane_fill: false      # true: fill the holes of large planes (weak walls, the street): completeness 0.859 -> 0.905 on synthtown, but the refinement's floor 1.01 -> 1.36 cm (docs/mvs.md, 2026-12-25)
   plane_max_texture: 0    # with plane_fill, fill only where the views see a flat image (grey-level std in 7x7 at most this; 2: 0.880 completeness, floor 1.18 cm against 1.01 without the fill; docs/mvs.md)
+  plane_max_colour_spread: 0  # with plane_fill, fill only where the views agree on the colour (chromaticity spread x255 at most this; 1 keeps the weak walls and drops most points >30 cm off; refinement not yet measured, docs/mvs.md)
   poisson_depth: 11
   trim_distance: 0.10    # metres
   outlier_neighbours: 0  # 8: drop fused points with no 8 others within outlier_radius_m (0.12 m) before Poisson: accuracy p90 0.19 -> 0.09 m, completeness 0.86 -> 0.81 (docs/mvs.md)
